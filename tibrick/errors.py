@@ -1,0 +1,26 @@
+"""Exceptions shared by every part of tibrick, and the exit statuses they map to.
+
+* :class:`InputError`: bad input (scene file, option, value): exit status 2.
+* :class:`NumericalError`: the simulation became unstable or non-finite: exit 3.
+
+Their ``str()`` is a single line, fit to print as the only line on stderr.
+"""
+from __future__ import annotations
+
+
+class TibrickError(Exception):
+    """Base of every error tibrick raises on purpose."""
+
+    exit_status = 1
+
+
+class InputError(TibrickError):
+    """Bad input: a scene file, a command-line option or a value (exit 2)."""
+
+    exit_status = 2
+
+
+class NumericalError(TibrickError):
+    """A numerical failure: instability or non-finite values (exit 3)."""
+
+    exit_status = 3

@@ -1,0 +1,1009 @@
+"""Scene files: TOML in, validated frozen dataclasses out.
+
+>>> from tibrick.scene import load, from_dict
+>>> scene = load("scenes/thesis_ch4_wall.toml", ["mortar.k=3.1e11", "wall.nx=105"])
+>>> scene.mortar.k, scene.wall.nx, scene.brick.a1
+(310000000000.0, 105, 0.03)
+
+There is one dataclass per TOML section, its attribute names are the TOML keys
+(see ``/work/shared/interface.md`` and the README for every key, its default and
+what it allows).  Every mistake -- unknown section or key, wrong type, value out
+of range, inconsistent combination, missing file, TOML syntax error, malformed
+``--set`` string -- raises :class:`SceneError`, whose ``str()`` is one line::
+
+    scenes/x.toml: wall.nx = -3: must be a positive integer
+
+Nothing here imports Taichi.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from .errors import InputError
+
+__all__ = [
+    "SceneError", "Scene", "SceneInfo", "Wall", "Brick", "Particle", "Mortar",
+    "Boundary", "Excitation", "Damping", "Analysis", "Time", "Output", "Probe",
+    "load", "loads", "from_dict", "apply_overrides", "parse_override",
+    "SECTIONS", "PATTERNS", "BRICK_PATTERNS", "FIELDS", "DOFS", "EDGES",
+    "DEFAULT_NX", "DEFAULT_NY",
+]
+
+# --------------------------------------------------------------------------
+# vocabulary
+
+METHODS = ("rbsm", "pds")
+PRECISIONS = ("f64", "f32")
+PATTERNS = ("running_bond", "stack_bond", "hex_spheres")
+BRICK_PATTERNS = ("running_bond", "stack_bond")
+EDGE_STYLES = ("straight", "jagged")
+DOMAIN_SHAPES = ("circle",)
+EDGES = ("bottom", "top", "left", "right")
+BOUNDARY_KINDS = ("free", "fixed")
+PERIODIC_AXES = ("x", "y")
+EXCITATION_KINDS = ("pulse", "release")
+DOFS = ("u1", "u2", "theta3")
+STRIPS = ("horizontal", "vertical")
+FIELDS = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")
+ANIMATIONS = ("none", "mp4", "gif")
+
+#: bodies per course / courses of a brick wall when neither nx/width nor ny/height is given
+DEFAULT_NX = 41
+DEFAULT_NY = 41
+
+#: the thesis ch.4 brick (block = brick + half of each joint), m and kg/m^3
+BRICK_DEFAULTS = {"length": 0.060, "height": 0.030, "thickness": 0.040, "density": 1850.0}
+PARTICLE_DEFAULTS = {"radius": 0.1, "density": 1800.0}
+#: mortar springs: per unit contact area (N/m^3) for bricks, point springs (N/m) for spheres
+MORTAR_DEFAULTS = {"bricks": {"k": 5.12e11, "h": 2.22e11}, "hex_spheres": {"k": 7.0e5, "h": 3.0e5}}
+
+SECTIONS = ("scene", "wall", "brick", "particle", "mortar", "boundary", "excitation",
+            "damping", "analysis", "time", "output")
+
+_KEYS = {
+    "scene": ("name", "method", "precision"),
+    "wall": ("pattern", "nx", "ny", "width", "height", "edges", "shape", "radius"),
+    "brick": ("length", "height", "thickness", "density"),
+    "particle": ("radius", "density"),
+    "mortar": ("k", "h"),
+    "boundary": ("bottom", "top", "left", "right", "periodic"),
+    "damping": ("rotational_zeta", "mortar_d", "mortar_dbar", "omega0_ratio"),
+    "analysis": ("strips", "strip_width", "every"),
+    "time": ("t_end", "dt", "dt_safety"),
+    "output": ("dir", "snapshots", "fields", "probe", "animation", "frames",
+               "overlay_fronts", "every"),
+}
+_PULSE_KEYS = ("kind", "at", "dof", "amplitude", "omega")
+_RELEASE_KEYS = ("kind", "edge", "force")
+_PROBE_KEYS = ("name", "at")
+
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+_PROBE_NAME_RE = re.compile(r"[A-Za-z0-9_-]+")
+
+
+# --------------------------------------------------------------------------
+# errors
+
+class _Missing:
+    def __repr__(self):
+        return "<missing>"
+
+
+MISSING = _Missing()
+
+
+def _fmt(value: Any, limit: int = 60) -> str:
+    """A value as TOML would spell it, shortened to one line."""
+    text = _toml_value(value, strict=False)
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+class SceneError(InputError):
+    """A mistake in a scene: ``SceneError(file, key, value, allowed)``.
+
+    ``str()`` is one line: ``FILE: KEY = VALUE: ALLOWED`` (``FILE: KEY is
+    missing: ALLOWED`` when the key is absent, ``FILE: ALLOWED`` when the
+    mistake is not about one key, e.g. a TOML syntax error).
+    """
+
+    def __init__(self, file, key: str | None = None, value: Any = MISSING, allowed: str = "",
+                 from_set: bool = False):
+        self.file = str(file)
+        self.key = key
+        self.value = value
+        self.allowed = allowed
+        self.from_set = from_set
+        super().__init__(self._line())
+
+    def _line(self) -> str:
+        allowed = " ".join(str(self.allowed).split())
+        if self.key is None:
+            line = f"{self.file}: {allowed}"
+        elif self.value is MISSING:
+            line = f"{self.file}: {self.key} is missing: {allowed}"
+        else:
+            origin = " (from --set)" if self.from_set else ""
+            line = f"{self.file}: {self.key} = {_fmt(self.value)}{origin}: {allowed}"
+        return " ".join(line.split())
+
+    def __str__(self) -> str:
+        return self._line()
+
+    def __reduce__(self):
+        return (SceneError, (self.file, self.key, self.value, self.allowed, self.from_set))
+
+
+# --------------------------------------------------------------------------
+# the dataclasses
+
+def _quoted(options: Iterable[str]) -> str:
+    return ", ".join(f'"{o}"' for o in options)
+
+
+@dataclass(frozen=True)
+class SceneInfo:
+    """``[scene]``"""
+
+    name: str = "scene"
+    method: str = "rbsm"
+    precision: str = "f64"
+
+
+@dataclass(frozen=True)
+class Wall:
+    """``[wall]``: the pattern and the size of the wall or packing.
+
+    Brick patterns: ``nx`` bodies per course or ``width`` (m), and ``ny``
+    courses or ``height`` (m); the one not given is ``None``.  hex_spheres:
+    ``shape`` and ``radius`` (domain radius, m); nx/ny/width/height are None.
+    ``shape`` and ``radius`` are None for brick patterns.
+    """
+
+    pattern: str = "running_bond"
+    nx: int | None = DEFAULT_NX
+    ny: int | None = DEFAULT_NY
+    width: float | None = None
+    height: float | None = None
+    edges: str = "straight"
+    shape: str | None = None
+    radius: float | None = None
+
+    @property
+    def is_spheres(self) -> bool:
+        return self.pattern == "hex_spheres"
+
+
+@dataclass(frozen=True)
+class Brick:
+    """``[brick]``: the block = brick + half of each surrounding joint (m, kg/m^3)."""
+
+    length: float = BRICK_DEFAULTS["length"]
+    height: float = BRICK_DEFAULTS["height"]
+    thickness: float = BRICK_DEFAULTS["thickness"]
+    density: float = BRICK_DEFAULTS["density"]
+
+    @property
+    def a1(self) -> float:
+        return 0.5 * self.length
+
+    @property
+    def a2(self) -> float:
+        return 0.5 * self.height
+
+    @property
+    def a3(self) -> float:
+        return 0.5 * self.thickness
+
+    @property
+    def half(self) -> tuple[float, float, float]:
+        return (self.a1, self.a2, self.a3)
+
+    @property
+    def mass(self) -> float:
+        return self.density * self.length * self.height * self.thickness
+
+
+@dataclass(frozen=True)
+class Particle:
+    """``[particle]``: the spheres of hex_spheres (m, kg/m^3)."""
+
+    radius: float = PARTICLE_DEFAULTS["radius"]
+    density: float = PARTICLE_DEFAULTS["density"]
+
+    @property
+    def a(self) -> float:
+        return self.radius
+
+    @property
+    def mass(self) -> float:
+        return self.density * 4.0 / 3.0 * math.pi * self.radius ** 3
+
+
+@dataclass(frozen=True)
+class Mortar:
+    """``[mortar]``: normal k and tangential h springs.
+
+    Bricks: per unit contact area (N/m^3); hex_spheres: point springs (N/m).
+    """
+
+    k: float = MORTAR_DEFAULTS["bricks"]["k"]
+    h: float = MORTAR_DEFAULTS["bricks"]["h"]
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """``[boundary]``: each edge "free" or "fixed"; ``periodic`` axes ("x", "y")."""
+
+    bottom: str = "free"
+    top: str = "free"
+    left: str = "free"
+    right: str = "free"
+    periodic: tuple[str, ...] = ()
+
+    def fixed_edges(self) -> tuple[str, ...]:
+        return tuple(e for e in EDGES if getattr(self, e) == "fixed")
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """One ``[[excitation]]``.
+
+    kind "pulse": ``at`` ("center" or (x, y) m), ``dof``, ``amplitude`` (m or
+    rad), ``omega`` (rad/s); ``edge`` and ``force`` are None.
+    kind "release": ``edge`` and ``force`` (total (Fx, Fy), N); the pulse
+    attributes are None.
+    """
+
+    kind: str
+    at: str | tuple[float, float] | None = None
+    dof: str | None = None
+    amplitude: float | None = None
+    omega: float | None = None
+    edge: str | None = None
+    force: tuple[float, float] | None = None
+
+    @property
+    def duration(self) -> float | None:
+        """Length 4 pi / omega of a pulse (s); None for a release."""
+        return 4.0 * math.pi / self.omega if self.kind == "pulse" else None
+
+
+@dataclass(frozen=True)
+class Damping:
+    """``[damping]``: all zero unless a scene asks (see the contract for units)."""
+
+    rotational_zeta: float = 0.0
+    mortar_d: float = 0.0
+    mortar_dbar: float = 0.0
+    omega0_ratio: float = 0.0
+
+    @property
+    def any(self) -> bool:
+        return any(getattr(self, f.name) > 0 for f in fields(self))
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """``[analysis]``: what ``tibrick verify`` needs, sampled during the run."""
+
+    strips: tuple[str, ...] = STRIPS
+    strip_width: int = 3
+    every: int = 10
+
+
+@dataclass(frozen=True)
+class Time:
+    """``[time]``: ``t_end`` (s), ``dt`` (s or "auto"), ``dt_safety`` in (0, 1]."""
+
+    t_end: float
+    dt: float | str = "auto"
+    dt_safety: float = 0.9
+
+    @property
+    def dt_auto(self) -> bool:
+        return self.dt == "auto"
+
+
+@dataclass(frozen=True)
+class Probe:
+    """One ``[[output.probe]]``: a name and a point ("center" or (x, y) m)."""
+
+    name: str
+    at: str | tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Output:
+    """``[output]``."""
+
+    dir: str
+    snapshots: tuple[float, ...]
+    fields: tuple[str, ...] = ("umag", "theta3")
+    probe: tuple[Probe, ...] = ()
+    animation: str = "none"
+    frames: int = 40
+    overlay_fronts: bool = True
+    every: int = 10
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene; build it with :func:`load` or :func:`from_dict`."""
+
+    scene: SceneInfo
+    wall: Wall
+    brick: Brick
+    particle: Particle
+    mortar: Mortar
+    boundary: Boundary
+    excitation: tuple[Excitation, ...]
+    damping: Damping
+    analysis: Analysis | None
+    time: Time
+    output: Output
+    path: str = field(default="<dict>", compare=False)
+    _raw: Any = field(default=None, compare=False, repr=False)
+
+    # -- conveniences -----------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self.scene.name
+
+    @property
+    def method(self) -> str:
+        return self.scene.method
+
+    @property
+    def precision(self) -> str:
+        return self.scene.precision
+
+    @property
+    def is_spheres(self) -> bool:
+        return self.wall.pattern == "hex_spheres"
+
+    @property
+    def body(self) -> Brick | Particle:
+        """The body in use: ``particle`` for hex_spheres, else ``brick``."""
+        return self.particle if self.is_spheres else self.brick
+
+    @property
+    def pulses(self) -> tuple[Excitation, ...]:
+        return tuple(e for e in self.excitation if e.kind == "pulse")
+
+    @property
+    def releases(self) -> tuple[Excitation, ...]:
+        return tuple(e for e in self.excitation if e.kind == "release")
+
+    # -- derived scenes ---------------------------------------------------
+    def replace(self, **section_updates) -> "Scene":
+        """A new validated scene with some sections changed.
+
+        Each keyword is a section name; its value is a dict of keys to change
+        (merged into what the scene had), a section dataclass (replaces the
+        section), or for ``excitation`` a list of dicts / Excitation objects.
+        Defaults that depend on other keys (e.g. the mortar defaults of a
+        pattern, ``output.dir`` from the name) are derived again.
+
+        >>> scene.replace(mortar={"k": 3.1e11}, wall={"nx": 105})
+        """
+        raw = copy.deepcopy(self._raw) if self._raw is not None else self.to_dict()
+        for section, update in section_updates.items():
+            if section not in SECTIONS:
+                raise SceneError(self.path, section, update,
+                                 f"unknown section; allowed: {', '.join(SECTIONS)}")
+            update = _plain(update)
+            if isinstance(update, dict) and isinstance(raw.get(section), dict):
+                raw[section].update(update)
+            else:
+                raw[section] = update
+        return _build(raw, self.path, overridden=())
+
+    def with_overrides(self, overrides: Iterable[str]) -> "Scene":
+        """A new scene with ``--set`` strings applied (see :func:`load`)."""
+        raw = copy.deepcopy(self._raw) if self._raw is not None else self.to_dict()
+        done = apply_overrides(raw, overrides, file=self.path)
+        return _build(raw, self.path, overridden=done)
+
+    # -- writing ----------------------------------------------------------
+    def to_dict(self) -> dict:
+        """The scene as a plain dict, every default filled in; keys whose value
+        is None are left out (TOML has no null), as are [brick] for
+        hex_spheres, [particle] for brick walls and [analysis] when absent."""
+        d: dict[str, Any] = {}
+        d["scene"] = _section_dict(self.scene)
+        d["wall"] = _section_dict(self.wall)
+        if self.is_spheres:
+            d["particle"] = _section_dict(self.particle)
+        else:
+            d["brick"] = _section_dict(self.brick)
+        d["mortar"] = _section_dict(self.mortar)
+        d["boundary"] = _section_dict(self.boundary)
+        if self.excitation:
+            d["excitation"] = [_section_dict(e) for e in self.excitation]
+        d["damping"] = _section_dict(self.damping)
+        if self.analysis is not None:
+            d["analysis"] = _section_dict(self.analysis)
+        d["time"] = _section_dict(self.time)
+        out = _section_dict(self.output)
+        out["probe"] = [_section_dict(p) for p in self.output.probe]
+        if not out["probe"]:
+            del out["probe"]
+        d["output"] = out
+        return d
+
+    def to_toml(self) -> str:
+        """The scene as run (overrides applied, all defaults filled in), as TOML;
+        :func:`loads` of it gives back an equal scene."""
+        d = self.to_dict()
+        lines = [f"# tibrick scene as run: overrides applied, defaults filled in (from {self.path})"]
+        for section in SECTIONS:
+            if section not in d:
+                continue
+            value = d[section]
+            if section == "excitation":
+                for exc in value:
+                    lines += ["", "[[excitation]]"]
+                    lines += [f"{k} = {_toml_value(v)}" for k, v in exc.items()]
+                continue
+            lines += ["", f"[{section}]"]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in value.items() if k != "probe"]
+            for probe in value.get("probe", ()) if section == "output" else ():
+                lines += ["", "[[output.probe]]"]
+                lines += [f"{k} = {_toml_value(v)}" for k, v in probe.items()]
+        return "\n".join(lines) + "\n"
+
+
+def _section_dict(obj) -> dict:
+    out = {}
+    for f in fields(obj):
+        if f.name.startswith("_") or f.name == "path":
+            continue
+        v = getattr(obj, f.name)
+        if v is None:
+            continue
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def _plain(value):
+    """Dataclasses / tuples -> dicts / lists, for :meth:`Scene.replace`."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return {k: _plain(v) for k, v in _section_dict(value).items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+# --------------------------------------------------------------------------
+# TOML writing (only what scenes hold: str, bool, int, float, lists, tables)
+
+def _toml_value(v, strict: bool = True) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x, strict) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{k} = {_toml_value(x, strict)}" for k, x in v.items()) + "}"
+    if strict:
+        raise TypeError(f"cannot write {type(v).__name__} to TOML")
+    return repr(v)
+
+
+# --------------------------------------------------------------------------
+# --set overrides
+
+_SEG_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_-]*)((?:\[\d+\])*)")
+
+
+def _key_parts(key: str) -> list[str | int] | None:
+    parts: list[str | int] = []
+    for seg in key.split("."):
+        seg = seg.strip()
+        if seg.isdigit():
+            parts.append(int(seg))
+            continue
+        m = _SEG_RE.fullmatch(seg)
+        if not m:
+            return None
+        parts.append(m.group(1))
+        parts += [int(i) for i in re.findall(r"\[(\d+)\]", m.group(2))]
+    return parts
+
+
+def _dotted(parts) -> str:
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
+    return out
+
+
+def parse_override(text: str, file: str = "<--set>") -> tuple[list[str | int], Any]:
+    """``"mortar.k=3.1e11"`` -> (["mortar", "k"], 3.1e11).
+
+    VALUE is read as a TOML value (``105``, ``3.1e11``, ``true``,
+    ``["umag"]``, ``"text"``); anything that is not one is a bare string
+    (``auto``, ``running_bond``).  List items are named by ``.N`` or ``[N]``:
+    ``excitation.0.omega=2e4`` or ``excitation[0].omega=2e4``.
+    """
+    if not isinstance(text, str) or "=" not in text:
+        raise SceneError(file, "--set", text,
+                         "must be KEY=VALUE with a dotted KEY, e.g. --set mortar.k=3.1e11")
+    key, raw_value = text.split("=", 1)
+    key, raw_value = key.strip(), raw_value.strip()
+    parts = _key_parts(key) if key else None
+    if not parts or not isinstance(parts[0], str):
+        raise SceneError(file, "--set", text,
+                         "KEY must be dotted names such as wall.nx or excitation[0].omega")
+    try:
+        parsed = tomllib.loads(f"v = {raw_value}")
+        value = parsed["v"] if set(parsed) == {"v"} else raw_value
+    except tomllib.TOMLDecodeError:
+        value = raw_value
+    return parts, value
+
+
+def apply_overrides(raw: dict, overrides: Iterable[str], file: str = "<--set>") -> list[str]:
+    """Apply ``--set`` strings to a raw scene dict in place; returns the dotted keys set."""
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    done = []
+    for text in overrides:
+        parts, value = parse_override(text, file)
+        node: Any = raw
+        for i, part in enumerate(parts[:-1]):
+            nxt = parts[i + 1]
+            here = _dotted(parts[: i + 1])
+            if isinstance(part, int):
+                if not isinstance(node, list):
+                    raise SceneError(file, f"--set {_dotted(parts)}", value,
+                                     f"{_dotted(parts[:i]) or 'the scene'} is not a list")
+                if part == len(node):
+                    node.append({} if isinstance(nxt, str) else [])
+                elif part > len(node):
+                    raise SceneError(file, f"--set {_dotted(parts)}", value,
+                                     f"{here}: index out of range; the list has {len(node)} items")
+                node = node[part]
+            else:
+                if not isinstance(node, dict):
+                    raise SceneError(file, f"--set {_dotted(parts)}", value,
+                                     f"{_dotted(parts[:i])} is not a table")
+                if part not in node:
+                    node[part] = {} if isinstance(nxt, str) else []
+                node = node[part]
+            if not isinstance(node, (dict, list)):
+                raise SceneError(file, f"--set {_dotted(parts)}", value,
+                                 f"{here} is a value, not a table")
+        last = parts[-1]
+        if isinstance(last, int):
+            if not isinstance(node, list) or last > len(node):
+                raise SceneError(file, f"--set {_dotted(parts)}", value,
+                                 f"{_dotted(parts[:-1])} is not a list of at least {last} items")
+            if last == len(node):
+                node.append(value)
+            else:
+                node[last] = value
+        else:
+            if not isinstance(node, dict):
+                raise SceneError(file, f"--set {_dotted(parts)}", value,
+                                 f"{_dotted(parts[:-1])} is not a table")
+            node[last] = value
+        done.append(_dotted(parts))
+    return done
+
+
+# --------------------------------------------------------------------------
+# loading
+
+def load(path, overrides: Iterable[str] = ()) -> Scene:
+    """Read and validate a scene file; ``overrides`` are ``--set`` strings
+    ``KEY=VALUE`` applied to the raw file before validation."""
+    file = str(path)
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise SceneError(file, allowed="cannot read the scene file: no such file") from None
+    except IsADirectoryError:
+        raise SceneError(file, allowed="cannot read the scene file: it is a directory") from None
+    except OSError as exc:
+        raise SceneError(file, allowed=f"cannot read the scene file: {exc.strerror or exc}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SceneError(file, allowed=f"not a UTF-8 text file (byte {exc.start})") from None
+    return loads(text, overrides, source=file)
+
+
+def loads(text: str, overrides: Iterable[str] = (), source: str = "<string>") -> Scene:
+    """Like :func:`load`, from TOML text."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(source, allowed=f"TOML syntax error: {exc}") from None
+    done = apply_overrides(raw, overrides, file=source)
+    return _build(raw, source, overridden=done)
+
+
+def from_dict(d: Mapping, source: str = "<dict>", overrides: Iterable[str] = ()) -> Scene:
+    """Validate a scene given as a dict shaped like the TOML file."""
+    if not isinstance(d, Mapping):
+        raise SceneError(source, allowed=f"a scene must be a dict of sections, not {type(d).__name__}")
+    raw = _plain(copy.deepcopy(dict(d)))
+    done = apply_overrides(raw, overrides, file=source)
+    return _build(raw, source, overridden=done)
+
+
+# --------------------------------------------------------------------------
+# validation
+
+class _Checker:
+    def __init__(self, file: str, overridden: Iterable[str]):
+        self.file = file
+        self.overridden = set(overridden)
+
+    def err(self, key: str, value: Any, allowed: str) -> SceneError:
+        from_set = any(key == o or key.startswith(o + ".") or key.startswith(o + "[")
+                       or o.startswith(key + ".") or o.startswith(key + "[")
+                       for o in self.overridden)
+        return SceneError(self.file, key, value, allowed, from_set=from_set and value is not MISSING)
+
+    # -- tables -----------------------------------------------------------
+    def table(self, raw: dict, name: str, key: str | None = None) -> dict:
+        key = key or name
+        value = raw.get(name, {})
+        if not isinstance(value, dict):
+            raise self.err(key, value, "must be a table ([" + key + "] section)")
+        return value
+
+    def known(self, table: dict, prefix: str, allowed: Iterable[str], what: str = "") -> None:
+        allowed = tuple(allowed)
+        for k in table:
+            if k not in allowed:
+                extra = f" {what}" if what else ""
+                raise self.err(f"{prefix}.{k}", table[k],
+                               f"unknown key{extra}; allowed: {', '.join(allowed)}")
+
+    # -- scalars ----------------------------------------------------------
+    def choice(self, table, prefix, k, options, default=MISSING, aliases=None):
+        v = table.get(k, default)
+        if v is MISSING:
+            raise self.err(f"{prefix}.{k}", MISSING, f"required, one of {_quoted(options)}")
+        if aliases and isinstance(v, str) and v in aliases:
+            v = aliases[v]
+        if not isinstance(v, str) or v not in options:
+            raise self.err(f"{prefix}.{k}", v, f"must be one of {_quoted(options)}")
+        return v
+
+    def number(self, table, prefix, k, default=MISSING, *, lo=None, lo_open=False, hi=None,
+               hi_open=False, what=None):
+        v = table.get(k, default)
+        key = f"{prefix}.{k}"
+        if lo is not None and hi is not None:
+            rng = f"in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        elif lo == 0 and lo_open:
+            rng = "positive"
+        elif lo is not None:
+            rng = f"{'>' if lo_open else '>='} {lo:g}"
+        else:
+            rng = "finite"
+        desc = what or (f"a positive number" if rng == "positive" else f"a number {rng}")
+        if v is MISSING:
+            raise self.err(key, MISSING, f"required, {desc}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise self.err(key, v, f"must be {desc}")
+        v = float(v)
+        bad = ((lo is not None and (v <= lo if lo_open else v < lo))
+               or (hi is not None and (v >= hi if hi_open else v > hi)))
+        if bad:
+            raise self.err(key, table.get(k, default), f"must be {desc}")
+        return v
+
+    def integer(self, table, prefix, k, default=MISSING, lo=1):
+        v = table.get(k, default)
+        key = f"{prefix}.{k}"
+        desc = "a positive integer" if lo == 1 else f"an integer >= {lo}"
+        if v is MISSING:
+            raise self.err(key, MISSING, f"required, {desc}")
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise self.err(key, v, f"must be {desc}")
+        return v
+
+    def boolean(self, table, prefix, k, default):
+        v = table.get(k, default)
+        if not isinstance(v, bool):
+            raise self.err(f"{prefix}.{k}", v, "must be true or false")
+        return v
+
+    def string(self, table, prefix, k, default=MISSING, pattern=None, what="a non-empty string"):
+        v = table.get(k, default)
+        key = f"{prefix}.{k}"
+        if v is MISSING:
+            raise self.err(key, MISSING, f"required, {what}")
+        if not isinstance(v, str) or not v or (pattern is not None and not pattern.fullmatch(v)):
+            raise self.err(key, v, f"must be {what}")
+        return v
+
+    def subset(self, table, prefix, k, options, default, nonempty=False):
+        v = table.get(k, default)
+        key = f"{prefix}.{k}"
+        what = f"a list of distinct names from {_quoted(options)}"
+        if nonempty:
+            what = "a non-empty " + what[2:]
+        if not isinstance(v, (list, tuple)):
+            raise self.err(key, v, f"must be {what}")
+        for item in v:
+            if not isinstance(item, str) or item not in options:
+                raise self.err(key, v, f"{_fmt(item)} is not allowed; must be {what}")
+        if len(set(v)) != len(v):
+            raise self.err(key, v, f"names repeat; must be {what}")
+        if nonempty and not v:
+            raise self.err(key, v, f"must be {what}")
+        return tuple(v)
+
+    def point(self, table, prefix, k, default=MISSING):
+        v = table.get(k, default)
+        key = f"{prefix}.{k}"
+        what = '"center" or [x, y] in m from the centre of the bodies\' bounding box'
+        if v is MISSING:
+            raise self.err(key, MISSING, f"required, {what}")
+        if v in ("center", "centre"):
+            return "center"
+        if (isinstance(v, (list, tuple)) and len(v) == 2
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                        for x in v)):
+            return (float(v[0]), float(v[1]))
+        raise self.err(key, v, f"must be {what}")
+
+    def pair(self, table, prefix, k, what):
+        v = table.get(k, MISSING)
+        key = f"{prefix}.{k}"
+        if v is MISSING:
+            raise self.err(key, MISSING, f"required, {what}")
+        if (isinstance(v, (list, tuple)) and len(v) == 2
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                        for x in v)):
+            return (float(v[0]), float(v[1]))
+        raise self.err(key, v, f"must be {what}")
+
+
+def _default_name(source: str) -> str:
+    if source.startswith("<"):
+        return "scene"
+    stem = re.sub(r"[^A-Za-z0-9_.+-]", "_", Path(source).stem) or "scene"
+    return stem if _NAME_RE.fullmatch(stem) else "scene_" + stem
+
+
+def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
+    c = _Checker(file, overridden)
+    raw_copy = copy.deepcopy(raw)
+    for name, value in raw.items():
+        if name not in SECTIONS:
+            raise c.err(name, value, f"unknown section; allowed: {', '.join(SECTIONS)}")
+
+    # [scene]
+    t = c.table(raw, "scene")
+    c.known(t, "scene", _KEYS["scene"])
+    info = SceneInfo(
+        name=c.string(t, "scene", "name", _default_name(file), _NAME_RE,
+                      "a name of letters, digits and _ . + - (it names the run directory)"),
+        method=c.choice(t, "scene", "method", METHODS, "rbsm"),
+        precision=c.choice(t, "scene", "precision", PRECISIONS, "f64"),
+    )
+
+    # [wall]: the pattern first, everything else depends on it
+    tw = c.table(raw, "wall")
+    c.known(tw, "wall", _KEYS["wall"])
+    pattern = c.choice(tw, "wall", "pattern", PATTERNS, "running_bond")
+    spheres = pattern == "hex_spheres"
+
+    # [brick] / [particle]
+    if spheres and "brick" in raw:
+        raise c.err("brick", raw["brick"],
+                    'is for brick patterns; wall.pattern = "hex_spheres" takes [particle]')
+    if not spheres and "particle" in raw:
+        raise c.err("particle", raw["particle"],
+                    f'is for wall.pattern = "hex_spheres"; {pattern} takes [brick]')
+    tb = c.table(raw, "brick")
+    c.known(tb, "brick", _KEYS["brick"])
+    brick = Brick(**{k: c.number(tb, "brick", k, BRICK_DEFAULTS[k], lo=0, lo_open=True)
+                     for k in _KEYS["brick"]})
+    tp = c.table(raw, "particle")
+    c.known(tp, "particle", _KEYS["particle"])
+    particle = Particle(**{k: c.number(tp, "particle", k, PARTICLE_DEFAULTS[k], lo=0, lo_open=True)
+                           for k in _KEYS["particle"]})
+
+    if spheres:
+        for k in ("nx", "ny", "width", "height"):
+            if k in tw:
+                raise c.err(f"wall.{k}", tw[k],
+                            'not used by hex_spheres: give wall.radius (domain radius, m)')
+        shape = c.choice(tw, "wall", "shape", DOMAIN_SHAPES, "circle")
+        radius = c.number(tw, "wall", "radius", lo=0, lo_open=True,
+                          what="a positive number (domain radius, m)")
+        if radius < 2.0 * particle.radius:
+            raise c.err("wall.radius", tw["radius"],
+                        f"must be at least one particle diameter (2 particle.radius = "
+                        f"{2 * particle.radius:g} m)")
+        wall = Wall(pattern=pattern, nx=None, ny=None, width=None, height=None,
+                    edges=c.choice(tw, "wall", "edges", EDGE_STYLES, "straight"),
+                    shape=shape, radius=radius)
+    else:
+        for k in ("shape", "radius"):
+            if k in tw:
+                raise c.err(f"wall.{k}", tw[k],
+                            f'only for wall.pattern = "hex_spheres"; {pattern} is sized by '
+                            f'nx or width and ny or height')
+        sizes = {}
+        for count, length, default, body_len, body_key in (
+                ("nx", "width", DEFAULT_NX, brick.length, "brick.length"),
+                ("ny", "height", DEFAULT_NY, brick.height, "brick.height")):
+            if count in tw and length in tw:
+                raise c.err(f"wall.{length}", tw[length],
+                            f"give wall.{count} or wall.{length}, not both (wall.{count} = "
+                            f"{_fmt(tw[count])})")
+            if length in tw:
+                sizes[count] = None
+                sizes[length] = c.number(tw, "wall", length, lo=0, lo_open=True,
+                                         what="a positive number (m)")
+                if sizes[length] < body_len:
+                    raise c.err(f"wall.{length}", tw[length],
+                                f"must be at least one block ({body_key} = {body_len:g} m)")
+            else:
+                sizes[count] = c.integer(tw, "wall", count, default)
+                sizes[length] = None
+        wall = Wall(pattern=pattern, edges=c.choice(tw, "wall", "edges", EDGE_STYLES, "straight"),
+                    shape=None, radius=None, **sizes)
+
+    # [mortar]
+    tm = c.table(raw, "mortar")
+    c.known(tm, "mortar", _KEYS["mortar"])
+    mdef = MORTAR_DEFAULTS["hex_spheres" if spheres else "bricks"]
+    unit = "N/m" if spheres else "N/m^3"
+    mortar = Mortar(**{k: c.number(tm, "mortar", k, mdef[k], lo=0, lo_open=True,
+                                   what=f"a positive number ({unit})") for k in ("k", "h")})
+
+    # [boundary]
+    tbd = c.table(raw, "boundary")
+    c.known(tbd, "boundary", _KEYS["boundary"])
+    edges = {e: c.choice(tbd, "boundary", e, BOUNDARY_KINDS, "free") for e in EDGES}
+    periodic = c.subset(tbd, "boundary", "periodic", PERIODIC_AXES, ())
+    for axis, pair in (("x", ("left", "right")), ("y", ("bottom", "top"))):
+        if axis in periodic:
+            for e in pair:
+                if edges[e] == "fixed":
+                    raise c.err("boundary.periodic", tbd["periodic"],
+                                f'"{axis}" cannot be periodic with boundary.{e} = "fixed"')
+    if periodic and spheres:
+        raise c.err("boundary.periodic", tbd["periodic"],
+                    'must be empty for a circular hex_spheres domain (wall.shape = "circle")')
+    boundary = Boundary(periodic=periodic, **edges)
+
+    # [[excitation]]
+    exc_raw = raw.get("excitation", [])
+    if isinstance(exc_raw, dict):
+        exc_raw = [exc_raw]
+    if not isinstance(exc_raw, list):
+        raise c.err("excitation", exc_raw, "must be a list of tables ([[excitation]] sections)")
+    excitations = []
+    for i, te in enumerate(exc_raw):
+        prefix = f"excitation[{i}]"
+        if not isinstance(te, dict):
+            raise c.err(prefix, te, "must be a table ([[excitation]] section)")
+        kind = c.choice(te, prefix, "kind", EXCITATION_KINDS)
+        if kind == "pulse":
+            c.known(te, prefix, _PULSE_KEYS, 'for kind = "pulse"')
+            excitations.append(Excitation(
+                kind=kind,
+                at=c.point(te, prefix, "at", "center"),
+                dof=c.choice(te, prefix, "dof", DOFS),
+                amplitude=_nonzero(c, te, prefix, "amplitude"),
+                omega=c.number(te, prefix, "omega", lo=0, lo_open=True,
+                               what="a positive number (rad/s)"),
+            ))
+        else:
+            c.known(te, prefix, _RELEASE_KEYS, 'for kind = "release"')
+            edge = c.choice(te, prefix, "edge", EDGES)
+            if edges[edge] == "fixed":
+                raise c.err(f"{prefix}.edge", te["edge"],
+                            f'cannot release a load from a fixed edge (boundary.{edge} = "fixed")')
+            excitations.append(Excitation(
+                kind=kind, edge=edge,
+                force=c.pair(te, prefix, "force", "[Fx, Fy]: two numbers, total force in N")))
+    excitations = tuple(excitations)
+
+    # [damping]
+    td = c.table(raw, "damping")
+    c.known(td, "damping", _KEYS["damping"])
+    damping = Damping(**{k: c.number(td, "damping", k, 0.0, lo=0) for k in _KEYS["damping"]})
+
+    # [analysis]
+    if "analysis" in raw:
+        ta = c.table(raw, "analysis")
+        c.known(ta, "analysis", _KEYS["analysis"])
+        analysis = Analysis(
+            strips=c.subset(ta, "analysis", "strips", STRIPS, list(STRIPS), nonempty=True),
+            strip_width=c.integer(ta, "analysis", "strip_width", 3),
+            every=c.integer(ta, "analysis", "every", 10),
+        )
+    else:
+        analysis = None
+
+    # [time]
+    tt = c.table(raw, "time")
+    c.known(tt, "time", _KEYS["time"])
+    t_end = c.number(tt, "time", "t_end", lo=0, lo_open=True, what="a positive number (s)")
+    dt = tt.get("dt", "auto")
+    if dt != "auto":
+        dt = c.number(tt, "time", "dt", lo=0, lo_open=True, what='a positive number (s) or "auto"')
+        if dt >= t_end:
+            raise c.err("time.dt", tt["dt"], f"must be smaller than time.t_end = {t_end:g} s")
+    time = Time(t_end=t_end, dt=dt,
+                dt_safety=c.number(tt, "time", "dt_safety", 0.9, lo=0, lo_open=True, hi=1))
+
+    # [output]
+    to = c.table(raw, "output")
+    c.known(to, "output", _KEYS["output"])
+    snaps = to.get("snapshots", [t_end])
+    what = f"a list of times in (0, time.t_end = {t_end:g}] s"
+    if not isinstance(snaps, (list, tuple)):
+        raise c.err("output.snapshots", snaps, f"must be {what}")
+    for s in snaps:
+        if (isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s)
+                or not 0 < s <= t_end):
+            raise c.err("output.snapshots", snaps, f"{_fmt(s)} is outside; must be {what}")
+    probes_raw = to.get("probe", [])
+    if isinstance(probes_raw, dict):
+        probes_raw = [probes_raw]
+    if not isinstance(probes_raw, list):
+        raise c.err("output.probe", probes_raw, "must be a list of tables ([[output.probe]] sections)")
+    probes = []
+    for i, tpr in enumerate(probes_raw):
+        prefix = f"output.probe[{i}]"
+        if not isinstance(tpr, dict):
+            raise c.err(prefix, tpr, "must be a table ([[output.probe]] section)")
+        c.known(tpr, prefix, _PROBE_KEYS)
+        name = c.string(tpr, prefix, "name", pattern=_PROBE_NAME_RE,
+                        what="a name of letters, digits, _ and - (it heads probes.csv columns)")
+        if any(p.name == name for p in probes):
+            raise c.err(f"{prefix}.name", name, "probe names must be distinct")
+        probes.append(Probe(name=name, at=c.point(tpr, prefix, "at")))
+    output = Output(
+        dir=c.string(to, "output", "dir", f"runs/{info.name}", what="a non-empty path"),
+        snapshots=tuple(sorted(set(float(s) for s in snaps))),
+        fields=c.subset(to, "output", "fields", FIELDS, ["umag", "theta3"]),
+        probe=tuple(probes),
+        animation=c.choice(to, "output", "animation", ANIMATIONS, "none"),
+        frames=c.integer(to, "output", "frames", 40),
+        overlay_fronts=c.boolean(to, "output", "overlay_fronts", True),
+        every=c.integer(to, "output", "every", 10),
+    )
+
+    return Scene(scene=info, wall=wall, brick=brick, particle=particle, mortar=mortar,
+                 boundary=boundary, excitation=excitations, damping=damping, analysis=analysis,
+                 time=time, output=output, path=file, _raw=raw_copy)
+
+
+def _nonzero(c: _Checker, table, prefix, k):
+    v = c.number(table, prefix, k, what="a non-zero number (m, or rad for theta3)")
+    if v == 0.0:
+        raise c.err(f"{prefix}.{k}", table[k], "must be a non-zero number (m, or rad for theta3)")
+    return v
