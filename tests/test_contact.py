@@ -1,0 +1,178 @@
+"""Contact operators: derived from the energy, checked by independent routes."""
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy import integrate
+
+from tibrick import contact as C
+from tibrick import lattice as L
+
+K_BR, H_BR = 5.12e11, 2.22e11
+K_SP, H_SP = 7e5, 3e5
+
+
+def brick_cell(pattern="running_bond"):
+    return L.unit_cell(pattern, L.box(0.03, 0.015, 0.02))
+
+
+def all_contacts():
+    """Lattice contacts plus half-brick contacts from a straight wall edge."""
+    out = [(c, K_BR, H_BR) for c in brick_cell().contacts]
+    out += [(c, K_BR, H_BR) for c in brick_cell("stack_bond").contacts]
+    out += [(c, K_SP, H_SP) for c in L.unit_cell("hex_spheres", L.sphere(0.1)).contacts]
+    full, half = L.box(0.03, 0.015, 0.02), L.box(0.015, 0.015, 0.02)
+    # a half brick at the left end of an offset course, touching the full brick beside it
+    # and the two bricks of the course below
+    c1 = L.touching(half, [0.015, 0.03], full, [0.06, 0.03])
+    c2 = L.touching(full, [0.03, 0.0], half, [0.015, 0.03])
+    assert c1 is not None and c2 is not None
+    assert not np.allclose(c2.arm_a, -c2.arm_b)          # off-centre contact
+    out += [(c1, K_BR, H_BR), (c2, K_BR, H_BR)]
+    return out
+
+
+def test_lattice_cells_match_thesis_tables():
+    cell = brick_cell()
+    a1, a2 = 0.03, 0.015
+    r = [c.arm_a[:2] for c in cell.contacts]
+    np.testing.assert_allclose(r, [[a1, 0], [a1 / 2, a2], [-a1 / 2, a2]], atol=1e-15)   # Table A.2
+    np.testing.assert_allclose([c.n[:2] for c in cell.contacts], [[1, 0], [0, 1], [0, 1]])
+    np.testing.assert_allclose([c.t[:2] for c in cell.contacts], [[0, 1], [-1, 0], [-1, 0]])
+    assert [c.half_t for c in cell.contacts] == pytest.approx([a2, a1 / 2, a1 / 2])
+    hexc = L.unit_cell("hex_spheres", L.sphere(0.1))
+    assert len(hexc.contacts) == 3
+    for c in hexc.contacts:                               # Table A.1 frame: t = s x n, n = t x s
+        np.testing.assert_allclose(np.cross(c.t, c.s), c.n, atol=1e-15)
+        assert np.linalg.norm(c.offset) == pytest.approx(0.2)
+    assert len(brick_cell("stack_bond").contacts) == 2
+
+
+@pytest.mark.parametrize("idx", range(7))
+def test_pair_operator_symmetric_psd_and_null_space(idx):
+    c, kn, kt = all_contacts()[idx]
+    for plane in (False, True):
+        p = C.pair_matrix(c, kn, kt, plane=plane)
+        np.testing.assert_allclose(p, p.T, rtol=0, atol=1e-12 * np.abs(p).max())
+        ev = np.linalg.eigvalsh(p)
+        tol = 1e-10 * ev.max()
+        assert ev.min() > -tol
+        null = int((ev < tol).sum())
+        rigid = C.rigid_modes(c, plane=plane)
+        # rigid-body motions of the pair carry no energy
+        assert np.abs(p @ rigid).max() < 1e-9 * np.abs(p).max() * max(1.0, np.abs(rigid).max())
+        if c.is_point:
+            # a point spring (Eq. 3.1) sees only theta_A + theta_B: the pair can also
+            # counter-rotate (theta_A = -theta_B) freely, one extra mode in 2D, three in 3D
+            assert null == (4 if plane else 9)
+        else:
+            assert null == rigid.shape[1]
+
+
+def _energy_eq42(c, kn, kt, qa, qb):
+    """Eq. 4.1 + 4.2 integrated by scipy.dblquad (independent of the quadrature)."""
+    ua, ta, ub, tb = qa[:3], qa[3:], qb[:3], qb[3:]
+
+    def dens(xs, xt):
+        rho = xt * c.t + xs * c.s
+        lvec = ub + np.cross(tb, c.arm_b + rho) - ua - np.cross(ta, c.arm_a + rho)
+        return 0.5 * (kn * (c.n @ lvec) ** 2 + kt * ((c.t @ lvec) ** 2 + (c.s @ lvec) ** 2))
+
+    if c.is_point:
+        return dens(0.0, 0.0)
+    val, _ = integrate.dblquad(dens, -c.half_t, c.half_t, -c.half_s, c.half_s, epsabs=0, epsrel=1e-12)
+    return val
+
+
+@pytest.mark.parametrize("idx", [0, 1, 4, 5, 6])
+def test_energy_and_forces_against_direct_integration(idx):
+    c, kn, kt = all_contacts()[idx]
+    rng = np.random.default_rng(idx)
+    p = C.pair_matrix(c, kn, kt)
+    scale = np.array([1e-4] * 3 + [1e-3] * 3)
+    qa, qb = rng.standard_normal(6) * scale, rng.standard_normal(6) * scale
+    e_ref = _energy_eq42(c, kn, kt, qa, qb)
+    assert C.energy(p, qa, qb) == pytest.approx(e_ref, rel=1e-10)
+    fa, fb = C.forces(p, qa, qb)
+    # forces = minus the central finite-difference gradient of the energy
+    q = np.concatenate([qa, qb])
+    grad = np.zeros(12)
+    for i in range(12):
+        hstep = 1e-6 * scale[i % 6]
+        qp, qm = q.copy(), q.copy()
+        qp[i] += hstep
+        qm[i] -= hstep
+        grad[i] = (_energy_eq42(c, kn, kt, qp[:6], qp[6:]) - _energy_eq42(c, kn, kt, qm[:6], qm[6:])) / (2 * hstep)
+    f = np.concatenate([fa, fb])
+    np.testing.assert_allclose(f, -grad, rtol=1e-6, atol=1e-7 * np.abs(f).max())
+
+
+def test_pair_operator_equals_sympy_hessian_of_eq42():
+    """Symbolic route: integrate Eq. 4.2 exactly with sympy, take the Hessian."""
+    c = brick_cell().contacts[1]
+    kn, kt = sp.symbols("k h", positive=True)
+    xt, xs = sp.symbols("x_t x_s", real=True)
+    q = sp.symbols("q0:12", real=True)
+    ua, ta, ub, tb = [sp.Matrix(q[i:i + 3]) for i in (0, 3, 6, 9)]
+    vec = lambda a: sp.Matrix([sp.nsimplify(x) for x in a])
+    n, t, s = vec(c.n), vec(c.t), vec(c.s)
+    r = vec(np.round(c.arm_a, 12))
+    rho = xt * t + xs * s
+    # thesis Eq. 4.1 in its own form (arm_b = -r)
+    lv = (ub - ua) - (tb + ta).cross(r) + (tb - ta).cross(rho)
+    dens = sp.Rational(1, 2) * (kn * n.dot(lv) ** 2 + kt * (t.dot(lv) ** 2 + s.dot(lv) ** 2))
+    bt, bs = sp.nsimplify(c.half_t), sp.nsimplify(c.half_s)
+    energy = sp.integrate(sp.expand(dens), (xt, -bt, bt), (xs, -bs, bs))
+    hess = sp.hessian(energy, q)
+    num = np.array(hess.subs({kn: K_BR, kt: H_BR}).evalf(), dtype=float)
+    np.testing.assert_allclose(C.pair_matrix(c, K_BR, H_BR), num, rtol=1e-12, atol=1e-9 * np.abs(num).max())
+
+
+def _closed_blocks_bricks(c, k, h):
+    """Eq. 4.5 typed in, for comparison only."""
+    area = c.area
+    r = c.arm_a
+    frame = [(k, c.n), (h, c.t), (h, c.s)]
+    kk = area * sum(kc * np.outer(v, v) for kc, v in frame)
+    khat = area * sum(kc * np.outer(v, np.cross(r, v)) for kc, v in frame)
+    kbar = area * sum(kc * np.outer(np.cross(r, v), np.cross(r, v)) for kc, v in frame)
+    bt, bs = c.half_t, c.half_s
+    kdbar = area / 3 * (h * (bs ** 2 + bt ** 2) * np.outer(c.n, c.n) + k * bs ** 2 * np.outer(c.t, c.t)
+                        + k * bt ** 2 * np.outer(c.s, c.s))
+    return {"K": kk, "K_hat": khat, "K_bar": kbar, "K_dbar": kdbar}
+
+
+@pytest.mark.parametrize("pattern", ["running_bond", "stack_bond"])
+def test_blocks_equal_eq45(pattern):
+    for c in brick_cell(pattern).contacts:
+        got = C.thesis_blocks(c, K_BR, H_BR)
+        ref = _closed_blocks_bricks(c, K_BR, H_BR)
+        for name in ref:
+            np.testing.assert_allclose(got[name], ref[name], rtol=1e-12, atol=1e-12 * np.abs(ref["K"]).max())
+
+
+def test_blocks_equal_eq33_spheres():
+    a = 0.1
+    for c in L.unit_cell("hex_spheres", L.sphere(a)).contacts:
+        got = C.thesis_blocks(c, K_SP, H_SP)
+        n, t, s = c.n, c.t, c.s
+        np.testing.assert_allclose(got["K"], K_SP * np.outer(n, n) + H_SP * (np.outer(t, t) + np.outer(s, s)), atol=1e-9)
+        np.testing.assert_allclose(got["K_hat"], a * H_SP * (np.outer(t, s) - np.outer(s, t)), atol=1e-9)
+        np.testing.assert_allclose(got["K_bar"], a * a * H_SP * (np.outer(t, t) + np.outer(s, s)), atol=1e-9)
+        np.testing.assert_allclose(got["K_dbar"], 0.0, atol=1e-9)
+
+
+def test_linear_in_spring_constants():
+    c = brick_cell().contacts[0]
+    p = C.pair_matrix(c, 2.0, 3.0)
+    np.testing.assert_allclose(p, 2.0 * C.pair_matrix(c, 1.0, 0.0) + 3.0 * C.pair_matrix(c, 0.0, 1.0), rtol=1e-13)
+
+
+def test_touching_rejects_corner_and_gap():
+    b = L.box(0.03, 0.015, 0.02)
+    assert L.touching(b, [0, 0], b, [0.06, 0.03]) is None       # corner only
+    assert L.touching(b, [0, 0], b, [0.0601, 0.0]) is None      # gap
+    s = L.sphere(0.1)
+    assert L.touching(s, [0, 0], s, [0.2, 0.0]) is not None
+    assert L.touching(s, [0, 0], s, [0.2 * math.cos(0.3), 0.2 * math.sin(0.3) + 1e-3]) is None
