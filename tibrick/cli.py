@@ -1,0 +1,455 @@
+"""The ``tibrick`` command line: run, speeds, dispersion, estimate, verify, bench.
+
+Exit status: 0 success; 1 internal error; 2 bad input (scene, option, value);
+3 numerical failure.  Every failure prints exactly one line on stderr and no
+traceback.  The modules doing the work are imported inside each command, so
+``tibrick --help`` and the analytical commands never import Taichi.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import sys
+import warnings
+from pathlib import Path
+from typing import Any, Sequence
+
+from .errors import InputError, NumericalError, TibrickError
+
+__all__ = ["main", "build_parser"]
+
+MODELS = ("gec", "cfste", "cfis")
+ARCHS = ("cpu", "cuda", "auto")
+PRECISIONS = ("f32", "f64")
+DEFAULT_ANGLES = "0,45,90"
+
+
+class _UsageError(Exception):
+    """argparse's complaints, turned into one line and exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # noqa: D401 - argparse API
+        raise _UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
+# --------------------------------------------------------------------------
+# helpers
+
+def _one_line(text: Any) -> str:
+    return " ".join(str(text).split())
+
+
+def _jsonable(obj):
+    """numpy scalars/arrays, tuples, paths -> plain JSON types; NaN/inf -> null."""
+    try:
+        import numpy as np
+    except ImportError:  # pragma: no cover - numpy is a dependency
+        np = None
+    if np is not None:
+        if isinstance(obj, np.ndarray):
+            return _jsonable(obj.tolist())
+        if isinstance(obj, np.generic):
+            return _jsonable(obj.item())
+    if isinstance(obj, bool) or obj is None or isinstance(obj, (int, str)):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "to_dict"):
+        return _jsonable(obj.to_dict())
+    return str(obj)
+
+
+def _print_json(obj) -> None:
+    print(json.dumps(_jsonable(obj), allow_nan=False))
+
+
+def _angle_value(a: float):
+    """0.0 -> 0 in JSON (as in the contract), 22.5 stays 22.5."""
+    return int(a) if float(a).is_integer() else float(a)
+
+
+def _numbers(text: str, option: str, cmd: str, *, lo: float | None = None, unit: str = "") -> list[float]:
+    """``"1,5,10"`` -> [1.0, 5.0, 10.0]; one-line InputError naming the option otherwise."""
+    items = [t.strip() for t in str(text).split(",")]
+    allowed = "a comma-separated list of numbers" + (f" >= {lo:g}" if lo is not None else "")
+    allowed += f" ({unit})" if unit else ""
+    if not items or any(t == "" for t in items):
+        raise InputError(f'{option} = "{text}": must be {allowed}, e.g. 1,5,10')
+    out = []
+    for t in items:
+        try:
+            v = float(t)
+        except ValueError:
+            raise InputError(f'{option} = "{text}": "{t}" is not a number; '
+                             f"must be {allowed}") from None
+        if not math.isfinite(v) or (lo is not None and v < lo):
+            raise InputError(f'{option} = "{text}": {t} is out of range; '
+                             f"must be {allowed}")
+        out.append(v)
+    return out
+
+
+def _number(text: str, option: str, cmd: str, unit: str = "") -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not math.isfinite(v):
+        raise InputError(f'{option} = "{text}": must be a finite number'
+                         + (f" ({unit})" if unit else ""))
+    return v
+
+
+def _import(modname: str, what: str, cmd: str):
+    """Import a module that another part of tibrick provides, or say it is missing."""
+    try:
+        return importlib.import_module(modname)
+    except ModuleNotFoundError as exc:
+        if exc.name and (exc.name == modname or modname.startswith(exc.name + ".")):
+            raise InputError(f"{what} is not installed in this build "
+                             f"(no module {modname})") from None
+        raise
+
+
+def _load_scene(args):
+    from .scene import load
+    return load(args.scene, args.set or ())
+
+
+def _lattice(scene, cmd: str):
+    continuum = _import("tibrick.continuum", "the analytical toolkit", cmd)
+    return continuum, continuum.LatticeModel.from_scene(scene)
+
+
+def _fmt_num(v, width=12) -> str:
+    if v is None:
+        return f"{'-':>{width}}"
+    return f"{v:>{width}.6g}"
+
+
+def _print_mapping(d, indent: int = 0) -> None:
+    """A readable, nested listing of a result dict."""
+    pad = "  " * indent
+    for k, v in d.items():
+        if isinstance(v, dict):
+            print(f"{pad}{k}:")
+            _print_mapping(v, indent + 1)
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            print(f"{pad}{k}:")
+            keys = list(dict.fromkeys(key for row in v for key in row))
+            print(pad + "  " + "  ".join(f"{key:>12}" for key in keys))
+            for row in v:
+                cells = []
+                for key in keys:
+                    x = row.get(key)
+                    cells.append(_fmt_num(x) if isinstance(x, (int, float)) and not isinstance(x, bool)
+                                 else f"{str(x):>12}")
+                print(pad + "  " + "  ".join(cells))
+        elif isinstance(v, float):
+            print(f"{pad}{k}: {v:.6g}")
+        else:
+            print(f"{pad}{k}: {v}")
+
+
+# --------------------------------------------------------------------------
+# commands
+
+def cmd_speeds(args) -> int:
+    angles = _numbers(args.angles, "--angles", "speeds", unit="degrees")
+    scene = _load_scene(args)
+    _, lm = _lattice(scene, "speeds")
+    sp = lm.speeds(angles)
+    result = {
+        "omega_spin": float(lm.omega_spin),
+        "speeds": [{"angle_deg": _angle_value(a), "p": float(p), "s": float(s)}
+                   for a, p, s in zip(angles, sp["p"], sp["s"])],
+    }
+    if args.json:
+        _print_json(result)
+        return 0
+    print(f"{scene.name} ({scene.wall.pattern}): long-wave speeds")
+    print(f"omega_spin = {result['omega_spin']:.6g} rad/s")
+    print(f"{'angle_deg':>10}  {'p (m/s)':>12}  {'s (m/s)':>12}")
+    for row in result["speeds"]:
+        print(f"{row['angle_deg']:>10g}  {row['p']:>12.6g}  {row['s']:>12.6g}")
+    return 0
+
+
+def cmd_dispersion(args) -> int:
+    angle = _number(args.angle, "--angle", "dispersion", "degrees")
+    xi = _numbers(args.xi, "--xi", "dispersion", lo=0.0, unit="rad/m")
+    scene = _load_scene(args)
+    continuum, lm = _lattice(scene, "dispersion")
+    omega = lm.omega_polar(xi, angle, args.model)
+    rows = [[float(w) for w in row] for row in omega]
+    rows = [sorted(r) for r in rows]
+    result = {"model": args.model, "angle_deg": _angle_value(angle), "xi": xi, "omega": rows}
+    plot = None
+    if args.plot:
+        plot = Path(args.plot)
+        if plot.suffix.lower() != ".png":
+            raise InputError(f'--plot = "{args.plot}": must be a file name ending in .png')
+        try:
+            plot.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f'--plot = "{args.plot}": cannot create its folder: '
+                             f"{exc.strerror or exc}") from None
+        zone = getattr(lm, "xi_zone_edge", None)
+        xi_max = max(xi) if xi else None
+        if zone is not None:
+            xi_max = max(xi_max or 0.0, float(zone(angle)))
+        try:
+            continuum.plot_dispersion(lm, angle, str(plot), xi_max=xi_max)
+        except OSError as exc:
+            raise InputError(f'--plot = "{args.plot}": cannot write: '
+                             f"{exc.strerror or exc}") from None
+    if args.json:
+        if plot is not None:
+            result["plot"] = str(plot)
+        _print_json(result)
+        return 0
+    scale = getattr(lm, "xi_scale", None)
+    a = float(scale(angle)) if scale is not None else None
+    print(f"{scene.name} ({scene.wall.pattern}): {args.model.upper()} dispersion at {angle:g} deg"
+          + (f", xi*a with a = {a:.6g} m" if a is not None else ""))
+    head = f"{'xi (rad/m)':>12}" + (f"  {'xi*a':>10}" if a is not None else "")
+    print(head + "".join(f"  {'omega_' + str(i + 1) + ' (rad/s)':>18}" for i in range(3)))
+    for x, row in zip(xi, rows):
+        line = f"{x:>12.6g}" + (f"  {x * a:>10.4g}" if a is not None else "")
+        print(line + "".join(f"  {w:>18.6g}" for w in row))
+    if plot is not None:
+        print(plot)
+    return 0
+
+
+def cmd_estimate(args) -> int:
+    scene = _load_scene(args)
+    _, lm = _lattice(scene, "estimate")
+    est = _import("tibrick.estimate", "the analytical toolkit", "estimate")
+    data = est.read_speeds_csv(args.speeds)
+    res = est.fit_kh(lm, data)
+    d = res.to_dict() if hasattr(res, "to_dict") else dict(res)
+    if args.json:
+        _print_json(d)
+        return 0
+    unit = "N/m" if scene.is_spheres else "N/m^3"
+    print(f"{scene.name} ({scene.wall.pattern}): k and h from {args.speeds}")
+    for key in ("k", "h"):
+        line = f"{key} = {d[key]:.6g} {unit}"
+        if d.get(f"{key}_std") is not None:
+            line += f"  (std {d[f'{key}_std']:.3g}"
+            ci = d.get(f"{key}_ci95")
+            line += f", 95% CI {ci[0]:.4g} .. {ci[1]:.4g})" if ci else ")"
+        print(line)
+    rest = {k: v for k, v in d.items() if k not in ("k", "h", "k_std", "h_std", "k_ci95", "h_ci95")
+            and v not in (None, "")}
+    _print_mapping(rest)
+    return 0
+
+
+def cmd_run(args) -> int:
+    scene = _load_scene(args)
+    updates = {}
+    if args.precision:
+        updates["scene"] = {"precision": args.precision}
+    if args.out:
+        updates["output"] = {"dir": args.out}
+    if updates:
+        scene = scene.replace(**updates)
+    out = Path(scene.output.dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f'output dir = "{out}": exists and is not a directory')
+    if out.is_dir() and any(out.iterdir()) and not args.overwrite:
+        raise InputError(f'output dir = "{out}": exists and is not empty; '
+                         "pass --overwrite to replace it or --out DIR for another")
+    sim = _import("tibrick.simulate", "the simulator", "run")
+    summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch, precision=scene.precision,
+                            overwrite=args.overwrite, quiet=args.quiet)
+    if args.json:
+        _print_json(summary)
+        return 0
+    if not args.quiet and isinstance(summary, dict):
+        keys = ("method", "precision", "arch", "n_bodies", "n_contacts", "n_steps", "dt", "dt_crit",
+                "wall_s", "body_steps_per_s", "energy_max_rel_drift")
+        _print_mapping({k: summary[k] for k in keys if k in summary})
+    print(out)
+    return 0
+
+
+def cmd_verify(args) -> int:
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f'RUN_DIR = "{args.run_dir}": no such run directory '
+                         "(give a folder written by tibrick run)")
+    mod = _import("tibrick.analysis.verify", "the verification module", "verify")
+    result = mod.verify_run(str(run_dir))
+    if args.json:
+        _print_json(result)
+    else:
+        _print_mapping(_jsonable(result))
+    return 0
+
+
+def cmd_bench(args) -> int:
+    mod = _import("tibrick.bench", "the benchmark module", "bench")
+    result = mod.run_bench()
+    if args.json:
+        _print_json(result)
+    else:
+        _print_mapping(_jsonable(result))
+    return 0
+
+
+# --------------------------------------------------------------------------
+# parser
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = _Parser(prog="tibrick",
+                description="Rigid-body-spring wave simulation of brick walls and sphere packings, "
+                            "checked against lattice wave theory.",
+                epilog="Exit status: 0 success, 1 internal error, 2 bad input, 3 numerical failure.")
+    p.add_argument("--version", action="version", version=f"tibrick {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    def scene_args(sp):
+        sp.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
+        sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a scene key, e.g. --set mortar.k=3.1e11 (repeatable)")
+
+    sp = sub.add_parser("run", help="simulate a scene and write the run directory")
+    scene_args(sp)
+    sp.add_argument("--out", metavar="DIR", help="run directory (default: output.dir of the scene)")
+    sp.add_argument("--arch", choices=ARCHS, default="auto", help="Taichi backend (default auto)")
+    sp.add_argument("--precision", choices=PRECISIONS, help="override scene.precision")
+    sp.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    sp.add_argument("--quiet", action="store_true", help="no progress output; print only the run directory")
+    sp.add_argument("--json", action="store_true", help="print summary.json's content")
+    sp.set_defaults(func=cmd_run)
+
+    sp = sub.add_parser("speeds", help="long-wave p and s speeds per angle, and omega_spin")
+    scene_args(sp)
+    sp.add_argument("--angles", default=DEFAULT_ANGLES, metavar="A1,A2,...",
+                    help=f"propagation angles in degrees from the bed joints (default {DEFAULT_ANGLES})")
+    sp.add_argument("--json", action="store_true", help="print JSON")
+    sp.set_defaults(func=cmd_speeds)
+
+    sp = sub.add_parser("dispersion", help="omega of all three branches at wavenumbers xi")
+    scene_args(sp)
+    sp.add_argument("--model", required=True, choices=MODELS,
+                    help="continuum form: gec, cfste or cfis")
+    sp.add_argument("--angle", required=True, metavar="DEG", help="propagation angle in degrees")
+    sp.add_argument("--xi", required=True, metavar="X1,X2,...", help="wavenumbers in rad/m, >= 0")
+    sp.add_argument("--plot", metavar="PNG",
+                    help="also draw omega against xi*a for the three models over the first "
+                         "Brillouin zone (further if --xi goes further)")
+    sp.add_argument("--json", action="store_true", help="print JSON")
+    sp.set_defaults(func=cmd_dispersion)
+
+    sp = sub.add_parser("estimate", help="k and h from measured speeds")
+    scene_args(sp)
+    sp.add_argument("--speeds", required=True, metavar="CSV",
+                    help="CSV with header angle_deg,speed,wave (wave p or s)")
+    sp.add_argument("--json", action="store_true", help="print JSON")
+    sp.set_defaults(func=cmd_estimate)
+
+    sp = sub.add_parser("verify", help="wavefronts and double-FFT dispersion against the continuum")
+    sp.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by tibrick run")
+    sp.add_argument("--json", action="store_true", help="print JSON")
+    sp.set_defaults(func=cmd_verify)
+
+    sp = sub.add_parser("bench", help="performance table against the baselines")
+    sp.add_argument("--json", action="store_true", help="print JSON")
+    sp.set_defaults(func=cmd_bench)
+    return p
+
+
+_NUMBER_OPTIONS = ("--angles", "--xi", "--angle")
+
+
+def _join_negative_values(argv: list[str]) -> list[str]:
+    """``--xi -1,2`` would read as an option to argparse: make it ``--xi=-1,2``."""
+    out = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
+        if (a in _NUMBER_OPTIONS and nxt is not None and nxt.startswith("-")
+                and len(nxt) > 1 and (nxt[1].isdigit() or nxt[1] == ".")):
+            out.append(f"{a}={nxt}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def _one_line_warning(message, category, filename, lineno, line=None):
+    return f"tibrick: warning: {category.__name__}: {_one_line(message)}\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``tibrick`` console script; returns the exit status."""
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    old_format = warnings.formatwarning
+    warnings.formatwarning = _one_line_warning
+    prog = "tibrick"
+    try:
+        args = build_parser().parse_args(_join_negative_values(argv))
+        prog = f"tibrick {args.command}"
+        return int(args.func(args) or 0)
+    except _UsageError as exc:
+        _err(_one_line(exc))
+        return 2
+    except SystemExit as exc:       # --help / --version
+        code = exc.code
+        return code if isinstance(code, int) else (0 if code is None else 2)
+    except InputError as exc:
+        _err(f"{prog}: error: {_one_line(exc)}")
+        return 2
+    except NumericalError as exc:
+        _err(f"{prog}: numerical failure: {_one_line(exc)}")
+        return 3
+    except TibrickError as exc:
+        _err(f"{prog}: error: {_one_line(exc)}")
+        return getattr(exc, "exit_status", 1)
+    except KeyboardInterrupt:
+        _err(f"{prog}: interrupted")
+        return 130
+    except BrokenPipeError:         # e.g. `tibrick speeds ... | head -1`
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except OSError:
+            pass
+        return 0
+    except Exception as exc:        # noqa: BLE001 - nothing may leak a traceback
+        _err(f"{prog}: internal error: {type(exc).__name__}: {_one_line(exc)}")
+        return 1
+    finally:
+        warnings.formatwarning = old_format
+
+
+def _err(line: str) -> None:
+    try:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+    except Exception:  # pragma: no cover
+        pass
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
