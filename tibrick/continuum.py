@@ -342,7 +342,8 @@ def plot_dispersion(lm: LatticeModel, angle_deg: float, path, xi_max: float | No
     import matplotlib.pyplot as plt
 
     a = lm.xi_scale(angle_deg)
-    xmax = xi_max if xi_max is not None else lm.xi_zone_edge(angle_deg)
+    # default: xi a_i up to pi/2, the shortest wave a strip of bodies resolves (lambda = 4 a_i)
+    xmax = xi_max if xi_max is not None else 0.5 * math.pi / a
     xi = np.linspace(xmax / n, xmax, n)
     colors = {"p": "tab:red", "s": "tab:green", "r": "goldenrod"}
     styles = {"gec": (":", 1.6), "cfste": ("--", 1.6), "cfis": ("-", 2.2)}
