@@ -399,11 +399,16 @@ class Scene:
             if section not in SECTIONS:
                 raise SceneError(self.path, section, update,
                                  f"unknown section; allowed: {', '.join(SECTIONS)}")
-            update = _plain(update)
-            if isinstance(update, dict) and isinstance(raw.get(section), dict):
-                raw[section].update(update)
+            if isinstance(update, Mapping) and isinstance(raw.get(section), dict):
+                for key, value in update.items():
+                    if value is None:               # None: back to "not given"
+                        raw[section].pop(key, None)
+                    else:
+                        raw[section][key] = _plain(value)
+            elif update is None:
+                raw.pop(section, None)
             else:
-                raw[section] = update
+                raw[section] = _plain(update)
         return _build(raw, self.path, overridden=())
 
     def with_overrides(self, overrides: Iterable[str]) -> "Scene":
@@ -480,7 +485,7 @@ def _plain(value):
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     if isinstance(value, Mapping):
-        return {k: _plain(v) for k, v in value.items()}
+        return {k: _plain(v) for k, v in value.items() if v is not None}
     return value
 
 
