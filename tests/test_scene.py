@@ -198,7 +198,8 @@ def test_replace_and_with_overrides():
                   brick=None, mortar={"k": None, "h": None})
     assert h.is_spheres and (h.mortar.k, h.mortar.h) == (7.0e5, 3.0e5)
     assert from_dict({"time": {"t_end": 1.0}, "wall": {"nx": None}}).wall.nx == 41
-    assert h.replace(scene={"name": "x"}).output.dir == "runs/x"
+    assert h.replace(scene={"name": "x"}).output.dir == "runs/thesis-ch4-wall"      # given in the file
+    assert from_dict({"time": {"t_end": 1.0}}).replace(scene={"name": "x"}).output.dir == "runs/x"
     with pytest.raises(SceneError):
         s.replace(walls={"nx": 3})
 
