@@ -312,6 +312,18 @@ class LatticeModel:
         sp = np.sqrt(np.clip(lam, 0.0, None))
         return {"p": sp[:, 1], "s": sp[:, 0]}
 
+    def speeds_by_polarisation(self, angles_deg) -> dict[str, np.ndarray]:
+        """Long-wave speeds labelled by polarisation: p = the quasi-longitudinal wave
+        (polarised most along the ray), s = the quasi-transverse one.  Equal to
+        :meth:`speeds` unless the transverse wave is the faster (e.g. h > k)."""
+        ang = np.radians(np.atleast_1d(np.asarray(angles_deg, float)))
+        lam, vec = np.linalg.eigh(self.acoustic_tensor(np.degrees(ang)))
+        along = np.abs(np.cos(ang)[:, None] * vec[:, 0, :] + np.sin(ang)[:, None] * vec[:, 1, :])
+        ip = np.argmax(along, 1)
+        sp = np.sqrt(np.clip(lam, 0.0, None) / self.rho_eff)
+        rows = np.arange(len(ang))
+        return {"p": sp[rows, ip], "s": sp[rows, 1 - ip]}
+
     def speed_modes(self, angles_deg) -> dict[str, np.ndarray]:
         """Polarisations (N, 2) of the long-wave p and s waves."""
         lam, vec = np.linalg.eigh(self.acoustic_tensor(angles_deg))

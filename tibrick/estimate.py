@@ -92,12 +92,15 @@ class FitResult:
 
 
 def model_speeds(lm: LatticeModel, k: float, h: float, data: SpeedData) -> np.ndarray:
-    """Predicted speeds of ``data``'s (angle, wave) pairs for springs (k, h)."""
-    sp = lm.with_springs(k, h).speeds(data.angle_deg)
+    """Predicted speeds of ``data``'s (angle, wave) pairs for springs (k, h).
+
+    A measured p-wave is the quasi-longitudinal one, so waves are labelled by
+    polarisation here, not by which is faster."""
+    sp = lm.with_springs(k, h).speeds_by_polarisation(data.angle_deg)
     return np.where(np.array(data.wave) == "p", sp["p"], sp["s"])
 
 
-def fit_kh(lm: LatticeModel, data: SpeedData, eta_range=(1e-5, 1e2)) -> FitResult:
+def fit_kh(lm: LatticeModel, data: SpeedData, eta_range=(1e-5, 1e1)) -> FitResult:
     """Least-squares k and h of ``lm``'s lattice (geometry and density kept) to ``data``."""
     meas = np.asarray(data.speed, float)
     n = len(meas)
