@@ -1,0 +1,1 @@
+"""Post-processing of run directories: fields, wavefronts, spectral verification."""
