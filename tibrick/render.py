@@ -1,0 +1,746 @@
+"""Offscreen images and animations of wave fields (matplotlib Agg + imageio).
+
+* :func:`render_field`: one field over the bodies, normalised u / u_max as in
+  the thesis (Figs 3.8, 4.6), colour bar, axes in metres, equal aspect, with
+  analytic p- and s-wavefronts overlaid in black (solid p, dashed s).
+* :func:`render_snapshot`: the same for ``snapshots/t_<seconds>.npz`` files of
+  a run directory, writing ``<field>_t<seconds>.png`` per field.
+* :func:`render_animation`: MP4 (imageio-ffmpeg) or GIF, one colour scale
+  for all frames.
+* :func:`render_profiles`: sections (P-P, S-S) at several times with arrows at
+  the predicted front (Figs 3.9, 3.10, 4.7, 4.8);
+  :func:`profiles_from_snapshots` builds them from snapshot files.
+
+Rasterising
+-----------
+Each pixel shows the body that contains it.  Boxes: a k-d tree over centres
+scaled by the block's half sizes, queried in the max-norm, gives the
+containing rectangle of a tessellating wall; pixels that the nearest centre
+does not contain (next to the shorter half bricks, outside the wall) try the
+next candidates and are left blank when none contains them.  Spheres: the
+nearest centre within the radius (discs, blank gaps), or within the
+hexagonal cell's circumradius 2r/sqrt(3) (``fill=True``, filled cells; the
+default once a pixel is wider than r/2, where discs would alias into moire).
+The index raster is computed once per geometry and reused across fields and
+frames (:func:`raster_index`).
+
+Nothing here uses pyplot or a display: figures are
+:class:`matplotlib.figure.Figure` with an Agg canvas.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import time as _time
+from pathlib import Path
+from typing import Iterable, NamedTuple, Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .analysis import fields as _fields
+from .analysis import fronts as _fronts
+
+# figure margins in pixels: left, right (colour bar), top (title), bottom (axis label)
+_MARGINS = (78, 120, 44, 54)
+_SNAP_RE = re.compile(r"^t_(.+)\.npz$")
+
+
+def _mpl():
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    return matplotlib, Figure, FigureCanvasAgg
+
+
+def _pe():
+    from matplotlib import patheffects
+    return patheffects
+
+
+# ---------------------------------------------------------------------------- raster
+class Raster(NamedTuple):
+    """Which body (-1: none) each pixel shows; row 0 is the *bottom* row."""
+
+    index: np.ndarray            # (H, W) int64
+    extent: tuple[float, float, float, float]   # xmin, xmax, ymin, ymax (m)
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.index < 0
+
+
+def body_extent(x, shape_kind: str, half=None, radius=None, pad: float = 0.0):
+    """(xmin, xmax, ymin, ymax) of the bodies themselves (not only their centres)."""
+    x = np.asarray(x, float)
+    if shape_kind == "box":
+        hb = _fields.box_half_sizes(x, half)
+        lo, hi = (x - hb).min(0), (x + hb).max(0)
+    else:
+        r = _fields.infer_radius(x) if radius is None else float(radius)
+        lo, hi = x.min(0) - r, x.max(0) + r
+    w = hi - lo
+    lo, hi = lo - pad * w, hi + pad * w
+    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
+
+def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius=None,
+                 extent=None, fill: bool | None = None, workers: int = -1) -> Raster:
+    """The body index of each pixel of a (W, H) = ``size`` raster over ``extent``.
+
+    Args:
+      x: (N, 2) centres; shape_kind "box" | "sphere".
+      half: boxes: (a1, a2[, a3]) of the full block or per-body (N, 2|3); None infers.
+      radius: spheres; None infers.
+      extent: (xmin, xmax, ymin, ymax); default :func:`body_extent`.
+      fill: spheres: fill the hexagonal cells (see module docstring); None = auto.
+    """
+    x = np.asarray(x, float)
+    wpx, hpx = int(size[0]), int(size[1])
+    if extent is None:
+        extent = body_extent(x, shape_kind, half, radius)
+    xmin, xmax, ymin, ymax = extent
+    px = xmin + (np.arange(wpx) + 0.5) * (xmax - xmin) / wpx
+    py = ymin + (np.arange(hpx) + 0.5) * (ymax - ymin) / hpx
+    gx, gy = np.meshgrid(px, py)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    n = len(x)
+    if shape_kind == "box":
+        hb = _fields.box_half_sizes(x, half)
+        scale = hb.max(0)
+        tree = cKDTree(x / scale)
+        q = pts / scale
+        eps = 1e-9
+        _, idx = tree.query(q, k=1, p=np.inf, distance_upper_bound=1.0 + 1e-6, workers=workers)
+        out = np.full(len(pts), -1, np.int64)
+        found = idx < n
+        cand = np.where(found, idx, 0)
+        inside = found & np.all(np.abs(pts - x[cand]) <= hb[cand] * (1 + eps), axis=1)
+        out[inside] = idx[inside]
+        # nearest centre does not contain the pixel: next candidates (half bricks, rims)
+        retry = np.flatnonzero(found & ~inside)
+        if len(retry):
+            k = min(4, n)
+            _, idk = tree.query(q[retry], k=k, p=np.inf, distance_upper_bound=1.0 + 1e-6,
+                                workers=workers)
+            idk = np.atleast_2d(idk).reshape(len(retry), k)
+            for col in range(k):
+                c = idk[:, col]
+                ok = c < n
+                cc = np.where(ok, c, 0)
+                hit = ok & (out[retry] < 0) & np.all(
+                    np.abs(pts[retry] - x[cc]) <= hb[cc] * (1 + eps), axis=1)
+                out[retry[hit]] = c[hit]
+    elif shape_kind == "sphere":
+        r = _fields.infer_radius(x) if radius is None else float(radius)
+        if fill is None:
+            fill = (xmax - xmin) / wpx > 0.5 * r
+        reach = r * (2.0 / math.sqrt(3.0) if fill else 1.0) * (1 + 1e-9)
+        _, idx = cKDTree(x).query(pts, k=1, distance_upper_bound=reach, workers=workers)
+        out = np.where(idx < n, idx, -1).astype(np.int64)
+    else:
+        raise ValueError(f"shape_kind {shape_kind!r}; allowed: box, sphere")
+    return Raster(out.reshape(hpx, wpx), tuple(float(e) for e in extent))
+
+
+def _layout(extent, width_px: int, height_px: int | None, colorbar: bool = True):
+    """Figure (W, H) px and axes / colour-bar rectangles (px, from bottom-left)."""
+    left, right, top, bottom = _MARGINS
+    if not colorbar:
+        right = 24
+    ew = extent[1] - extent[0]
+    eh = extent[3] - extent[2]
+    width_px = int(width_px)
+    aw = max(width_px - left - right, 16)
+    ah = aw * eh / ew
+    if height_px is None:
+        cap = 1.35 * width_px
+        if ah + top + bottom > cap:
+            ah = cap - top - bottom
+            aw = ah * ew / eh
+        height_px = int(round(ah + top + bottom))
+    else:
+        height_px = int(height_px)
+        avail = max(height_px - top - bottom, 16)
+        if ah > avail:
+            ah = avail
+            aw = ah * ew / eh
+    aw, ah = int(round(aw)), int(round(ah))
+    ax_rect = (left + (width_px - left - right - aw) // 2, bottom + (height_px - top - bottom - ah) // 2, aw, ah)
+    return width_px, height_px, ax_rect
+
+
+def _frac(rect, w, h):
+    return (rect[0] / w, rect[1] / h, rect[2] / w, rect[3] / h)
+
+
+def _style(style) -> dict:
+    """Line properties from None, a dict, or a format string such as "k-", "k--", "r:"."""
+    d = {"color": "k", "linestyle": "-", "linewidth": 1.4}
+    if style is None:
+        return d
+    if isinstance(style, dict):
+        d.update(style)
+        return d
+    s = str(style)
+    for ls in ("--", "-.", ":", "-"):
+        if ls in s:
+            d["linestyle"] = ls
+            s = s.replace(ls, "", 1)
+            break
+    if s:
+        d["color"] = s
+    return d
+
+
+def default_overlays(speeds, t: float, center=(0.0, 0.0), *, surface: str = "wave",
+                     t0: float = 0.0, n: int = 1441, waves=("p", "s")) -> list:
+    """Black p (solid) and s (dashed) fronts at time t - t0 around ``center``.
+
+    surface: "wave" (the envelope / ray surface, cusps included) or "phase"
+    (c(phi) (t - t0) along phi, the thesis's simpler curves)."""
+    fn = _fronts.wave_surface if surface == "wave" else _fronts.phase_front
+    styles = {"p": "k-", "s": "k--"}
+    tt = t - t0
+    if tt <= 0:
+        return []
+    return [(fn(speeds, tt, w, n, center), f"{w}-wavefront", styles[w]) for w in waves]
+
+
+def _scale(values, normalise, signed, vmax):
+    v = np.asarray(values, float)
+    if signed is None:
+        finite = v[np.isfinite(v)]
+        big = float(np.abs(finite).max()) if finite.size else 0.0
+        signed = bool(finite.size and finite.min() < -1e-12 * max(big, 1e-300))
+    if vmax is None:
+        finite = v[np.isfinite(v)]
+        vmax = float(np.abs(finite).max()) if finite.size else 1.0
+    vmax = float(vmax) if vmax and np.isfinite(vmax) and vmax > 0 else 1.0
+    if normalise:
+        data = v / vmax
+        lo, hi = (-1.0, 1.0) if signed else (0.0, 1.0)
+    else:
+        data = v
+        lo, hi = (-vmax, vmax) if signed else (0.0, vmax)
+    return data, lo, hi, signed, vmax
+
+
+class _FieldFigure:
+    """A reusable figure: raster image, colour bar, overlays; for stills and frames."""
+
+    def __init__(self, raster: Raster, *, width_px, height_px, dpi, cmap, lo, hi, cbar_label,
+                 background, xlabel="x (m)", ylabel="y (m)"):
+        matplotlib, Figure, Canvas = _mpl()
+        self.raster = raster
+        w, h, rect = _layout(raster.extent, width_px, height_px)
+        self.size = (w, h)
+        self.fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi)
+        self.canvas = Canvas(self.fig)
+        self.dpi = dpi
+        self.ax = self.fig.add_axes(_frac(rect, w, h))
+        cb_rect = (rect[0] + rect[2] + 16, rect[1], 16, rect[3])
+        self.cax = self.fig.add_axes(_frac(cb_rect, w, h))
+        cm = matplotlib.colormaps[cmap].copy()
+        cm.set_bad(background)
+        self.ax.set_facecolor(background)
+        empty = np.ma.masked_all(raster.index.shape)
+        self.im = self.ax.imshow(empty, origin="lower", extent=raster.extent, cmap=cm,
+                                 vmin=lo, vmax=hi, interpolation="nearest", aspect="equal")
+        self.cb = self.fig.colorbar(self.im, cax=self.cax)
+        self.cb.set_label(cbar_label)
+        self.ax.set_xlim(raster.extent[0], raster.extent[1])
+        self.ax.set_ylim(raster.extent[2], raster.extent[3])
+        self.ax.set_xlabel(xlabel)
+        self.ax.set_ylabel(ylabel)
+        self.lines = []
+        self.legend = None
+        self.title = self.ax.set_title("")
+
+    def set_values(self, data):
+        idx = self.raster.index
+        d = np.asarray(data, float)
+        img = np.where(idx >= 0, d[np.maximum(idx, 0)], np.nan)
+        self.im.set_data(np.ma.masked_invalid(img))
+
+    def set_overlays(self, overlays):
+        for ln in self.lines:
+            ln.remove()
+        self.lines = []
+        if self.legend is not None:
+            self.legend.remove()
+            self.legend = None
+        for ov in overlays or ():
+            pts, label, style = (tuple(ov) + (None, None))[:3]
+            pts = np.asarray(pts, float)
+            st = _style(style)
+            halo = st.pop("halo", True)
+            (ln,) = self.ax.plot(pts[:, 0], pts[:, 1], label=label, **st)
+            if halo:   # a thin white outline keeps black curves visible on dark colours
+                ln.set_path_effects([_pe().Stroke(linewidth=st["linewidth"] + 1.6,
+                                                  foreground="white", alpha=0.8), _pe().Normal()])
+            self.lines.append(ln)
+        self.ax.set_xlim(self.raster.extent[0], self.raster.extent[1])
+        self.ax.set_ylim(self.raster.extent[2], self.raster.extent[3])
+        if any(ln.get_label() and not ln.get_label().startswith("_") for ln in self.lines):
+            self.legend = self.ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+
+    def set_title(self, text):
+        self.title.set_text(text)
+
+    def save(self, path):
+        self.fig.savefig(path, dpi=self.dpi)
+
+    def rgb(self) -> np.ndarray:
+        self.canvas.draw()
+        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+
+
+def _title(title, t):
+    parts = [title] if title else []
+    if t is not None:
+        parts.append(f"t = {t * 1e3:.4g} ms")
+    return "  |  ".join(parts)
+
+
+def _cbar_label(label, normalise):
+    name = label or "u"
+    return f"{name} / max|{name}|" if normalise else name
+
+
+def _default_background(signed):
+    # outside the bodies: white beside "turbo"; grey beside "RdBu_r", whose zero is white
+    return "#c8c8c8" if signed else "white"
+
+
+def _default_cmap(signed):
+    return "RdBu_r" if signed else "turbo"
+
+
+def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None,
+                 title: str | None = None, t: float | None = None, normalise: bool = True,
+                 signed: bool | None = None, vmax: float | None = None, cmap: str | None = None,
+                 overlays: Sequence = (), dpi: int = 100, width_px: int = 1400,
+                 height_px: int | None = None, extent=None, label: str | None = None,
+                 source=None, background: str | None = None, fill: bool | None = None,
+                 raster: Raster | None = None) -> dict:
+    """Write a PNG of one per-body field.
+
+    Args:
+      path_png: output file.
+      x: (N, 2) centres (m); values: (N,) the field (NaN: drawn blank).
+      shape_kind, half, radius: the bodies (see :func:`raster_index`).
+      title, t: the title; the time (s) is appended as "t = ... ms".
+      normalise: divide by max |values| (or ``vmax``): u / u_max as in the thesis.
+      signed: symmetric colour scale [-1, 1] (u1, u2, theta3, hydrostatic); False:
+        [0, 1] (umag, max_shear); None: signed when the values take both signs.
+      vmax: the scale (default max |values|); fix it to compare several images.
+      cmap: default "turbo" (unsigned) / "RdBu_r" (signed).
+      overlays: [(points (n, 2), label, style), ...], style a matplotlib format
+        ("k-", "k--") or a dict of line properties; see :func:`default_overlays`.
+      dpi, width_px, height_px: the PNG is exactly (width_px, height_px) pixels
+        (height from the aspect when None).
+      label: the field's name for the colour bar ("umag", ...).
+      source: (2,) a point to mark (the excited body).
+      raster: a precomputed :func:`raster_index` (same geometry and size) to reuse.
+
+    Returns {"path", "size": (W, H), "vmax", "signed", "seconds"}.
+    """
+    t_start = _time.perf_counter()
+    x = np.asarray(x, float)
+    data, lo, hi, signed, vmax = _scale(values, normalise, signed, vmax)
+    if raster is None:
+        ext = extent if extent is not None else body_extent(x, shape_kind, half, radius)
+        _, _, rect = _layout(ext, width_px, height_px)
+        raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
+                              extent=ext, fill=fill)
+    ff = _FieldFigure(raster, width_px=width_px, height_px=height_px, dpi=dpi,
+                      cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
+                      cbar_label=_cbar_label(label, normalise),
+                      background=background or _default_background(signed))
+    ff.set_values(data)
+    ff.set_overlays(overlays)
+    if source is not None:
+        ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
+    ff.set_title(_title(title, t))
+    path = Path(path_png)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ff.save(path)
+    return {"path": str(path), "size": ff.size, "vmax": vmax, "signed": signed,
+            "seconds": _time.perf_counter() - t_start}
+
+
+# ---------------------------------------------------------------------------- snapshots
+def snapshot_time(path) -> float | None:
+    """Seconds from a ``t_<seconds>.npz`` name (None when the name does not say)."""
+    m = _SNAP_RE.match(Path(path).name)
+    if not m:
+        return None
+    try:
+        return float(m.group(1))
+    except ValueError:
+        return None
+
+
+def list_snapshots(run_dir_or_npz) -> list[tuple[float | None, Path]]:
+    """[(t, path)] of the snapshot files of a run directory (sorted by t), or of one file."""
+    p = Path(run_dir_or_npz)
+    if p.is_file():
+        return [(snapshot_time(p), p)]
+    d = p / "snapshots" if (p / "snapshots").is_dir() else p
+    files = sorted(d.glob("t_*.npz"))
+    out = [(snapshot_time(f), f) for f in files]
+    if not out:
+        raise FileNotFoundError(f"{p}: no snapshots/t_<seconds>.npz files")
+    return sorted(out, key=lambda tf: (tf[0] is None, tf[0] or 0.0))
+
+
+def load_snapshot(path) -> dict:
+    """{"x", "u", "v", "t", ...} of one snapshot file (extra arrays kept)."""
+    with np.load(path, allow_pickle=False) as z:
+        d = {k: z[k] for k in z.files}
+    if "t" in d:
+        d["t"] = float(np.asarray(d["t"]).reshape(-1)[0])
+    else:
+        d["t"] = snapshot_time(path)
+    return d
+
+
+def _shape_from(lm, shape_kind, half, radius):
+    if shape_kind is None:
+        if lm is None:
+            raise ValueError("give lm or shape_kind (box | sphere)")
+        shp = lm.cell.shape
+        shape_kind = shp.kind
+        if shape_kind == "box" and half is None:
+            half = shp.half[:2]
+        if shape_kind == "sphere" and radius is None:
+            radius = shp.radius
+    return shape_kind, half, radius
+
+
+def source_point(x, source_xy="center") -> np.ndarray:
+    """The excited body's centre: ``source_xy`` ("center" or (x, y), relative to the
+    centre of the bounding box of all body centres, the scene convention) snapped
+    to the nearest body centre."""
+    x = np.asarray(x, float)
+    c = 0.5 * (x.min(0) + x.max(0))
+    p = c if (isinstance(source_xy, str) and source_xy == "center") else c + np.asarray(source_xy, float)
+    i = int(np.argmin(((x - p) ** 2).sum(1)))
+    return x[i].copy()
+
+
+def _tstr(t, path):
+    m = _SNAP_RE.match(Path(path).name) if path is not None else None
+    return m.group(1) if m else f"{t:g}"
+
+
+def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
+                    source_xy="center", t: float | None = None, out_dir=None, *,
+                    shape_kind: str | None = None, half=None, radius=None,
+                    surface: str = "wave", t0: float = 0.0, overlay: bool = True,
+                    nbr=None, vmax: dict | None = None, **render_kw) -> list[str]:
+    """PNGs ``<field>_t<seconds>.png`` for the snapshots of a run (or one .npz).
+
+    Args:
+      run_dir_or_npz: a run directory (its ``snapshots/t_*.npz``) or one file.
+      fields: names from "umag", "u1", "u2", "theta3", "hydrostatic", "max_shear".
+      lm: a :class:`~tibrick.continuum.LatticeModel`: the body shape and, with
+        ``overlay``, the analytic fronts (None: give shape_kind / half / radius).
+      source_xy: "center" or (x, y) relative to the bounding-box centre; snapped to
+        the nearest body (the pulse's body).
+      t: only the snapshot nearest to this time (default: all).
+      out_dir: default the run directory (the parent of ``snapshots/``).
+      surface: "wave" (envelope) or "phase" fronts; t0: a delay subtracted from t.
+      nbr: a neighbour table for the strain fields (default: found from the centres).
+      vmax: {field: scale} to fix colour scales across snapshots.
+      render_kw: passed to :func:`render_field` (dpi, width_px, cmap, ...).
+    """
+    snaps = list_snapshots(run_dir_or_npz)
+    if t is not None:
+        timed = [s for s in snaps if s[0] is not None]
+        if timed:
+            snaps = [min(timed, key=lambda s: abs(s[0] - t))]
+    p = Path(run_dir_or_npz)
+    if out_dir is None:
+        base = p.parent if p.is_file() else p
+        out_dir = base.parent if base.name == "snapshots" else base
+    out_dir = Path(out_dir)
+    shape_kind, half, radius = _shape_from(lm, shape_kind, half, radius)
+    fields = list(fields)
+    title = render_kw.pop("title", None)
+    written = []
+    raster = None
+    tab = None
+    geom = None
+    strains = any(fn in ("hydrostatic", "max_shear") for fn in fields)
+    for ts, f in snaps:
+        snap = load_snapshot(f)
+        x, u = np.asarray(snap["x"], float), np.asarray(snap["u"], float)
+        tt = snap["t"] if snap["t"] is not None else (t if t is not None else None)
+        key = (x.shape, float(x[:, 0].sum()), float(x[:, 1].sum()))
+        if geom != key:
+            geom = key
+            ext = body_extent(x, shape_kind, half, radius)
+            _, _, rect = _layout(ext, render_kw.get("width_px", 1400), render_kw.get("height_px"))
+            raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
+                                  extent=ext, fill=render_kw.get("fill"))
+            tab = None
+            if strains:
+                tab = nbr if nbr is not None else snap.get("nbr")
+                if tab is None:
+                    tab = _fields.neighbour_table(x, shape_kind, half, radius)
+        vals = _fields.fields(fields, x, u, tab)
+        src = source_point(x, source_xy)
+        ovl = []
+        if overlay and lm is not None and tt is not None:
+            ovl = default_overlays(lm, tt, src, surface=surface, t0=t0)
+        tname = _tstr(tt, f) if tt is not None else f.stem
+        for fn in fields:
+            out = out_dir / f"{fn}_t{tname}.png"
+            info = render_field(out, x, vals[fn], shape_kind=shape_kind, half=half, radius=radius,
+                                title=title or fn, t=tt, label=fn,
+                                signed=_fields.is_signed(fn), overlays=ovl, source=src,
+                                vmax=(vmax or {}).get(fn), raster=raster,
+                                **{k: v for k, v in render_kw.items() if k != "fill"})
+            written.append(info["path"])
+    return written
+
+
+# ---------------------------------------------------------------------------- animation
+def _pad16(img):
+    h, w = img.shape[:2]
+    ph, pw = (-h) % 16, (-w) % 16
+    if ph or pw:
+        img = np.pad(img, ((0, ph), (0, pw), (0, 0)), constant_values=255)
+    return img
+
+
+def _write_gif(path, frames, fps):
+    import imageio.v3 as iio
+    iio.imwrite(path, np.stack(frames), extension=".gif", duration=int(round(1000 / fps)), loop=0)
+
+
+def render_animation(path, frames, x, *, shape_kind: str, half=None, radius=None,
+                     fps: float = 10.0, title: str | None = None, label: str | None = None,
+                     normalise: bool = True, signed: bool | None = None, vmax: float | None = None,
+                     cmap: str | None = None, overlays=None, source=None, dpi: int = 100,
+                     width_px: int = 960, height_px: int | None = None, extent=None,
+                     background: str | None = None, fill: bool | None = None) -> str:
+    """An animation of a per-body field; returns the path written.
+
+    Args:
+      path: ``.mp4`` (imageio-ffmpeg, libx264; falls back to a ``.gif`` next to it
+        when ffmpeg fails) or ``.gif``.
+      frames: [(t, values (N,)), ...].
+      x, shape_kind, half, radius: the bodies (fixed geometry).
+      overlays: None, a list (the same every frame), or a callable t -> list
+        (e.g. ``lambda t: default_overlays(lm, t, src)``).
+      vmax: the colour scale for all frames (default: max |values| over all frames).
+      Other arguments as :func:`render_field`.
+    """
+    frames = list(frames)
+    if not frames:
+        raise ValueError("no frames")
+    x = np.asarray(x, float)
+    if vmax is None:
+        vmax = max(float(np.nanmax(np.abs(np.asarray(v, float)))) if np.isfinite(v).any() else 0.0
+                   for _, v in frames) or 1.0
+    if signed is None:
+        signed = any(np.nanmin(np.asarray(v, float)) < -1e-12 * vmax for _, v in frames)
+    _, lo, hi, signed, vmax = _scale(frames[0][1], normalise, signed, vmax)
+    ext = extent if extent is not None else body_extent(x, shape_kind, half, radius)
+    _, _, rect = _layout(ext, width_px, height_px)
+    raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
+                          extent=ext, fill=fill)
+    ff = _FieldFigure(raster, width_px=width_px, height_px=height_px, dpi=dpi,
+                      cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
+                      cbar_label=_cbar_label(label, normalise),
+                      background=background or _default_background(signed))
+    if source is not None:
+        ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
+    images = []
+    for t, v in frames:
+        data = np.asarray(v, float) / vmax if normalise else np.asarray(v, float)
+        ff.set_values(data)
+        ff.set_overlays(overlays(t) if callable(overlays) else overlays)
+        ff.set_title(_title(title, t))
+        images.append(_pad16(ff.rgb()))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".gif":
+        _write_gif(path, images, fps)
+        return str(path)
+    try:
+        import imageio.v2 as iio2
+        with iio2.get_writer(str(path), format="FFMPEG", fps=fps, codec="libx264",
+                             pixelformat="yuv420p", quality=7, macro_block_size=16) as w:
+            for im in images:
+                w.append_data(im)
+        if path.stat().st_size == 0:
+            raise OSError("ffmpeg wrote an empty file")
+        return str(path)
+    except Exception:
+        try:
+            path.unlink()
+        except OSError:
+            pass
+        gif = path.with_suffix(".gif")
+        _write_gif(gif, images, fps)
+        return str(gif)
+
+
+def animate_snapshots(run_dir, field: str, out_path, lm=None, source_xy="center", *,
+                      shape_kind=None, half=None, radius=None, fps: float = 5.0,
+                      overlay: bool = True, surface: str = "wave", t0: float = 0.0, **kw) -> str:
+    """An animation of one field over the snapshots of a run directory."""
+    shape_kind, half, radius = _shape_from(lm, shape_kind, half, radius)
+    frames, x, tab = [], None, None
+    for ts, f in list_snapshots(run_dir):
+        snap = load_snapshot(f)
+        if x is None:
+            x = np.asarray(snap["x"], float)
+            if field in ("hydrostatic", "max_shear"):
+                tab = _fields.neighbour_table(x, shape_kind, half, radius)
+        frames.append((snap["t"] if snap["t"] is not None else float(len(frames)),
+                       _fields.field(field, x, snap["u"], tab)))
+    src = source_point(x, source_xy)
+    ovl = (lambda t: default_overlays(lm, t, src, surface=surface, t0=t0)) if (overlay and lm) else None
+    return render_animation(out_path, frames, x, shape_kind=shape_kind, half=half, radius=radius,
+                            fps=fps, title=kw.pop("title", field), label=field,
+                            signed=_fields.is_signed(field), overlays=ovl, source=src, **kw)
+
+
+# ---------------------------------------------------------------------------- profiles
+def render_profiles(path_png, sections, *, normalise: bool = True, dpi: int = 100,
+                    figsize=None, title: str | None = None) -> str:
+    """Profiles along sections at several times, arrows at the predicted fronts.
+
+    Args:
+      sections: a list, one subplot each, of dicts
+        ``{"name": "P-P", "curves": [curve, ...], "xlabel": ..., "ylabel": ...}``;
+        a curve is a dict ``{"t": s, "dist": (M,), "values": (M,), "front": m or None,
+        "crest": m or None, "label": optional}`` (or a tuple (t, dist, values[, front])).
+      normalise: divide all curves of a section by their common max |value|.
+
+    The arrow of a curve points down at its front (the analytic prediction);
+    a measured crest, when given, is marked with a small circle.
+    """
+    matplotlib, Figure, Canvas = _mpl()
+    sections = list(sections)
+    if not sections:
+        raise ValueError("no sections")
+    if figsize is None:
+        figsize = (8.0, 3.0 * len(sections) + 0.6)
+    fig = Figure(figsize=figsize, dpi=dpi)
+    Canvas(fig)
+    axes = fig.subplots(len(sections), 1, squeeze=False)[:, 0]
+    colors = matplotlib.colormaps["tab10"].colors
+    for ax, sec in zip(axes, sections):
+        curves = [c if isinstance(c, dict) else dict(zip(("t", "dist", "values", "front"), c))
+                  for c in sec["curves"]]
+        scale = 1.0
+        if normalise:
+            scale = max((float(np.nanmax(np.abs(c["values"]))) for c in curves), default=1.0) or 1.0
+        top = 0.0
+        for k, c in enumerate(curves):
+            col = colors[k % len(colors)]
+            d = np.asarray(c["dist"], float)
+            v = np.asarray(c["values"], float) / scale
+            lab = c.get("label") or (f"t = {c['t'] * 1e3:.4g} ms" if c.get("t") is not None else None)
+            ax.plot(d, v, "-", color=col, lw=1.3, label=lab)
+            top = max(top, float(np.nanmax(v)) if v.size else 0.0)
+            fr = c.get("front")
+            if fr is not None and np.isfinite(fr):
+                o = np.argsort(d)
+                y = float(np.interp(fr, d[o], v[o])) if d.size else 0.0
+                ax.annotate("", xy=(fr, y), xytext=(fr, y + 0.35 * (abs(top) or 1.0)),
+                            arrowprops=dict(arrowstyle="-|>", color=col, lw=1.4))
+            cr = c.get("crest")
+            if cr is not None and np.isfinite(cr):
+                o = np.argsort(d)
+                ax.plot([cr], [float(np.interp(cr, d[o], v[o]))], "o", mfc="none", color=col, ms=6)
+        ymin, ymax = ax.get_ylim()
+        ax.set_ylim(ymin, max(ymax, 1.45 * top))
+        ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.set_title(sec.get("name", ""))
+        ax.set_xlabel(sec.get("xlabel", "distance from the source (m)"))
+        ax.set_ylabel(sec.get("ylabel", "u / max|u|" if normalise else "u"))
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path_png)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return str(path)
+
+
+def profiles_from_snapshots(snapshots, lm, source_xy="center", *, field: str = "umag",
+                            excitation: str = "u2", width: float | None = None,
+                            window: float | None = None, surface: str = "wave",
+                            t0: float = 0.0, crest_delay: float = 0.0, one_sided: bool = True,
+                            kind: str = "abs") -> dict:
+    """P-P and S-S sections of snapshot files with predicted fronts and measured crests.
+
+    Args:
+      snapshots: snapshot files (two or more times) or a run directory.
+      lm: the :class:`~tibrick.continuum.LatticeModel` of the packing.
+      source_xy: as :func:`source_point`.
+      field: the field along the sections.
+      excitation: "u2" (vertical pulse: P-P vertical, S-S horizontal) or "u1".
+      width: strip width (m); default 3 bodies across.
+      window: crest search half-width (m) around the predicted crest; default 15 % of
+        the predicted p distance at the first time.
+      t0: delay of the front (s); crest_delay: extra delay of the tracked crest behind
+        the front (e.g. 4 pi / (3 omega), the peak of the Eq. 3.30 wavelet).
+      one_sided: the half of each section on the positive side of the source.
+
+    Returns {"sections": [...] for :func:`render_profiles`, "speeds": {"p": {"measured",
+    "predicted"}, "s": {...}}}.  Speeds are the crest displacements over the time
+    between the first and last snapshot; "predicted" is the front speed along the
+    section (the ray-surface distance per unit time).
+    """
+    if isinstance(snapshots, (str, os.PathLike)):
+        files = [f for _, f in list_snapshots(snapshots)]
+    else:
+        files = [Path(f) for f in snapshots]
+    snaps = [load_snapshot(f) for f in files]
+    shape_kind, half, radius = _shape_from(lm, None, None, None)
+    x = np.asarray(snaps[0]["x"], float)
+    if width is None:
+        body = 2 * (min(half) if shape_kind == "box" else radius)
+        width = 3.0 * body
+    src = source_point(x, source_xy)
+    p_dir, s_dir = (90.0, 0.0) if excitation == "u2" else (0.0, 90.0)
+    out_sections, speeds = [], {}
+    for name, wave, ang in (("P-P", "p", p_dir), ("S-S", "s", s_dir)):
+        curves, pos, times, preds = [], [], [], []
+        for sn in snaps:
+            xx = np.asarray(sn["x"], float)
+            vals = _fields.field(field, xx, sn["u"], None, shape_kind=shape_kind, half=half,
+                                 radius=radius)
+            prof = _fronts.section_profile(xx, vals, src, ang, width, one_sided=one_sided)
+            t = sn["t"]
+            fr = _fronts.front_distance(lm, t - t0, ang, wave, surface) if t - t0 > 0 else float("nan")
+            near = _fronts.front_distance(lm, t - t0 - crest_delay, ang, wave, surface) \
+                if t - t0 - crest_delay > 0 else fr
+            win = window if window is not None else 0.15 * max(
+                _fronts.front_distance(lm, max(snaps[0]["t"] - t0, 1e-12), p_dir, "p", surface), 1e-9)
+            try:
+                cr = _fronts.crest_position(prof.dist, prof.values, near, win, kind)
+            except ValueError:
+                cr = float("nan")
+            curves.append({"t": t, "dist": prof.dist, "values": prof.values, "front": fr,
+                           "crest": cr})
+            pos.append(cr)
+            times.append(t)
+            preds.append(fr)
+        meas = _fronts.speed_between(times[0], times[-1], pos[0], pos[-1]) if len(times) > 1 else float("nan")
+        pred = _fronts.speed_between(times[0], times[-1], preds[0], preds[-1]) if len(times) > 1 else float("nan")
+        speeds[wave] = {"measured": meas, "predicted": pred, "crests": pos, "fronts": preds}
+        out_sections.append({"name": f"{name} ({field}, {wave}-wave)", "curves": curves})
+    return {"sections": out_sections, "speeds": speeds, "source": src}
