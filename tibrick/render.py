@@ -237,6 +237,8 @@ class _FieldFigure:
         self.raster = raster
         w, h, rect = _layout(raster.extent, width_px, height_px)
         self.size = (w, h)
+        # the axes in image pixels: left, top, width, height (rows counted from the top)
+        self.axes_px = (rect[0], h - rect[1] - rect[3], rect[2], rect[3])
         self.fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi)
         self.canvas = Canvas(self.fig)
         self.dpi = dpi
@@ -346,7 +348,9 @@ def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None
       source: (2,) a point to mark (the excited body).
       raster: a precomputed :func:`raster_index` (same geometry and size) to reuse.
 
-    Returns {"path", "size": (W, H), "vmax", "signed", "seconds"}.
+    Returns {"path", "size": (W, H), "axes_px": (left, top, width, height) of the
+    map in image pixels, "extent": (xmin, xmax, ymin, ymax) it shows, "vmax",
+    "signed", "seconds"}.
     """
     t_start = _time.perf_counter()
     x = np.asarray(x, float)
@@ -368,8 +372,8 @@ def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None
     path = Path(path_png)
     path.parent.mkdir(parents=True, exist_ok=True)
     ff.save(path)
-    return {"path": str(path), "size": ff.size, "vmax": vmax, "signed": signed,
-            "seconds": _time.perf_counter() - t_start}
+    return {"path": str(path), "size": ff.size, "axes_px": ff.axes_px, "extent": raster.extent,
+            "vmax": vmax, "signed": signed, "seconds": _time.perf_counter() - t_start}
 
 
 # ---------------------------------------------------------------------------- snapshots

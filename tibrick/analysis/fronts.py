@@ -120,8 +120,9 @@ def front_distances(speeds, t: float, angle_deg: float, wave: str = "p", n: int 
     hit = ((a0 <= 0) & (a1 > 0)) | ((a0 > 0) & (a1 <= 0))
     k = np.flatnonzero(hit)
     w = a0[k] / (a0[k] - a1[k])
-    r = along[k] + w * (along[k + 1] - along[k])
-    r = r[r > 0]
+    rad = np.hypot(along, across)
+    r = rad[k] + w * (rad[k + 1] - rad[k])        # radius interpolated: exact on circles
+    r = r[along[k] + w * (along[k + 1] - along[k]) > 0]
     if len(r) == 0:
         return r
     r = np.sort(r)[::-1]
