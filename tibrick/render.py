@@ -245,8 +245,8 @@ class _FieldFigure:
         self.ax = self.fig.add_axes(_frac(rect, w, h))
         cb_rect = (rect[0] + rect[2] + 16, rect[1], 16, rect[3])
         self.cax = self.fig.add_axes(_frac(cb_rect, w, h))
-        cm = matplotlib.colormaps[cmap].copy()
-        cm.set_bad(background)
+        base = matplotlib.colormaps[cmap] if isinstance(cmap, str) else cmap
+        cm = base.with_extremes(bad=background)
         self.ax.set_facecolor(background)
         empty = np.ma.masked_all(raster.index.shape)
         self.im = self.ax.imshow(empty, origin="lower", extent=raster.extent, cmap=cm,
