@@ -313,6 +313,8 @@ class StripAnalysis:
     ridges: dict[str, np.ndarray]              # branch -> (n_xi,) omega_peak (NaN = none)
     model_branches: dict[str, dict[str, np.ndarray]]   # model -> branch -> (n_xi,)
     bin_edges: np.ndarray
+    xi_min: float = 0.0                        # rad/m: columns below are unresolved (left out)
+    omega_min: float = 0.0                     # rad/s: branch frequencies below are left out
     binned: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
     rows: list[dict] = field(default_factory=list)
 
@@ -375,7 +377,8 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
     if edges[-1] < nyq - 1e-9:
         edges = np.append(edges, nyq)
     res = StripAnalysis(name=strip.name, angle_deg=float(strip.angle_deg), a=a, xi=xi, omega=omega,
-                        amp=amp, ridges=ridges, model_branches=model_branches, bin_edges=edges)
+                        amp=amp, ridges=ridges, model_branches=model_branches, bin_edges=edges,
+                        xi_min=min_xi, omega_min=min_omega)
     for m in models:
         for b in branches:
             wm = model_branches[m][b]
