@@ -112,7 +112,7 @@ def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius
         scale = hb.max(0)
         tree = cKDTree(x / scale)
         q = pts / scale
-        eps = 1e-9
+        eps = 1e-4     # relative: f32 snapshots put borders off by ~1e-6 m
         _, idx = tree.query(q, k=1, p=np.inf, distance_upper_bound=1.0 + 1e-6, workers=workers)
         out = np.full(len(pts), -1, np.int64)
         found = idx < n

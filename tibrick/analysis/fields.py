@@ -129,7 +129,7 @@ def infer_radius(x: np.ndarray) -> float:
 
 
 def neighbour_pairs(x: np.ndarray, shape_kind: str, half=None, radius=None,
-                    rtol: float = 1e-4) -> np.ndarray:
+                    rtol: float = 1e-3) -> np.ndarray:
     """Touching pairs (P, 2), i < j, found from the centres alone.
 
     Args:
@@ -190,7 +190,7 @@ def pairs_to_table(pairs: np.ndarray, n: int, min_slots: int = MIN_SLOTS) -> np.
 
 
 def neighbour_table(x: np.ndarray, shape_kind: str, half=None, radius=None,
-                    rtol: float = 1e-4) -> np.ndarray:
+                    rtol: float = 1e-3) -> np.ndarray:
     """(N, S) table of touching neighbours, -1 padded (see :func:`neighbour_pairs`)."""
     return pairs_to_table(neighbour_pairs(x, shape_kind, half, radius, rtol), len(x))
 
