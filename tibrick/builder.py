@@ -1,0 +1,312 @@
+"""Finite packings -> :class:`~tibrick.model.Model` (numpy; static topology).
+
+* :func:`build_wall` / :func:`build_wall_size`: running bond or stack bond
+  brick walls, with straight edges (half bricks close alternate courses) or
+  jagged ones (full bricks only), and any edge held fixed.
+* :func:`build_hex_circle`: hexagonally packed spheres inside a circle (ch. 3).
+
+Contacts are found generically: candidate pairs come from a k-d tree (O(N log N)),
+and :func:`tibrick.lattice.touching` decides each *class* of pair, a class being
+the two shapes and the centre offset (rounded to 1e-9 of a body size): a regular
+packing has a handful of classes however many bodies it has, so ``touching``
+and :func:`tibrick.contact.pair_matrix` run a handful of times.  Contacts whose
+operators agree (for the springs and for the dashpots alike) share a *type*.
+"""
+from __future__ import annotations
+
+import math
+from typing import Iterable, Mapping
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import contact as _contact
+from .errors import InputError
+from .lattice import Contact, Shape, box, sphere, touching
+from .model import EDGE_NAMES, MAX_SLOTS, Model
+
+WALL_PATTERNS = ("running_bond", "stack_bond")
+EDGE_KINDS = ("straight", "jagged")
+
+
+# ---------------------------------------------------------------------------- contacts
+def _circumradius(s: Shape) -> float:
+    if s.kind == "box":
+        return math.hypot(s.half[0], s.half[1])
+    return s.radius
+
+
+def _dedupe_key(*mats: np.ndarray) -> bytes:
+    parts = []
+    for m in mats:
+        scale = float(np.abs(m).max()) or 1.0
+        parts.append(np.round(m / scale, 9) + 0.0)   # + 0.0: no negative zeros
+        parts.append(np.array([float(f"{scale:.9e}")]))
+    return b"".join(p.tobytes() for p in parts)
+
+
+def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray,
+                  rtol: float = 1e-9):
+    """All contacts of a packing.
+
+    Args:
+      x: (N, 2) centres; shapes, shape_id: body shapes.
+
+    Returns:
+      (a, b, ctype, type_contacts, ops_n, ops_t): contact endpoints (C,) with
+      a < b, their type ids (C,), and per type its representative contact and
+      in-plane operators for (kn, kt) = (1, 0) and (0, 1), each (T, 6, 6).
+    """
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int32), (),
+             np.zeros((0, 6, 6)), np.zeros((0, 6, 6)))
+    if n < 2:
+        return empty
+    scale = max(max(s.half[:2]) if s.kind == "box" else s.radius for s in shapes)
+    reach = 2.0 * max(_circumradius(s) for s in shapes) * (1.0 + 1e-6)
+    pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
+    if len(pairs) == 0:
+        return empty
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    pa, pb = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
+    d = x[pb] - x[pa]
+    quantum = rtol * scale
+    key = np.column_stack([shape_id[pa], shape_id[pb], np.rint(d / quantum).astype(np.int64)])
+    classes, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+
+    type_of_class = np.full(len(classes), -1, dtype=np.int32)
+    type_contacts: list[Contact] = []
+    ops_n: list[np.ndarray] = []
+    ops_t: list[np.ndarray] = []
+    type_ids: dict[bytes, int] = {}
+    for ci, fi in enumerate(first):
+        sa, sb = shapes[int(classes[ci, 0])], shapes[int(classes[ci, 1])]
+        c = touching(sa, np.zeros(2), sb, d[fi], rtol=rtol)
+        if c is None:
+            continue
+        pn = _contact.pair_matrix(c, 1.0, 0.0, plane=True)
+        pt = _contact.pair_matrix(c, 0.0, 1.0, plane=True)
+        tkey = _dedupe_key(pn, pt)
+        if tkey not in type_ids:
+            type_ids[tkey] = len(type_contacts)
+            type_contacts.append(c)
+            ops_n.append(pn)
+            ops_t.append(pt)
+        type_of_class[ci] = type_ids[tkey]
+    ctype = type_of_class[inverse]
+    keep = ctype >= 0
+    if not type_contacts:
+        return empty
+    return (pa[keep], pb[keep], ctype[keep], tuple(type_contacts),
+            np.array(ops_n), np.array(ops_t))
+
+
+def slot_tables(n: int, a: np.ndarray, b: np.ndarray, ctype: np.ndarray):
+    """(nbr, slot_type, slot_side), each (n, 6), from a contact list; slots by neighbour index."""
+    body = np.concatenate([a, b])
+    other = np.concatenate([b, a])
+    typ = np.concatenate([ctype, ctype])
+    side = np.concatenate([np.zeros(len(a), np.int8), np.ones(len(b), np.int8)])
+    order = np.lexsort((other, body))
+    body, other, typ, side = body[order], other[order], typ[order], side[order]
+    count = np.bincount(body, minlength=n)
+    if len(count) and count.max() > MAX_SLOTS:
+        i = int(np.argmax(count))
+        raise InputError(f"body {i} has {count[i]} contacts; at most {MAX_SLOTS} are supported")
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    slot = np.arange(len(body)) - start[body]
+    nbr = np.full((n, MAX_SLOTS), -1, dtype=np.int32)
+    slot_type = np.full((n, MAX_SLOTS), -1, dtype=np.int32)
+    slot_side = np.zeros((n, MAX_SLOTS), dtype=np.int8)
+    nbr[body, slot] = other
+    slot_type[body, slot] = typ
+    slot_side[body, slot] = side
+    return nbr, slot_type, slot_side
+
+
+def build_model(pattern: str, x_raw: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray,
+                density: float, k: float, h: float, fixed_mask: np.ndarray | None = None,
+                edges: Mapping[str, np.ndarray] | None = None,
+                damping: tuple[float, float] = (0.0, 0.0), meta: dict | None = None) -> Model:
+    """The generic part of every builder: contacts, types, slots, masses, origin."""
+    x_raw = np.asarray(x_raw, dtype=float)
+    shape_id = np.asarray(shape_id, dtype=np.int32)
+    n = len(x_raw)
+    if n == 0:
+        raise InputError("the packing has no bodies")
+    origin = 0.5 * (x_raw.min(axis=0) + x_raw.max(axis=0))
+    x = x_raw - origin
+    a, b, ctype, tcontacts, ops_n, ops_t = find_contacts(x, shapes, shape_id)
+    nbr, slot_type, slot_side = slot_tables(n, a, b, ctype)
+    half = np.array([s.half if s.kind == "box" else (s.radius,) * 3 for s in shapes])[shape_id]
+    mass_s = np.array([density * s.volume for s in shapes])
+    inertia_s = np.array([density * s.volume * s.inertia_unit_mass()[2] for s in shapes])
+    fixed = np.zeros(n, bool) if fixed_mask is None else np.asarray(fixed_mask, bool).copy()
+    d, dbar = (0.0, 0.0) if damping is None else (float(damping[0]), float(damping[1]))
+    if d < 0 or dbar < 0:
+        raise InputError(f"dashpot constants must be >= 0, got (d, dbar) = ({d}, {dbar})")
+    return Model(pattern=pattern, x=x, origin=origin, shapes=tuple(shapes), shape_id=shape_id,
+                 half=half, mass=mass_s[shape_id], inertia=inertia_s[shape_id], fixed=fixed,
+                 contact_a=a, contact_b=b, contact_type=ctype.astype(np.int32),
+                 type_contacts=tcontacts, ops_n=ops_n, ops_t=ops_t, k=float(k), h=float(h),
+                 density=float(density), dashpot=(d, dbar), nbr=nbr, slot_type=slot_type,
+                 slot_side=slot_side, edges={kk: np.asarray(v, np.int64) for kk, v in (edges or {}).items()},
+                 meta=dict(meta or {}))
+
+
+# ---------------------------------------------------------------------------- walls
+def _fixed_edges(fixed) -> tuple[str, ...]:
+    """dict(bottom=True|"fixed"|"free"...) | iterable of names | None -> names."""
+    if fixed is None:
+        return ()
+    if isinstance(fixed, str):
+        fixed = (fixed,)
+    if isinstance(fixed, Mapping):
+        names = []
+        for kk, v in fixed.items():
+            if kk not in EDGE_NAMES:
+                raise InputError(f"unknown edge {kk!r}; allowed: {', '.join(EDGE_NAMES)}")
+            if v in (True, "fixed"):
+                names.append(kk)
+            elif v not in (False, None, "free"):
+                raise InputError(f"edge {kk}: {v!r}; allowed: 'fixed', 'free', True, False")
+        return tuple(names)
+    names = tuple(fixed)
+    for kk in names:
+        if kk not in EDGE_NAMES:
+            raise InputError(f"unknown edge {kk!r}; allowed: {', '.join(EDGE_NAMES)}")
+    return names
+
+
+def _check_positive(**vals):
+    for kk, v in vals.items():
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
+            raise InputError(f"{kk} must be a positive number, got {v!r}")
+
+
+def build_wall(pattern: str = "running_bond", nx: int = 10, ny: int = 10,
+               a: tuple[float, float, float] = (0.03, 0.015, 0.02), density: float = 1850.0,
+               k: float = 5.12e11, h: float = 2.22e11, edges: str = "straight",
+               fixed: Mapping[str, bool] | Iterable[str] | None = None,
+               damping: tuple[float, float] = (0.0, 0.0)) -> Model:
+    """A brick wall of ``ny`` courses of ``nx`` blocks.
+
+    Args:
+      pattern: "running_bond" (courses alternate, offset by a1) or "stack_bond".
+      nx, ny: blocks per course, courses.  Course 0 is the bottom one, blocks
+        are numbered course by course, left to right.
+      a: block half-sizes (a1, a2, a3) (m): brick plus half of each joint.
+      density: kg/m^3; k, h: normal and tangential springs per unit area (N/m^3).
+      edges: running bond only. "straight": odd courses are closed at both
+        ends by half blocks (a1/2 wide, their own mass, inertia and contacts),
+        so each odd course has nx - 1 full blocks and 2 halves; "jagged": full
+        blocks only, odd courses stick out by a1 on the right.
+      fixed: the edges held (all DOFs zero): bottom/top = the first/last course,
+        left/right = the first/last block of every course.
+      damping: mortar dashpots (d, dbar) per unit area (N s/m^3), App. F.
+    """
+    if pattern not in WALL_PATTERNS:
+        raise InputError(f"wall pattern {pattern!r}; allowed: {', '.join(WALL_PATTERNS)}")
+    if edges not in EDGE_KINDS:
+        raise InputError(f"edges {edges!r}; allowed: {', '.join(EDGE_KINDS)}")
+    for kk, v in (("nx", nx), ("ny", ny)):
+        if not isinstance(v, (int, np.integer)) or v < 1:
+            raise InputError(f"{kk} must be an integer >= 1, got {v!r}")
+    a1, a2, a3 = (float(v) for v in a)
+    _check_positive(a1=a1, a2=a2, a3=a3, density=density, k=k, h=h)
+    nx, ny = int(nx), int(ny)
+    full, halfb = box(a1, a2, a3), box(0.5 * a1, a2, a3)
+    straight = pattern == "running_bond" and edges == "straight"
+    shapes = (full, halfb) if straight else (full,)
+
+    xs, ys, sids, course = [], [], [], []
+    first, last = [], []
+    idx = 0
+    for j in range(ny):
+        y = (2 * j + 1) * a2
+        odd = pattern == "running_bond" and j % 2 == 1
+        if not odd:
+            cx = (2 * np.arange(nx) + 1) * a1
+            cs = np.zeros(nx, np.int32)
+        elif straight:
+            cx = np.concatenate([[0.5 * a1], 2 * a1 * (np.arange(nx - 1) + 1), [(2 * nx - 0.5) * a1]])
+            cs = np.concatenate([[1], np.zeros(nx - 1, np.int32), [1]]).astype(np.int32)
+        else:
+            cx = 2 * a1 * (np.arange(nx) + 1)
+            cs = np.zeros(nx, np.int32)
+        xs.append(cx)
+        ys.append(np.full(len(cx), y))
+        sids.append(cs)
+        course.append(np.full(len(cx), j))
+        first.append(idx)
+        idx += len(cx)
+        last.append(idx - 1)
+    x_raw = np.column_stack([np.concatenate(xs), np.concatenate(ys)])
+    shape_id = np.concatenate(sids)
+    course = np.concatenate(course)
+    edge_sets = {
+        "bottom": np.flatnonzero(course == 0),
+        "top": np.flatnonzero(course == ny - 1),
+        "left": np.array(first),
+        "right": np.array(last),
+    }
+    fixed_mask = np.zeros(len(x_raw), bool)
+    names = _fixed_edges(fixed)
+    for e in names:
+        fixed_mask[edge_sets[e]] = True
+    meta = dict(nx=nx, ny=ny, a=(a1, a2, a3), edges=edges, fixed=names, course=course)
+    return build_model(pattern, x_raw, shapes, shape_id, density, k, h, fixed_mask, edge_sets,
+                       damping, meta)
+
+
+def wall_counts(width: float, height: float, a: tuple[float, float, float]) -> tuple[int, int]:
+    """(nx, ny) for a wall of about ``width`` x ``height`` m: the nearest counts, at least 1."""
+    _check_positive(width=width, height=height)
+    nx = max(1, int(round(width / (2.0 * a[0]))))
+    ny = max(1, int(round(height / (2.0 * a[1]))))
+    return nx, ny
+
+
+def build_wall_size(width: float, height: float, pattern: str = "running_bond",
+                    a: tuple[float, float, float] = (0.03, 0.015, 0.02), **kwargs) -> Model:
+    """:func:`build_wall` with the size in metres (the thesis ch. 4 wall: 20.3 x 13.0 m
+    gives 338 x 433 blocks)."""
+    nx, ny = wall_counts(width, height, a)
+    return build_wall(pattern, nx, ny, a=a, **kwargs)
+
+
+# ---------------------------------------------------------------------------- spheres
+def build_hex_circle(radius_domain: float = 72.0, a: float = 0.1, density: float = 1800.0,
+                     k: float = 7e5, h: float = 3e5,
+                     damping: tuple[float, float] = (0.0, 0.0)) -> Model:
+    """Hexagonally packed spheres of radius ``a`` whose centres lie within
+    ``radius_domain - a`` of the origin (thesis ch. 3: 72 m, a = 0.1 m: 470k spheres).
+
+    One sphere sits at the origin; rows are horizontal (lattice vectors
+    (2a, 0) and (a, sqrt(3) a)).  k, h are point springs (N/m).
+    ``edges["rim"]`` holds the spheres with fewer than six contacts.
+    """
+    _check_positive(radius_domain=radius_domain, a=a, density=density, k=k, h=h)
+    rmax = radius_domain - a
+    if rmax < 0:
+        raise InputError(f"radius_domain {radius_domain} is smaller than the sphere radius {a}")
+    dy = math.sqrt(3.0) * a
+    jmax = int(math.floor(rmax / dy + 1e-9))
+    rows = []
+    for j in range(-jmax, jmax + 1):
+        y = j * dy
+        half_w = math.sqrt(max(rmax * rmax - y * y, 0.0))
+        # x = a (2 i + j), |x| <= half_w
+        lo = math.ceil((-half_w / a - j) / 2 - 1e-9)
+        hi = math.floor((half_w / a - j) / 2 + 1e-9)
+        i = np.arange(lo, hi + 1)
+        rows.append(np.column_stack([a * (2 * i + j), np.full(len(i), y)]))
+    x_raw = np.concatenate(rows)
+    shapes = (sphere(a),)
+    shape_id = np.zeros(len(x_raw), np.int32)
+    model = build_model("hex_spheres", x_raw, shapes, shape_id, density, k, h, None, None, damping,
+                        dict(radius_domain=float(radius_domain), a=float(a)))
+    model.edges["rim"] = np.flatnonzero((model.nbr >= 0).sum(axis=1) < MAX_SLOTS)
+    return model

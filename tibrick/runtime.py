@@ -1,0 +1,130 @@
+"""The one place tibrick initialises Taichi.
+
+Nothing calls ``ti.init`` at import.  :func:`init` is idempotent: a second call
+with the same settings does nothing; with different settings it resets Taichi
+(every field and compiled kernel is lost) and starts again, and
+:func:`generation` counts those restarts so that objects holding fields can
+tell that they are stale.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .errors import InputError
+
+ARCHES = ("cpu", "cuda", "auto")
+PRECISIONS = ("f64", "f32")
+
+_settings: dict | None = None
+_generation = 0
+
+
+def _ti():
+    import taichi as ti
+
+    return ti
+
+
+def _cuda_available() -> bool:
+    import ctypes.util
+
+    if ctypes.util.find_library("cuda") is None:   # no driver: skip Taichi's noisy probe
+        return False
+    ti = _ti()
+    try:
+        return bool(ti.lang.misc.is_arch_supported(ti.cuda))
+    except Exception:  # noqa: BLE001 - any failure means "no"
+        return False
+
+
+def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
+         offline_cache: bool = True, debug: bool = False) -> dict:
+    """Initialise Taichi for tibrick; returns the settings in force.
+
+    Args:
+      arch: "cpu", "cuda" or "auto" (cuda when available, else cpu).
+      precision: "f64" or "f32": the default float type of every field and kernel.
+      threads: CPU threads (default: all cores).
+      offline_cache: keep compiled kernels on disk between runs.
+      debug: Taichi's debug mode (bounds checks); slow.
+    """
+    global _settings, _generation
+    if arch not in ARCHES:
+        raise InputError(f"arch {arch!r}; allowed: {', '.join(ARCHES)}")
+    if precision not in PRECISIONS:
+        raise InputError(f"precision {precision!r}; allowed: {', '.join(PRECISIONS)}")
+    if threads is not None and (not isinstance(threads, (int, np.integer)) or threads < 1):
+        raise InputError(f"threads must be a positive integer, got {threads!r}")
+    ti = _ti()
+    if arch == "auto":
+        arch = "cuda" if _cuda_available() else "cpu"
+    elif arch == "cuda" and not _cuda_available():
+        raise InputError("arch 'cuda' is not available on this machine; use 'cpu' or 'auto'")
+    want = dict(arch=arch, precision=precision,
+                threads=int(threads) if threads else (os.cpu_count() or 1),
+                offline_cache=bool(offline_cache), debug=bool(debug))
+    if _settings == want:
+        return dict(_settings)
+    if _settings is not None:
+        ti.reset()
+    kwargs = dict(arch=ti.cuda if arch == "cuda" else ti.cpu,
+                  default_fp=ti.f64 if precision == "f64" else ti.f32,
+                  default_ip=ti.i32, offline_cache=want["offline_cache"], debug=want["debug"],
+                  log_level=ti.WARN)
+    if arch == "cpu":
+        kwargs["cpu_max_num_threads"] = want["threads"]
+    ti.init(**kwargs)
+    _settings = want
+    _generation += 1
+    return dict(_settings)
+
+
+def ensure(arch: str | None = None, precision: str | None = None, threads: int | None = None) -> dict:
+    """:func:`init` with the given settings, keeping the current ones (or the
+    defaults cpu / f64) for those left ``None``."""
+    cur = _settings or {}
+    return init(arch=arch or cur.get("arch", "cpu"), precision=precision or cur.get("precision", "f64"),
+                threads=threads if threads is not None else cur.get("threads"),
+                offline_cache=cur.get("offline_cache", True), debug=cur.get("debug", False))
+
+
+def is_initialized() -> bool:
+    return _settings is not None
+
+
+def settings() -> dict:
+    """The settings in force (raises if Taichi was never initialised by tibrick)."""
+    if _settings is None:
+        raise RuntimeError("tibrick.runtime.init() has not been called")
+    return dict(_settings)
+
+
+def generation() -> int:
+    """How many times :func:`init` has (re)started Taichi."""
+    return _generation
+
+
+def precision() -> str:
+    return settings()["precision"]
+
+
+def arch() -> str:
+    return settings()["arch"]
+
+
+def float_type():
+    """The Taichi float type of the current precision (ti.f64 or ti.f32)."""
+    ti = _ti()
+    return ti.f64 if precision() == "f64" else ti.f32
+
+
+def np_float():
+    """The numpy float type of the current precision."""
+    return np.float64 if precision() == "f64" else np.float32
+
+
+def eps() -> float:
+    """Machine epsilon of the current precision."""
+    return float(np.finfo(np_float()).eps)
