@@ -1,0 +1,365 @@
+"""The run loop: a scene in, a run directory (and numpy arrays) out.
+
+>>> from tibrick import simulate
+>>> res = simulate.run("scenes/thesis_ch4_small.toml", out_dir="runs/small", quiet=True)
+>>> res.summary["body_steps_per_s"], res.energy["total"][-1], res.probes["A"].shape
+
+``run`` builds the model (:mod:`tibrick.builder`), finds dt_crit by Lanczos
+(:mod:`tibrick.assemble`), sets up the excitations (:mod:`tibrick.excite`),
+advances the Taichi integrator (:mod:`tibrick.rbsm`) in chunks between output
+events (Python never enters the step loop itself), and writes every file of the
+contract: ``summary.json``, ``scene.toml``, ``probes.csv``, ``energy.csv``,
+``snapshots/t_<seconds>.npz``, ``strips.npz`` (for ``tibrick verify``; format in
+:mod:`tibrick.analysis.verify`), the PNGs of the requested fields with the
+analytic p- and s-fronts overlaid, and an animation on request.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import json
+import math
+from pathlib import Path
+import shutil
+import time
+
+import numpy as np
+from scipy import sparse
+
+from . import assemble, builder, runtime
+from .continuum import LatticeModel
+from .errors import InputError, NumericalError
+from .excite import Pulse, release_state
+from .model import Model
+from .scene import Scene, load as load_scene
+
+ENERGY_COLUMNS = ("t", "kinetic_u", "kinetic_theta", "potential", "dissipated", "total")
+
+
+@dataclass
+class RunResult:
+    """What a run returns to a script (arrays in SI units).
+
+    energy: {column: (n_e,)} with the columns of energy.csv.
+    probes: {name: (n_p, 3)} (u1, u2, theta3) at ``probe_t``.
+    snapshots: {t: {"x": (N, 2), "u": (N, 3), "v": (N, 3)}}.
+    strips: {name: {"x": (n_x,), "u": (n_t, n_x, 3)}} with ``strip_t``.
+    """
+
+    summary: dict
+    model: Model
+    lattice: LatticeModel
+    energy: dict = field(default_factory=dict)
+    probe_t: np.ndarray | None = None
+    probes: dict = field(default_factory=dict)
+    snapshots: dict = field(default_factory=dict)
+    strip_t: np.ndarray | None = None
+    strips: dict = field(default_factory=dict)
+    out_dir: Path | None = None
+    images: list = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------- model
+def build_model(scene: Scene) -> Model:
+    """The packing of a scene."""
+    w, dmp = scene.wall, scene.damping
+    if scene.method != "rbsm":
+        raise InputError(f"{scene.path}: scene.method = \"{scene.method}\": only \"rbsm\" is implemented "
+                         "in this build (PDS-FEM is planned)")
+    if scene.boundary.periodic:
+        raise InputError(f"{scene.path}: boundary.periodic = {list(scene.boundary.periodic)}: periodic "
+                         "supercells are not implemented in this build")
+    dash = (dmp.mortar_d, dmp.mortar_dbar)
+    if w.pattern == "hex_spheres":
+        p = scene.particle
+        return builder.build_hex_circle(w.radius, p.radius, p.density, scene.mortar.k, scene.mortar.h,
+                                        damping=dash)
+    b = scene.brick
+    fixed = [e for e in ("bottom", "top", "left", "right") if getattr(scene.boundary, e) == "fixed"]
+    a = (b.a1, b.a2, b.a3)
+    kw = dict(a=a, density=b.density, k=scene.mortar.k, h=scene.mortar.h, edges=w.edges, fixed=fixed,
+              damping=dash)
+    nx = w.nx if w.nx is not None else max(1, int(round(w.width / (2 * b.a1))))
+    ny = w.ny if w.ny is not None else max(1, int(round(w.height / (2 * b.a2))))
+    return builder.build_wall(w.pattern, nx, ny, **kw)
+
+
+# ---------------------------------------------------------------------------- strips
+def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: str,
+                  width: int) -> tuple[np.ndarray, sparse.csr_matrix]:
+    """Sample positions along a strip through ``source`` and the (n_x, N) averaging matrix.
+
+    Bodies lie in horizontal rows (courses, or sphere rows) at spacing ``dy``
+    and at spacing ``dx`` along a row.  A sample point takes the bodies of its
+    row with hat weights ``max(0, 1 - |x_b - x_s| / dx)`` (one body when aligned,
+    two halves across a running-bond offset); ``width`` rows (horizontal strip)
+    or columns (vertical strip) centred on the source are averaged.
+    """
+    if lattice.cell.shape.kind == "sphere":
+        a = lattice.cell.shape.radius
+        dx, dy = 2 * a, math.sqrt(3.0) * a
+    else:
+        a1, a2 = lattice.lengths
+        dx, dy = 2 * a1, 2 * a2
+    x = model.x
+    x0, y0 = x[source]
+    row = np.rint((x[:, 1] - y0) / dy).astype(np.int64)
+    offs = np.arange(width) - (width - 1) // 2
+    lo, hi = x.min(0), x.max(0)
+    if direction == "horizontal":
+        n_lo, n_hi = int(math.ceil((lo[0] - x0) / dx)), int(math.floor((hi[0] - x0) / dx))
+        along = np.arange(n_lo, n_hi + 1)
+        pts = [(x0 + n * dx, m) for n in along for m in offs]
+        pos = along * dx
+    else:
+        n_lo, n_hi = int(math.ceil((lo[1] - y0) / dy)), int(math.floor((hi[1] - y0) / dy))
+        along = np.arange(n_lo, n_hi + 1)
+        pts = [(x0 + m * dx, n) for n in along for m in offs]
+        pos = along * dy
+    order = np.lexsort((x[:, 0], row))
+    rows_sorted = row[order]
+    rows_u, starts = np.unique(rows_sorted, return_index=True)
+    ends = np.append(starts[1:], len(order))
+    rix = {int(r): (s, e) for r, s, e in zip(rows_u, starts, ends)}
+    ri, ci, vals = [], [], []
+    keep = []
+    for k, n in enumerate(along):
+        acc = []
+        for m in offs:
+            xs, r = (x0 + n * dx, int(m)) if direction == "horizontal" else (x0 + m * dx, int(n))
+            if r not in rix:
+                continue
+            s, e = rix[r]
+            idx = order[s:e]
+            wgt = np.clip(1.0 - np.abs(x[idx, 0] - xs) / dx, 0.0, None)
+            if wgt.sum() <= 0.25:                      # off the end of the row
+                continue
+            acc.append((idx[wgt > 0], wgt[wgt > 0] / wgt.sum()))
+        if len(acc) == len(offs):
+            keep.append(k)
+            for idx, wgt in acc:
+                ri.extend([len(keep) - 1] * len(idx))
+                ci.extend(idx.tolist())
+                vals.extend((wgt / len(offs)).tolist())
+    mat = sparse.csr_matrix((vals, (ri, ci)), shape=(len(keep), model.n_bodies))
+    return pos[keep].astype(float), mat
+
+
+# ---------------------------------------------------------------------------- the run
+def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision: str | None = None,
+        overwrite: bool = True, quiet: bool = True, write: bool = True, render: bool = True,
+        keep_snapshots: bool = True) -> RunResult:
+    """Run a scene (a :class:`~tibrick.scene.Scene` or a TOML path) and return arrays.
+
+    Args:
+      out_dir: run directory (default: the scene's ``output.dir``); nothing is
+        written with ``write=False``.
+      overrides: ``--set`` strings, when ``scene`` is a path.
+      arch, precision: override the scene / runtime settings.
+      render: draw the PNGs (and the animation) of ``output.fields``.
+    """
+    t_wall0 = time.perf_counter()
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene, list(overrides))
+    prec = precision or scene.precision
+    settings = runtime.ensure(arch, prec)
+    out = Path(out_dir if out_dir is not None else scene.output.dir)
+    if write:
+        if out.exists() and any(out.iterdir()):
+            if not overwrite:
+                raise InputError(f"output dir = \"{out}\": exists and is not empty; pass --overwrite")
+            for sub in ("snapshots",):
+                shutil.rmtree(out / sub, ignore_errors=True)
+        (out / "snapshots").mkdir(parents=True, exist_ok=True)
+
+    model = build_model(scene)
+    lattice = LatticeModel.from_scene(scene)
+    t0 = time.perf_counter()
+    dtc = assemble.dt_crit(model)
+    t_dtc = time.perf_counter() - t0
+    if scene.time.dt == "auto":
+        dt = scene.time.dt_safety * dtc
+    else:
+        dt = float(scene.time.dt)
+        if dt > dtc:
+            raise NumericalError(f"{scene.path}: time.dt = {dt:.6g} s is above dt_crit = {dtc:.6g} s "
+                                 "(2 / omega_max of M^-1 K): velocity Verlet is unstable; use a smaller dt "
+                                 "or dt = \"auto\"")
+    n_steps = max(1, int(round(scene.time.t_end / dt)))
+
+    pulses, u0 = [], None
+    for ex in scene.excitation:
+        if ex.kind == "pulse":
+            pulses.append(Pulse.at(model, ex.at, ex.dof, ex.amplitude, ex.omega))
+        else:
+            u_rel = release_state(model, ex.edge, ex.force)
+            u0 = u_rel if u0 is None else u0 + u_rel
+    from .rbsm import RBSM
+
+    dmp = scene.damping
+    sim = RBSM(model, dt, damping=dict(rotational_zeta=dmp.rotational_zeta, mortar_d=dmp.mortar_d,
+                                       mortar_dbar=dmp.mortar_dbar, omega_spin=lattice.omega_spin),
+               pulses=pulses, dt_crit=dtc)
+    sim.set_state(u0)
+    source = pulses[0].body if pulses else model.center_body()
+    t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
+
+    # ---- output schedule
+    out_cfg = scene.output
+    e_every = max(1, int(out_cfg.every))
+    probe_body = {p.name: model.nearest_body(p.at) for p in out_cfg.probe}
+    snap_steps = sorted({min(n_steps, max(0, int(round(t / dt)))) for t in out_cfg.snapshots})
+    strips = {}
+    s_every = None
+    if scene.analysis is not None:
+        s_every = max(1, int(scene.analysis.every))
+        for name in scene.analysis.strips:
+            strips[name] = strip_weights(model, lattice, source, name, scene.analysis.strip_width)
+    anim_steps = []
+    if out_cfg.animation != "none" and out_cfg.frames > 0:
+        anim_steps = sorted({int(round(v)) for v in np.linspace(0, n_steps, out_cfg.frames + 1)[1:]})
+
+    events = {0, n_steps, *snap_steps, *anim_steps}
+    events.update(range(0, n_steps + 1, e_every))
+    if s_every:
+        events.update(range(0, n_steps + 1, s_every))
+    events = sorted(events)
+
+    energy_rows, probe_rows, probe_t = [], [], []
+    strip_t, strip_data = [], {n: [] for n in strips}
+    snaps, frames = {}, []
+    anim_field = out_cfg.fields[0] if out_cfg.fields else "umag"
+
+    bar = None
+    if not quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_steps, unit="step", desc=scene.name, leave=True)
+    step = 0
+    for ev in events:
+        if ev > step:
+            sim.advance(ev - step, check=False)
+            if bar is not None:
+                bar.update(ev - step)
+            step = ev
+        need_u = (ev % e_every == 0 and probe_body) or (s_every and ev % s_every == 0) \
+            or ev in snap_steps or ev in anim_steps
+        if ev % e_every == 0 or ev == n_steps:
+            e = sim.energy()
+            if not e["finite"]:
+                raise NumericalError(f"{scene.path}: non-finite state at t = {sim.t:.6g} s: "
+                                     f"dt = {dt:.6g} s, dt_crit = {dtc:.6g} s")
+            energy_rows.append((e["t"], e["kinetic_u"], e["kinetic_theta"], e["potential"],
+                                e["dissipated"], e["total"], e["dissipated_rotational"],
+                                e["dissipated_dashpot"]))
+        if need_u:
+            if ev in snap_steps:
+                u, v = sim.state()
+            else:
+                u, v = sim.displacements(), None
+            if ev % e_every == 0 and probe_body:
+                probe_t.append(sim.t)
+                probe_rows.append(np.concatenate([u[b] for b in probe_body.values()]))
+            if s_every and ev % s_every == 0:
+                strip_t.append(sim.t)
+                for name, (_, mat) in strips.items():
+                    strip_data[name].append(mat @ u)
+            if ev in snap_steps:
+                snaps[sim.t] = {"x": model.x.copy(), "u": u, "v": v}
+            if ev in anim_steps:
+                frames.append((sim.t, _field(anim_field, model, u)))
+    if bar is not None:
+        bar.close()
+    sim.check_finite()
+
+    # ---- energy bookkeeping
+    E = np.array(energy_rows)
+    energy = {c: E[:, i] for i, c in enumerate(ENERGY_COLUMNS)}
+    balance = energy["total"] + energy["dissipated"]
+    after = energy["t"] >= t_pulse_end - 1e-12 * max(dt, 1.0)
+    drift = None
+    if after.sum() >= 2:
+        ref = balance[after][0]
+        if ref > 0:
+            drift = float(np.max(np.abs(balance[after] - ref)) / ref)
+    summary = {
+        "scene": scene.name, "method": scene.method, "precision": settings["precision"],
+        "arch": settings["arch"], "n_bodies": model.n_bodies, "n_contacts": model.n_contacts,
+        "n_steps": n_steps, "dt": dt, "dt_crit": dtc, "t_end": n_steps * dt,
+        "wall_s": None, "step_wall_s": sim.wall_s, "dt_crit_s": t_dtc,
+        "body_steps_per_s": sim.body_steps_per_s,
+        "energy_initial": float(energy["total"][0]), "energy_final": float(energy["total"][-1]),
+        "energy_max_rel_drift": drift, "energy_reference_t": float(energy["t"][after][0]) if after.any() else None,
+        "dissipated": {"rotational": float(E[-1, 6]), "dashpot": float(E[-1, 7])},
+        "momentum_final": list(sim.energy()["momentum"]),
+        "omega_spin": lattice.omega_spin, "source_body": int(source),
+        "source_xy": [float(v) for v in model.x[source]],
+        "pulse_end": t_pulse_end,
+    }
+    res = RunResult(summary=summary, model=model, lattice=lattice, energy=energy,
+                    probe_t=np.array(probe_t), snapshots=snaps, strip_t=np.array(strip_t), out_dir=out)
+    if probe_body:
+        P = np.array(probe_rows)
+        res.probes = {n: P[:, 3 * i:3 * i + 3] for i, n in enumerate(probe_body)}
+    for name, (pos, _) in strips.items():
+        res.strips[name] = {"x": pos, "u": np.array(strip_data[name])}
+
+    if write:
+        _write(res, scene, out, frames, anim_field, pulses, render)
+    summary["wall_s"] = time.perf_counter() - t_wall0
+    if write:
+        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return res
+
+
+def _field(name, model, u):
+    from .analysis.fields import field as fld
+
+    return fld(name, model.x, u, model.nbr if name in ("hydrostatic", "max_shear") else None)
+
+
+def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool):
+    (out / "scene.toml").write_text(scene.to_toml())
+    e = res.energy
+    np.savetxt(out / "energy.csv", np.column_stack([e[c] for c in ENERGY_COLUMNS]), delimiter=",",
+               header=",".join(ENERGY_COLUMNS), comments="", fmt="%.10g")
+    cols = ["t"] + [f"{n}.{d}" for n in res.probes for d in ("u1", "u2", "theta3")]
+    if res.probes:
+        data = np.column_stack([res.probe_t] + [res.probes[n] for n in res.probes])
+    else:
+        data = np.zeros((0, 1))
+    np.savetxt(out / "probes.csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    for t, s in res.snapshots.items():
+        np.savez(out / "snapshots" / f"t_{t:.6g}.npz", x=s["x"], u=s["u"], v=s["v"],
+                 nbr=res.model.nbr, half=res.model.half)
+    if res.strips:
+        arrs = {"t": res.strip_t, "names": np.array(list(res.strips))}
+        for name, s in res.strips.items():
+            arrs[f"{name}_x"] = s["x"]
+            arrs[f"{name}_u"] = s["u"]
+            arrs[f"{name}_angle_deg"] = 0.0 if name == "horizontal" else 90.0
+            arrs[f"{name}_width"] = scene.analysis.strip_width
+        np.savez(out / "strips.npz", **arrs)
+    if not render or not res.snapshots:
+        return
+    from . import render as rnd
+
+    src = tuple(res.model.x[pulses[0].body]) if pulses else "center"
+    overlay = bool(pulses) and scene.output.overlay_fronts
+    res.images = rnd.render_snapshot(out, scene.output.fields, res.lattice, source_xy=src,
+                                     overlay=overlay, nbr=res.model.nbr)
+    if frames:
+        kind = res.lattice.cell.shape.kind
+        over = None
+        if overlay:
+            over = lambda t: rnd.default_overlays(res.lattice, t, src)  # noqa: E731
+        path = out / f"{anim_field}.{scene.output.animation}"
+        res.images.append(rnd.render_animation(path, frames, res.model.x, shape_kind="box" if kind == "box"
+                                                else "sphere", half=res.model.half,
+                                                radius=res.lattice.cell.shape.radius or None,
+                                                overlays=over, title=f"{scene.name}: {anim_field}"))
+
+
+def run_scene(scene: Scene, out_dir=None, arch: str | None = None, precision: str | None = None,
+              overwrite: bool = False, quiet: bool = False) -> dict:
+    """The ``tibrick run`` entry point: run and return ``summary.json``'s dict."""
+    return run(scene, out_dir, arch=arch, precision=precision, overwrite=overwrite, quiet=quiet).summary
