@@ -294,3 +294,61 @@ def test_plot_spectrum_writes_the_file(analysed, tmp_path):
     # an empty spectrum and no overlays still draw
     sp.plot_spectrum(tmp_path / "empty.png", res.xi_a, res.omega, np.zeros_like(res.combined_amp()))
     assert (tmp_path / "empty.png").is_file()
+
+
+# ----------------------------------------------------------------------- refinements
+
+def test_nearest_significant_peak_wins_side_lobes_never_do():
+    omega = np.linspace(0, 200, 401)
+    xi = np.array([1.0, 2.0])
+    g = lambda w0, s, a: a * np.exp(-0.5 * ((omega - w0) / s) ** 2)
+    # a strong unrelated feature at 85 and the weak true ridge at 101 (branch at 100)
+    col = g(85.0, 2.0, 1.0) + g(101.0, 2.0, 0.2) + 1e-9
+    # the same true ridge with only a side-lobe-sized bump (-35 dB of the feature) near the branch
+    col2 = g(85.0, 2.0, 1.0) + g(99.0, 1.0, 10 ** (-35 / 20)) + 1e-9
+    amp = np.stack([col, col2], 1)
+    r = sp.extract_ridge(xi, omega, amp, np.array([100.0, 100.0]), band_rel=0.2, min_rel_amp=0.0)
+    assert r[0] == pytest.approx(101.0, abs=0.05)
+    assert r[1] == pytest.approx(85.0, abs=0.05)      # a -35 dB bump is not a candidate
+
+
+def test_verlet_maps():
+    w = np.array([-1e5, 0.0, 1e5, 2.2e5, 3e6])
+    dt = 1e-6
+    m = sp.verlet_omega(w, dt)
+    assert m[0] < 0 and m[1] == 0 and np.isnan(m[4])                 # imaginary kept, unstable NaN
+    assert m[3] / w[3] - 1 == pytest.approx((w[3] * dt) ** 2 / 24, rel=0.02)
+    np.testing.assert_allclose(sp.verlet_unmap(m[:4], dt), w[:4], rtol=1e-12, atol=1e-9)
+
+
+def test_time_step_dispersion_is_removed(bricks):
+    """Synthetic spheres-like case: a coarse step shifts the r-branch by several %; the
+    analysis with integrator_dt sees the lattice's dispersion again."""
+    dt = 4e-6                                                          # omega_spin dt / 2 = 0.45
+    s = sp.synthetic_strip(bricks, 0.0, integrator_dt=dt, seed=8)
+    raw = sp.analyse_strip(s, bricks, models=["cfis"], band_rel=0.15)
+    fixed = sp.analyse_strip(s, bricks, models=["cfis"], integrator_dt=dt)
+    r_raw = _row(raw, "cfis", "r")
+    r_fix = _row(fixed, "cfis", "r")
+    assert r_raw["median_rel_err"] is None or r_raw["median_rel_err"] > 0.02
+    assert r_fix["median_rel_err"] < 0.001 and r_fix["xi_a_valid_max"] >= 1.4
+    np.testing.assert_allclose(np.nanmedian(fixed.ridges_raw["r"] / fixed.ridges["r"]), 1.035, atol=0.01)
+    ov = fixed.overlays(["cfis"])["cfis"]["r"]
+    np.testing.assert_allclose(ov, sp.verlet_omega(fixed.model_branches["cfis"]["r"], dt))
+
+
+def test_a_dof_with_round_off_only_gives_no_ridge(bricks):
+    """A rotational source on a strip's symmetry line leaves the along-strip translation at
+    round-off; its own spectrum has a perfect-looking ridge, but it is judged against the
+    strongest wave of the strip in common units (theta3 times the radius of gyration)."""
+    sr = sp.synthetic_strip(bricks, 0.0, amplitudes={"s": 0.3, "r": 1.0}, noise=0.0, seed=9)
+    pp = sp.synthetic_strip(bricks, 0.0, amplitudes={"p": 1e-13}, noise=0.0, seed=9)
+    s = sp.StripSamples("horizontal", 0.0, sr.t, sr.x, sr.u + pp.u)
+    res = sp.analyse_strip(s, bricks)
+    assert np.all(np.isnan(res.ridges["p"]))
+    assert _row(res, "cfis", "p")["n_points"] == 0
+    assert _row(res, "cfis", "s")["xi_a_valid_max"] >= 1.4
+    w = sp.component_weights(bricks)
+    assert w["theta3"] == pytest.approx(math.sqrt((0.03 ** 2 + 0.015 ** 2) / 3))
+    assert res.combined_amp().max() == pytest.approx(
+        max(res.amp[c].max() * w[c] for c in sp.COMPONENTS))

@@ -148,3 +148,123 @@ def test_cli_verify(tmp_path, strips, capsys):
     assert main(["verify", str(d)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no strip samples (strips.npz)" in err and "[analysis]" in err
+
+
+# ----------------------------------------------------------------------- a real lattice
+
+def _reference_run(path: Path, scene_file: Path, overrides, width: int = 3) -> Path:
+    """Integrate the scene's lattice with velocity Verlet on the scipy.sparse reference
+    path (no Taichi) and write scene.toml, summary.json and strips.npz as ``tibrick run``
+    does: a stand-in for the simulator, to test the analysis on a true lattice response."""
+    import math
+    from tibrick.assemble import mass_vector, stiffness_matrix
+    from tibrick.builder import build_wall, wall_counts
+    from tibrick.excite import pulse, pulse_duration
+
+    scene = load(scene_file, overrides)
+    b = scene.brick
+    nx, ny = scene.wall.nx, scene.wall.ny
+    if nx is None or ny is None:
+        nx, ny = wall_counts(scene.wall.width, scene.wall.height, b.half)
+    m = build_wall(scene.wall.pattern, nx, ny, a=b.half, density=b.density,
+                   k=scene.mortar.k, h=scene.mortar.h, edges=scene.wall.edges)
+    kmat, minv = stiffness_matrix(m).tocsr(), 1.0 / mass_vector(m)
+    x = m.x
+    src = int(np.argmin(np.hypot(x[:, 0], x[:, 1])))
+    x0, y0 = x[src]
+    a1, a2 = b.a1, b.a2
+    full = m.shape_id == 0
+    row = np.rint((x[:, 1] - y0) / (2 * a2)).astype(int)
+    half_w = (width - 1) // 2
+
+    def weights(direction):
+        """(n_x, N) averaging: hat weights along each row, ``width`` rows/columns across."""
+        if direction == "horizontal":
+            n = np.arange(-int((x0 - x[:, 0].min()) / (2 * a1)) + 1, int((x[:, 0].max() - x0) / (2 * a1)))
+            pts = [[(x0 + k * 2 * a1, r) for r in range(-half_w, half_w + 1)] for k in n]
+            pos = n * 2 * a1
+        else:
+            n = np.arange(row.min() + 1, row.max())
+            pts = [[(x0 + c * 2 * a1, k) for c in range(-half_w, half_w + 1)] for k in n]
+            pos = n * 2 * a2
+        w = np.zeros((len(n), len(x)))
+        for i, group in enumerate(pts):
+            for xs, r in group:
+                wt = np.clip(1 - np.abs(x[:, 0] - xs) / (2 * a1), 0, None) * (row == r) * full
+                w[i] += wt / wt.sum() / len(group)
+        return pos, w
+
+    strips = {name: weights(name) for name in scene.analysis.strips}
+    dt, every = scene.time.dt, scene.analysis.every
+    n_steps = int(round(scene.time.t_end / dt))
+    pul = scene.pulses[0]
+    dof = 3 * src + {"u1": 0, "u2": 1, "theta3": 2}[pul.dof]
+    u = np.zeros(m.n_dof)
+    v = np.zeros(m.n_dof)
+    f = np.zeros(m.n_dof)
+    ts, samples = [], {k: [] for k in strips}
+    for step in range(n_steps + 1):
+        if step:
+            v += 0.5 * dt * f * minv
+            u += dt * v
+            t = step * dt
+            u[dof] = pulse(t, pul.amplitude, pul.omega) if t <= pulse_duration(pul.omega) else 0.0
+            v[dof] = 0.0
+            f = -(kmat @ u)
+            v += 0.5 * dt * f * minv
+        if step % every == 0:
+            ts.append(step * dt)
+            for k, (_, w) in strips.items():
+                samples[k].append(w @ u.reshape(-1, 3))
+    path.mkdir(parents=True, exist_ok=True)
+    (path / "scene.toml").write_text(scene.to_toml())
+    (path / "summary.json").write_text(json.dumps({"dt": dt, "n_steps": n_steps, "method": "rbsm"}))
+    arrays = {"t": np.array(ts), "names": np.array(list(strips))}
+    for k, (pos, _) in strips.items():
+        arrays.update({f"{k}_x": pos, f"{k}_u": np.array(samples[k]),
+                       f"{k}_angle_deg": vf.DEFAULT_ANGLES[k], f"{k}_width": width})
+    np.savez(path / "strips.npz", **arrays)
+    return path
+
+
+@pytest.fixture(scope="module")
+def lattice_run(tmp_path_factory):
+    # the thesis's rotational input (Sec. 4.4.1) on a 12 m x 8 m wall for 1 ms: no wave
+    # reaches an edge; Verlet at dt = 1 us (0.2 % dispersion at omega_spin)
+    over = ["wall.width=12.0", "wall.height=8.0", "time.t_end=1.0e-3", "output.snapshots=[1.0e-3]"]
+    return _reference_run(tmp_path_factory.mktemp("lattice"), SCENES / "thesis_ch4_rotation.toml", over)
+
+
+def test_a_true_lattice_response_follows_cfis(lattice_run):
+    res = vf.verify_run(lattice_run, plot=False)
+    rows = {(r["strip"], r["model"], r["branch"]): r for r in res["dispersion"]}
+    assert res["strips"]["horizontal"]["integrator_dt"] == pytest.approx(1e-6)
+    for strip in ("horizontal", "vertical"):
+        # a rotational source on the strip's symmetry line moves no along-strip translation:
+        # no p-ridge (u1 resp. u2 are round-off only), and the rows say so
+        for m in ("gec", "cfste", "cfis"):
+            assert rows[strip, m, "p"]["n_points"] == 0 and rows[strip, m, "p"]["xi_a_valid_max"] is None
+        for b in "sr":
+            assert rows[strip, "cfis", b]["median_rel_err"] < 0.002
+            assert rows[strip, "cfis", b]["xi_a_valid_max"] >= 1.4
+            assert rows[strip, "cfis", b]["n_bins"] >= 10
+        assert rows[strip, "gec", "r"]["xi_a_valid_max"] < 0.35
+        assert rows[strip, "cfste", "r"]["xi_a_valid_max"] > 0.6
+    assert rows["horizontal", "cfste", "s"]["xi_a_valid_max"] < 0.3     # CFSTE's s fails early at 0 deg
+    # without removing the time step's dispersion, CFIS's r-branch is off by Verlet's ~0.1-0.2 %
+    raw = vf.verify_run(lattice_run, plot=False, integrator=None, models=["cfis"])
+    r_raw = next(r for r in raw["dispersion"] if r["strip"] == "horizontal" and r["branch"] == "r")
+    assert 0.001 < r_raw["median_rel_err"] < 0.003
+    assert rows["horizontal", "cfis", "r"]["median_rel_err"] < 0.5 * r_raw["median_rel_err"]
+
+
+def test_integrator_option(tmp_path, strips):
+    d = _write_run(tmp_path / "r", {"horizontal": strips["horizontal"]})
+    res = vf.verify_run(d, plot=False, models=["cfis"])
+    assert res["strips"]["horizontal"]["integrator_dt"] is None        # no summary.json: no dt
+    (d / "summary.json").write_text(json.dumps({"dt": 1e-6}))
+    res = vf.verify_run(d, plot=False, models=["cfis"])
+    assert res["strips"]["horizontal"]["integrator_dt"] == 1e-6
+    assert res["strips"]["horizontal"]["integrator_shift_max"] == pytest.approx(0.0021, abs=2e-4)
+    with pytest.raises(InputError, match="integrator"):
+        vf.verify_run(d, plot=False, integrator="rk4")

@@ -42,7 +42,7 @@ __all__ = [
     "MODELS", "BRANCHES", "BRANCH_COMPONENT", "COMPONENTS",
     "strip_spectrum", "extract_ridge", "branch_errors", "median_rel_err", "valid_range",
     "StripSamples", "StripAnalysis", "analyse_strip", "dispersion_table", "plot_spectrum",
-    "project_components", "synthetic_strip",
+    "project_components", "synthetic_strip", "component_weights", "verlet_omega", "verlet_unmap",
 ]
 
 
@@ -113,16 +113,22 @@ def strip_spectrum(data, dt_sample: float, dx: float, window="hann", detrend: bo
 
 def extract_ridge(xi, omega, amp, branch_omega, band_rel: float = 0.15, min_rel_amp: float = 0.01,
                   min_snr: float = 8.0, min_band: float | None = None,
-                  min_omega: float = 0.0) -> np.ndarray:
+                  min_omega: float = 0.0, min_amp: float = 0.0,
+                  min_rel_band: float = 0.1) -> np.ndarray:
     """The ridge of a spectrum near one analytic branch.
 
-    At each xi column the largest amplitude within
-    ``branch_omega * (1 -/+ band_rel)`` (widened to at least ``+/- min_band``
-    rad/s; default two grid steps of ``omega``) is taken, provided that it is
-    a local maximum of the column (a maximum sitting on the band edge of a
-    slope belongs to something else) and significant, i.e. at least
-    ``min_rel_amp`` times the spectrum's maximum and ``min_snr`` times its
-    median (the noise and leakage floor: pure noise never reaches that).
+    At each xi column the candidates are the local maxima of the column
+    within ``branch_omega * (1 -/+ band_rel)`` (widened to at least
+    ``+/- min_band`` rad/s; default two grid steps of ``omega``) that are
+    significant: at least ``min_rel_amp`` times the spectrum's maximum,
+    ``min_amp`` (an absolute floor, e.g. set from a stronger DOF), ``min_snr``
+    times the spectrum's median (the noise and leakage floor: pure noise never
+    reaches that), and ``min_rel_band`` times the largest candidate in the band
+    (window side lobes, -31 dB for Hann, never qualify).  Of these the one
+    *nearest* the branch is taken: a weak true ridge wins over a strong
+    unrelated feature in the same band (a point source seen along a line also
+    shows the stationary frequencies of obliquely travelling waves).  A
+    maximum on the band edge of a slope is no local maximum and is not taken.
     The peak is refined by a parabola through the log amplitudes of the three
     grid points around it (exact for a Gaussian, close for a Hann main lobe).
 
@@ -149,24 +155,26 @@ def extract_ridge(xi, omega, amp, branch_omega, band_rel: float = 0.15, min_rel_
         return out
     dw = float(omega[1] - omega[0])
     half_min = 2 * dw if min_band is None else float(min_band)
-    peak_floor = max(min_rel_amp * float(amp.max()), min_snr * float(np.median(amp)))
+    peak_floor = max(min_rel_amp * float(amp.max()), min_snr * float(np.median(amp)), float(min_amp))
     n_w = len(omega)
     for j in range(len(xi)):
         w0 = bw[j]
         if not np.isfinite(w0) or w0 <= 0 or w0 < min_omega:
             continue
         half = max(band_rel * w0, half_min)
-        lo = max(int(math.floor((w0 - half - omega[0]) / dw)), 0)
-        hi = min(int(math.ceil((w0 + half - omega[0]) / dw)), n_w - 1)
+        lo = max(int(math.floor((w0 - half - omega[0]) / dw)), 1)
+        hi = min(int(math.ceil((w0 + half - omega[0]) / dw)), n_w - 2)
         if hi - lo < 2:
             continue
         col = amp[:, j]
-        k = lo + int(np.argmax(col[lo:hi + 1]))
-        if k == 0 or k == n_w - 1:
+        seg = col[lo:hi + 1]
+        is_max = (seg >= col[lo - 1:hi]) & (seg >= col[lo + 1:hi + 2]) & (seg >= peak_floor)
+        if not is_max.any():
             continue
+        cand = np.flatnonzero(is_max)
+        cand = cand[seg[cand] >= min_rel_band * seg[cand].max()]
+        k = lo + int(cand[np.argmin(np.abs(omega[lo + cand] - w0))])
         c = col[k]
-        if c < peak_floor or col[k - 1] > c or col[k + 1] > c:
-            continue
         left, right = col[k - 1], col[k + 1]
         if left > 0 and right > 0:
             la, lc, lr = math.log(left), math.log(c), math.log(right)
@@ -263,6 +271,25 @@ def valid_range(xi_a, rel_err, tol: float = 0.02, xi_a_max: float | None = None)
     return float(xi_a_max) if xi_a_max is not None else last
 
 
+def verlet_unmap(omega_num, dt: float) -> np.ndarray:
+    """Inverse of :func:`verlet_omega`: ``(2 / dt) sin(omega_num dt / 2)``, the exact
+    frequency of a mode that velocity Verlet runs at ``omega_num``."""
+    w = np.asarray(omega_num, float)
+    return (2.0 / dt) * np.sin(w * dt / 2)
+
+
+def verlet_omega(omega, dt: float) -> np.ndarray:
+    """The frequency velocity Verlet (central differences) with step ``dt`` gives a
+    mode of exact frequency omega: ``(2 / dt) arcsin(omega dt / 2)`` (from
+    ``4 / dt^2 sin^2(omega_num dt / 2) = omega^2``), NaN where ``omega dt / 2 > 1``
+    (unstable).  The sign of omega (negative: imaginary) is kept."""
+    w = np.asarray(omega, float)
+    x = np.abs(w) * dt / 2
+    with np.errstate(invalid="ignore"):
+        out = np.sign(w) * (2.0 / dt) * np.arcsin(np.where(x <= 1.0, x, np.nan))
+    return out
+
+
 # --------------------------------------------------------------------------
 # whole strips
 
@@ -300,6 +327,17 @@ def project_components(u, angle_deg: float) -> dict[str, np.ndarray]:
             "theta3": u[..., 2]}
 
 
+def component_weights(lattice) -> dict[str, float]:
+    """Factors that put the DOFs' amplitudes in common units (m): 1 for the
+    translations, the radius of gyration ``sqrt(I33 / m)`` for theta3 (equal
+    kinetic energy per unit amplitude).  Significance thresholds are taken
+    relative to the strongest wave of a strip in these units, so that a DOF
+    carrying only round-off (a rotational source on a symmetry line leaves the
+    along-strip translation exactly zero) yields no ridge."""
+    rg = math.sqrt(float(lattice.inertia[2]) / float(lattice.mass))
+    return {"u_along": 1.0, "u_across": 1.0, "theta3": rg}
+
+
 @dataclass
 class StripAnalysis:
     """Everything :func:`analyse_strip` computed for one strip (for tables and plots)."""
@@ -313,8 +351,11 @@ class StripAnalysis:
     ridges: dict[str, np.ndarray]              # branch -> (n_xi,) omega_peak (NaN = none)
     model_branches: dict[str, dict[str, np.ndarray]]   # model -> branch -> (n_xi,)
     bin_edges: np.ndarray
+    weights: dict[str, float] = field(default_factory=lambda: dict.fromkeys(COMPONENTS, 1.0))
     xi_min: float = 0.0                        # rad/m: columns below are unresolved (left out)
     omega_min: float = 0.0                     # rad/s: branch frequencies below are left out
+    integrator_dt: float | None = None         # Verlet step the ridges were mapped back from
+    ridges_raw: dict[str, np.ndarray] = field(default_factory=dict)   # as in the spectrum
     binned: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
     rows: list[dict] = field(default_factory=list)
 
@@ -322,17 +363,25 @@ class StripAnalysis:
     def xi_a(self) -> np.ndarray:
         return self.xi * self.a
 
+    def overlays(self, models: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
+        """Model branches on the spectrum's frequency axis (through Verlet if a step is set)."""
+        if not self.integrator_dt:
+            return {m: self.model_branches[m] for m in models}
+        return {m: {b: verlet_omega(w, self.integrator_dt) for b, w in self.model_branches[m].items()}
+                for m in models}
+
     def combined_amp(self) -> np.ndarray:
-        """Each component's spectrum normalised to its own maximum, pixelwise maximum."""
-        parts = [a / a.max() for a in self.amp.values() if a.max() > 0]
-        return np.max(parts, axis=0) if parts else next(iter(self.amp.values()))
+        """Pixelwise maximum of the three DOFs' spectra in common units (theta3 times
+        the radius of gyration, see :func:`component_weights`): a DOF that a strip
+        does not move (e.g. u1 on the symmetry line of a rotational source) stays dark."""
+        return np.max([a * self.weights.get(c, 1.0) for c, a in self.amp.items()], axis=0)
 
 
 def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
                   branches: Sequence[str] = BRANCHES, *, tol: float = 0.02, bin_width: float = 0.1,
-                  band_rel: float = 0.15, min_rel_amp: float = 0.01, min_snr: float = 8.0,
+                  band_rel: float = 0.15, min_rel_amp: float = 1e-3, min_snr: float = 8.0,
                   window="hann", pad: int = 2, detrend: bool = True,
-                  min_lobes: float = 3.0) -> StripAnalysis:
+                  min_lobes: float = 4.0, integrator_dt: float | None = None) -> StripAnalysis:
     """Spectra, CFIS ridges and per-model errors of one strip.
 
     Each branch is read from the DOF it is polarised in along the strip
@@ -342,6 +391,14 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
     ``2 pi / T``, or whose xi is below ``min_lobes`` bins ``2 pi / L``, are
     left out (unresolved).  Errors are binned in xi a_i with ``bin_width``
     from 0 to the strip's Nyquist ``pi / dx * a_i``.
+
+    ``integrator_dt``: the time step of a velocity-Verlet run.  The ridge is
+    then sought near the CFIS branch as Verlet runs it (:func:`verlet_omega`)
+    and mapped back to exact time (:func:`verlet_unmap`) before any model is
+    judged, so that the time-stepping's own dispersion (``+(omega dt)^2 / 24``
+    relative: 0.2 % for bricks at dt = 1 us, 24 % for the r-wave of spheres at
+    0.9 dt_crit) is not charged to the continuum forms.  ``ridges`` then hold
+    the mapped-back values, ``ridges_raw`` the frequencies in the spectrum.
 
     ``lattice`` is a :class:`tibrick.continuum.LatticeModel`.
     """
@@ -358,6 +415,8 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
     for name in COMPONENTS:
         xi, omega, amp[name] = strip_spectrum(comps[name], dt, dx, window=window,
                                               detrend=detrend, pad=pad)
+    weights = component_weights(lattice)
+    strongest = max(float(amp[c].max()) * weights[c] for c in COMPONENTS)
     a = float(lattice.xi_scale(strip.angle_deg))
     t_len = len(t) * dt
     l_len = len(x) * dx
@@ -365,12 +424,19 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
     min_xi = min_lobes * 2 * math.pi / l_len
     xs = np.maximum(xi, 1e-9 * xi[1])                   # branches() wants xi > 0
     model_branches = {m: lattice.branches(xs, strip.angle_deg, m) for m in dict.fromkeys(("cfis", *models))}
-    ridges = {}
+    ridges, ridges_raw = {}, {}
     for b in branches:
         ref = model_branches["cfis"][b].copy()
+        if integrator_dt:
+            ref = verlet_omega(ref, integrator_dt)
         ref[xi < min_xi] = np.nan
-        ridges[b] = extract_ridge(xi, omega, amp[BRANCH_COMPONENT[b]], ref, band_rel=band_rel,
-                                  min_rel_amp=min_rel_amp, min_snr=min_snr, min_omega=min_omega)
+        comp = BRANCH_COMPONENT[b]
+        ridges[b] = extract_ridge(xi, omega, amp[comp], ref, band_rel=band_rel, min_rel_amp=0.0,
+                                  min_amp=min_rel_amp * strongest / weights[comp],
+                                  min_snr=min_snr, min_omega=min_omega)
+        ridges_raw[b] = ridges[b]
+        if integrator_dt:
+            ridges[b] = verlet_unmap(ridges[b], integrator_dt)
     xa = xi * a
     nyq = xa[-1]
     edges = np.arange(0.0, nyq + 1e-12, bin_width)
@@ -378,7 +444,8 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
         edges = np.append(edges, nyq)
     res = StripAnalysis(name=strip.name, angle_deg=float(strip.angle_deg), a=a, xi=xi, omega=omega,
                         amp=amp, ridges=ridges, model_branches=model_branches, bin_edges=edges,
-                        xi_min=min_xi, omega_min=min_omega)
+                        xi_min=min_xi, omega_min=min_omega, weights=weights,
+                        integrator_dt=integrator_dt, ridges_raw=ridges_raw)
     for m in models:
         for b in branches:
             wm = model_branches[m][b]
@@ -417,7 +484,8 @@ def synthetic_strip(lattice, angle_deg: float, name: str | None = None, *, n_x: 
                     dx: float | None = None, t_end: float = 2.0e-3, dt_sample: float = 1.0e-5,
                     amplitudes: Mapping[str, float] | None = None, n_waves: int = 400,
                     xi_a_band: tuple[float, float] | None = None, noise: float = 0.05,
-                    model: str = "cfis", phases: str = "source", seed: int = 0) -> StripSamples:
+                    model: str = "cfis", phases: str = "source", seed: int = 0,
+                    integrator_dt: float | None = None) -> StripSamples:
     """A strip of travelling Bloch waves with a known dispersion relation (for validation).
 
     ``u(x_n, t) = Re sum_k A_k Q_k exp(i(s_k xi_k x_n - omega_b(xi_k) t + phi_k))``
@@ -437,6 +505,8 @@ def synthetic_strip(lattice, angle_deg: float, name: str | None = None, *, n_x: 
     direction per wave; neighbouring wavenumbers within a resolution bin then
     interfere at random, and the ridge at fixed xi scatters by about
     ``v_g * 2 pi / L`` (a relative error ~ one xi bin over xi at long waves).
+    ``integrator_dt``: run every wave at the frequency velocity Verlet with
+    that step would give it (:func:`verlet_omega`), like a simulation.
     """
     if phases not in ("source", "random"):
         raise ValueError(f"phases must be 'source' or 'random', not {phases!r}")
@@ -459,6 +529,8 @@ def synthetic_strip(lattice, angle_deg: float, name: str | None = None, *, n_x: 
         w_b = lattice.branches(xi, angle_deg, model)[b]
         w_all, vec = lattice.modes(lattice.polar(xi, angle_deg), model)
         j = np.argmin(np.abs(w_all - w_b[:, None]), axis=1)
+        if integrator_dt:
+            w_b = verlet_omega(w_b, integrator_dt)
         q = vec[np.arange(len(xi)), :, j]                        # (K, 3) mode shapes
         q = q / np.abs(q).max(axis=1, keepdims=True)             # largest DOF = 1
         c = amp_b * (rng.uniform(0.5, 1.0, len(xi)) if phases == "random" else np.ones(len(xi)))
@@ -529,7 +601,7 @@ def plot_spectrum(path, xi_a, omega, amp, overlays: Mapping[str, Mapping[str, np
     for b, w in (ridges or {}).items():
         w = np.asarray(w, float)
         if np.any(np.isfinite(w)):
-            ax.plot(xa, w, ".", color="darkorange", ms=3.0, alpha=0.9)
+            ax.plot(xa, w, ".", color="darkorange", ms=2.0, alpha=0.8)
     handles = [plt.Line2D([], [], color=c, lw=2, label=f"{b}-wave") for b, c in BRANCH_COLORS.items()]
     for model in (overlays or {}):
         ls, lw = MODEL_STYLES.get(model, ("-.", 1.4))

@@ -58,6 +58,7 @@ module and function exist, or else leaves ``[]``.
 from __future__ import annotations
 
 import importlib
+import json
 import math
 from pathlib import Path
 from typing import Any, Sequence
@@ -151,7 +152,7 @@ def _wavefronts(run_dir: Path, given):
     return list(fn(str(run_dir))) if callable(fn) else []
 
 
-def _plot_strip(run_dir: Path, res: sp.StripAnalysis, models: Sequence[str]) -> list[str]:
+def _plot_strip(run_dir: Path, res: sp.StripAnalysis, models: Sequence[str], tol: float) -> list[str]:
     names = []
     amp = res.combined_amp()
     which = "a_1" if abs(math.cos(math.radians(res.angle_deg))) > 0.999 else (
@@ -161,17 +162,29 @@ def _plot_strip(run_dir: Path, res: sp.StripAnalysis, models: Sequence[str]) -> 
         rows = {r["branch"]: r for r in res.rows if r["model"] == m}
         rng = ", ".join(f"{b} {rows[b]['xi_a_valid_max']:.2f}" if rows.get(b, {}).get("xi_a_valid_max")
                         is not None else f"{b} -" for b in sp.BRANCHES if b in rows)
+        note = f", Verlet dt = {res.integrator_dt:.3g} s" if res.integrator_dt else ""
         sp.plot_spectrum(run_dir / fname, res.xi_a, res.omega, amp,
-                         overlays={m: res.model_branches[m]}, ridges=res.ridges,
+                         overlays=res.overlays([m]), ridges=res.ridges_raw,
                          xlabel=rf"$\xi\,{which}$",
-                         title=f"{res.name} strip ({res.angle_deg:g} deg), {m.upper()}; "
-                               f"valid xi a up to: {rng}")
+                         title=f"{res.name} strip ({res.angle_deg:g} deg), {m.upper()}{note}\n"
+                               f"relative error < {100 * tol:g} % up to xi a: {rng}")
         names.append(fname)
     return names
 
 
+def _run_dt(run_dir: Path) -> float | None:
+    """The time step of the run from ``summary.json`` (None if absent or unreadable)."""
+    try:
+        summary = json.loads((run_dir / "summary.json").read_text())
+        dt = float(summary["dt"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return dt if math.isfinite(dt) and dt > 0 else None
+
+
 def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
-               wavefronts: list | None = None, tol: float = 0.02, **analysis) -> dict[str, Any]:
+               wavefronts: list | None = None, tol: float = 0.02,
+               integrator: str | None = "verlet", **analysis) -> dict[str, Any]:
     """Double-FFT dispersion of a run's strips against the continuum forms.
 
     Args:
@@ -182,6 +195,11 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
       wavefronts: rows for ``"wavefronts"``; default: from
         ``tibrick.analysis.fronts.verify_fronts(run_dir)`` if present, else [].
       tol: relative error up to which a branch counts as valid.
+      integrator: ``"verlet"`` (default): the analytic branches are mapped
+        through velocity Verlet's own dispersion ``(2/dt) arcsin(omega dt/2)``
+        with the run's dt from ``summary.json`` (if it has one), so that the
+        table judges the continuum forms, not the time step; ``None``: compare
+        the raw branches (the simulation as a whole).
       **analysis: passed to :func:`tibrick.analysis.spectral.analyse_strip`
         (``bin_width``, ``band_rel``, ``min_rel_amp``, ``min_snr``, ``pad``, ...).
 
@@ -193,21 +211,31 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
     if not strips_path.is_file():
         raise InputError(f"{run_dir}: no strip samples ({STRIPS_FILE}): "
                          "add an [analysis] section to the scene")
+    if integrator not in (None, "verlet"):
+        raise InputError(f"integrator = {integrator!r}; allowed: 'verlet' or None")
     lattice = _load_lattice(run_dir)
     strips = load_strips(strips_path)
+    dt_run = _run_dt(run_dir) if integrator == "verlet" else None
     rows: list[dict] = []
     figures: list[str] = []
     info: dict[str, dict] = {}
     for name, s in strips.items():
-        res = sp.analyse_strip(s, lattice, models, tol=tol, **analysis)
+        res = sp.analyse_strip(s, lattice, models, tol=tol, integrator_dt=dt_run, **analysis)
         rows.extend(res.rows)
+        w_top = float(np.nanmax(np.abs(np.concatenate(
+            [lattice.branches(np.maximum(res.xi, 1e-9 * res.xi[1]), s.angle_deg, "cfis")[b]
+             for b in sp.BRANCHES]))))
         info[name] = {"angle_deg": s.angle_deg, "n_t": int(len(s.t)), "n_x": int(len(s.x)),
                       "dt_sample": s.dt, "dx": s.dx, "a_i": res.a,
                       "xi_a_nyquist": float(res.xi_a[-1]),
                       "xi_a_resolved_min": float(res.xi_min * res.a),
                       "omega_resolved_min": float(res.omega_min),
-                      "omega_nyquist": float(res.omega[-1])}
+                      "omega_nyquist": float(res.omega[-1]),
+                      "integrator_dt": dt_run,
+                      # how far the time step alone shifts the highest CFIS frequency of the strip
+                      "integrator_shift_max": (float(sp.verlet_omega(w_top, dt_run) / w_top - 1.0)
+                                               if dt_run else None)}
         if plot:
-            figures.extend(_plot_strip(run_dir, res, models))
+            figures.extend(_plot_strip(run_dir, res, models, tol))
     return {"dispersion": rows, "wavefronts": _wavefronts(run_dir, wavefronts),
             "strips": info, "figures": figures, "tol": float(tol), "run_dir": str(run_dir)}
