@@ -115,20 +115,34 @@ def _quick_start():
 
 def test_readme_quick_start_has_two_commands():
     first, second = _quick_start()
-    assert first == ("pip install . && tibrick dispersion scenes/thesis_ch4_wall.toml --model cfis "
-                     "--angle 90 --xi 1,5,10,20,30,40,50 --plot docs/dispersion_ch4.png")
+    assert first == "pip install . && tibrick run scenes/thesis_ch4_small.toml --overwrite"
     assert second == "pip install '.[test]' && python -m pytest -q"
     assert (ROOT / "docs" / "dispersion_ch4.png").is_file()
     assert "](docs/dispersion_ch4.png)" in README.read_text()
 
 
-def test_readme_first_command_works(capsys, tmp_path):
+def test_readme_first_command_leaves_a_wave_image(capsys, tmp_path):
     first = _quick_start()[0]
     argv = shlex.split(first.split("&&", 1)[1])
-    assert argv[0] == "tibrick"
-    argv = argv[1:]
+    assert argv[0] == "tibrick" and argv[1] == "run"
+    out_dir = tmp_path / "run"
+    old = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        rc, out, err = cli(capsys, *argv[1:], "--out", str(out_dir), "--quiet")
+    finally:
+        os.chdir(old)
+    assert rc == 0, err
+    pngs = sorted(out_dir.glob("umag_t*.png"))
+    assert len(pngs) == 2 and all(p.stat().st_size > 20_000 for p in pngs)
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["n_bodies"] == 19561 and summary["energy_max_rel_drift"] < 1e-3
+
+
+def test_readme_dispersion_command_works(capsys, tmp_path):
     png = tmp_path / "dispersion_ch4.png"
-    argv[argv.index("--plot") + 1] = str(png)
+    argv = ["dispersion", "scenes/thesis_ch4_wall.toml", "--model", "cfis", "--angle", "90",
+            "--xi", "1,5,10,20,30,40,50", "--plot", str(png)]
     old = os.getcwd()
     os.chdir(ROOT)
     try:
