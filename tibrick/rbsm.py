@@ -49,6 +49,7 @@ from .model import Model
 
 FIXED = 1
 PRESCRIBED = 2
+FAST = 4                   # class flag: free body with the dominant slot operators (baked in)
 LAYOUTS = ("aos", "soa", "vec")
 DEFAULT_LAYOUT = "aos"
 DEFAULT_BLOCK = 4          # steps per launch of the parallel kernel
@@ -87,6 +88,46 @@ def _self_sums(tab: dict, s_blocks: np.ndarray) -> np.ndarray:
     return out
 
 
+def fast_path(tab: dict, s_blocks: np.ndarray, c_blocks: np.ndarray, mass: np.ndarray,
+              shape_of_class: np.ndarray, n_bodies: int, min_share: float = 0.5):
+    """The dominant slot-operator signature, to be compiled in as constants.
+
+    Among free, unprescribed classes, the (shape, slot operators) signature that
+    covers most bodies; if it covers at least ``min_share`` of them, returns
+    dict(classes, S (nonzeros of S_sum as (row, col, value)), C (per slot, the
+    nonzeros of its cross block), invm (3,), off (per-slot offsets, when one
+    class alone covers ``min_share``, else None)); else None.
+    """
+    cnt = np.bincount(tab["cls"], minlength=len(tab["flags"]))
+    free = np.flatnonzero(tab["flags"] == 0)
+    if len(free) == 0:
+        return None
+    sig = np.column_stack([shape_of_class[free], tab["op"][free]])
+    uniq, inv = np.unique(sig, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    share = np.bincount(inv, weights=cnt[free])
+    best = int(np.argmax(share))
+    if share[best] < min_share * n_bodies:
+        return None
+    classes = free[inv == best]
+    op = tab["op"][classes[0]]
+
+    def nonzeros(m):
+        scale = np.abs(m).max()
+        return [(r, k, float(m[r, k])) for r in range(3) for k in range(3)
+                if scale > 0 and abs(m[r, k]) > 1e-14 * scale]
+
+    flat_s, flat_c = s_blocks.reshape(-1, 3, 3), c_blocks.reshape(-1, 3, 3)
+    ssum = sum(flat_s[o] for o in op if o >= 0)
+    big = classes[np.argmax(cnt[classes])]
+    off = None
+    if cnt[big] >= min_share * n_bodies:
+        classes = np.array([big])
+        off = [int(v) for v in tab["off"][big]]
+    return dict(classes=classes, S=nonzeros(ssum), C=[nonzeros(flat_c[o]) if o >= 0 else None for o in op],
+                invm=[float(1.0 / v) for v in mass[classes[0]]], off=off)
+
+
 def _damping_params(model: Model, damping) -> tuple[float, float, float, float | None]:
     """(zeta, d, dbar, omega_spin) from None | dict | object with the scene's [damping] keys."""
     d, dbar = model.dashpot
@@ -121,12 +162,13 @@ class RBSM:
       layout: "aos" | "soa" | "vec" storage of the per-body state.
       block: steps per launch of the parallel kernel (even).
       serial: run the steps in one serial kernel (default: below SERIAL_BELOW bodies).
+      fast: compile the dominant slot operators in as constants (:func:`fast_path`).
     """
 
     def __init__(self, model: Model, dt: float, precision: str | None = None, arch: str | None = None,
                  damping=None, pulses=(), dt_crit: float | None = None, allow_unstable: bool = False,
                  layout: str = DEFAULT_LAYOUT, block: int = DEFAULT_BLOCK, serial: bool | None = None,
-                 threads: int | None = None):
+                 threads: int | None = None, fast: bool = True):
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be a positive number, got {dt!r}")
         if layout not in LAYOUTS:
@@ -169,6 +211,17 @@ class RBSM:
         self._tab = class_tables(model, flags)
         self.ns = self._tab["ns"]
         self.n_classes = len(self._tab["flags"])
+        s_b, c_b = Model.slot_blocks(model.stiffness_ops)
+        self.fast = None
+        if fast:
+            self.fast = fast_path(self._tab, s_b, c_b, model.mass_diag()[self._tab["rep"]],
+                                  model.shape_id[self._tab["rep"]], self.N)
+        self.has_fast = self.fast is not None
+        self.fast_C = self.fast["C"] if self.has_fast else []
+        self.fast_has = [c is not None for c in self.fast_C]
+        self.fast_static_off = self.has_fast and self.fast["off"] is not None
+        if self.has_fast:
+            self._tab["flags"][self.fast["classes"]] |= FAST
         self._alloc()
         self._upload()
         self.step_count = 0
@@ -179,27 +232,28 @@ class RBSM:
 
     # ------------------------------------------------------------------ setup
     def _alloc(self):
+        """Fields.  u is (N, 2): u[i, p] for the two ping-pong buffers p (runtime
+        parity); w likewise with dashpots, else (N,) updated in place."""
         ft, n, ncl = self.ft, self.N, self.n_classes
         nop = 2 * self.model.n_types
-        vec = lambda: ti.Vector.field(3, ft)  # noqa: E731
-        self.U0, self.U1, self.W = vec(), vec(), vec()
-        self.W1 = vec() if self.has_dash else None
+        self.U = ti.Vector.field(3, ft)
+        self.W = ti.Vector.field(3, ft)
         self.cls = ti.field(ti.i32)
-        state = [self.U0, self.U1, self.W] + ([self.W1] if self.has_dash else [])
-        if self.layout == "aos":
-            ti.root.dense(ti.i, n).place(*state, self.cls)
-        elif self.layout == "vec":
-            for f in state + [self.cls]:
-                ti.root.dense(ti.i, n).place(f)
-        else:
-            for f in state:
-                for k in range(3):
-                    ti.root.dense(ti.i, n).place(f.get_scalar_field(k))
+        wdims = 2 if self.has_dash else 1
+        if self.layout == "aos":        # per body: u (2 x 3), w (1 or 2 x 3), class
+            body = ti.root.dense(ti.i, n)
+            body.dense(ti.j, 2).place(self.U)
+            (body.dense(ti.j, 2) if wdims == 2 else body).place(self.W)
+            body.place(self.cls)
+        else:                           # one array per buffer ("vec") or per component ("soa")
+            parts = (lambda f: [f]) if self.layout == "vec" else \
+                (lambda f: [f.get_scalar_field(k) for k in range(3)])
+            for f in parts(self.U):
+                ti.root.dense(ti.j, 2).dense(ti.i, n).place(f)
+            for f in parts(self.W):
+                (ti.root.dense(ti.j, 2).dense(ti.i, n) if wdims == 2 else ti.root.dense(ti.i, n)).place(f)
             ti.root.dense(ti.i, n).place(self.cls)
-        self.U = (self.U0, self.U1)
-        self.Wb = (self.W, self.W1 if self.has_dash else self.W)
-        self.V = ti.Vector.field(3, ft, shape=n)         # scratch: velocities, forces
-        self.Q = ti.Vector.field(3, ft, shape=n)         # scratch: forces(u) input
+        self.Q = None                                    # forces(u) input, made on first use
         self.X = ti.Vector.field(2, ft, shape=n)
         self.cflag = ti.field(ti.i32, shape=ncl)
         self.coff = ti.field(ti.i32, shape=(ncl, self.ns))
@@ -222,33 +276,65 @@ class RBSM:
         self.diss = ti.field(ti.f64, shape=2)
 
     def _upload(self):
+        """All tables in one kernel (from_numpy would compile one kernel per field)."""
         m, tab, npf = self.model, self._tab, self.npf
-        self.cls.from_numpy(tab["cls"])
-        self.cflag.from_numpy(tab["flags"])
-        self.coff.from_numpy(tab["off"])
-        self.cop.from_numpy(tab["op"])
+        ncl, nop = self.n_classes, max(2 * m.n_types, 1)
         rep = tab["rep"]
         mass = m.mass_diag()[rep]
         invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
-        self.cmass.from_numpy(mass.astype(npf))
-        self.cinvm.from_numpy(invm.astype(npf))
+        ci = np.column_stack([tab["flags"], tab["off"], tab["op"]]).astype(np.int32)
+        cf = np.column_stack([invm, mass]).astype(npf)
         s_b, c_b = Model.slot_blocks(m.stiffness_ops)
-        self.Ssum.from_numpy(_self_sums(tab, s_b).astype(npf))
-        if m.n_types:
-            self.Cop.from_numpy(c_b.reshape(-1, 3, 3).astype(npf))
+        mats = np.zeros((ncl, 2, 3, 3), npf)
+        ops = np.zeros((nop, 2, 3, 3), npf)
+        mats[:, 0] = _self_sums(tab, s_b)
+        ops[:len(c_b.reshape(-1, 3, 3)), 0] = c_b.reshape(-1, 3, 3)
         if self.has_dash:
             sd, cd = Model.slot_blocks(m.operators(self.d, self.dbar))
-            self.Sdsum.from_numpy(_self_sums(tab, sd).astype(npf))
-            if m.n_types:
-                self.Cdop.from_numpy(cd.reshape(-1, 3, 3).astype(npf))
-        if self.n_pulses:
-            self.pb.from_numpy(np.array([p.body for p in self.pulses], np.int32))
-            self.pd.from_numpy(np.array([p.dof for p in self.pulses], np.int32))
-            self.pA.from_numpy(np.array([p.amplitude for p in self.pulses], np.float64))
-            self.pw.from_numpy(np.array([p.omega for p in self.pulses], np.float64))
-            self.pt0.from_numpy(np.array([p.t0 for p in self.pulses], np.float64))
-        self.X.from_numpy(m.x.astype(npf))
-        self.diss.fill(0.0)
+            mats[:, 1] = _self_sums(tab, sd)
+            ops[:len(cd.reshape(-1, 3, 3)), 1] = cd.reshape(-1, 3, 3)
+        npl = max(self.n_pulses, 1)
+        pi = np.zeros((npl, 2), np.int32)
+        pf = np.zeros((npl, 3), np.float64)
+        for k, p in enumerate(self.pulses):
+            pi[k] = (p.body, p.dof)
+            pf[k] = (p.amplitude, p.omega, p.t0)
+        self._k_upload(tab["cls"].astype(np.int32), np.ascontiguousarray(m.x, dtype=npf), ci, cf,
+                       mats, ops, pi, pf)
+
+    @ti.kernel
+    def _k_upload(self, cls: ti.types.ndarray(), x: ti.types.ndarray(), ci: ti.types.ndarray(),
+                  cf: ti.types.ndarray(), mats: ti.types.ndarray(), ops: ti.types.ndarray(),
+                  pi: ti.types.ndarray(), pf: ti.types.ndarray()):
+        for i in range(self.N):
+            self.cls[i] = cls[i]
+            self.X[i] = ti.Vector([x[i, 0], x[i, 1]])
+        for c in range(self.n_classes):
+            self.cflag[c] = ci[c, 0]
+            for s in ti.static(range(self.ns)):
+                self.coff[c, s] = ci[c, 1 + s]
+                self.cop[c, s] = ci[c, 1 + self.ns + s]
+            for k in ti.static(range(3)):
+                self.cinvm[c][k] = cf[c, k]
+                self.cmass[c][k] = cf[c, 3 + k]
+                for l in ti.static(range(3)):
+                    self.Ssum[c][k, l] = mats[c, 0, k, l]
+                    if ti.static(self.has_dash):
+                        self.Sdsum[c][k, l] = mats[c, 1, k, l]
+        for o in range(ops.shape[0]):
+            for k, l in ti.static(ti.ndrange(3, 3)):
+                self.Cop[o][k, l] = ops[o, 0, k, l]
+                if ti.static(self.has_dash):
+                    self.Cdop[o][k, l] = ops[o, 1, k, l]
+        if ti.static(self.n_pulses > 0):
+            for k in range(self.n_pulses):
+                self.pb[k] = pi[k, 0]
+                self.pd[k] = pi[k, 1]
+                self.pA[k] = pf[k, 0]
+                self.pw[k] = pf[k, 1]
+                self.pt0[k] = pf[k, 2]
+        for k in range(2):
+            self.diss[k] = 0.0
 
     def _check_live(self):
         if runtime.generation() != self._gen:
@@ -257,14 +343,51 @@ class RBSM:
 
     # ------------------------------------------------------------------ Taichi functions
     @ti.func
-    def _gather(self, i, src: ti.template(), S: ti.template(), C: ti.template()):
-        """-(S_sum q_i + sum_s C q_j) for the operator tables (S, C)."""
+    def _w(self, i, p):
+        """w_n of body i (buffer p with dashpots)."""
+        r = ti.Vector.zero(self.ft, 3)
+        if ti.static(self.has_dash):
+            r = self.W[i, p]
+        else:
+            r = self.W[i]
+        return r
+
+    @ti.func
+    def _set_w(self, i, p, value):
+        if ti.static(self.has_dash):
+            self.W[i, p] = value
+        else:
+            self.W[i] = value
+
+    @ti.func
+    def _gather(self, i, p, src: ti.template(), S: ti.template(), C: ti.template()):
+        """-(S_sum q_i + sum_s C q_j) for the operator tables (S, C); q = src[., p]."""
         c = self.cls[i]
-        f = -(S[c] @ src[i])
+        f = -(S[c] @ src[i, p])
         for s in ti.static(range(self.ns)):
             o = self.cop[c, s]
             if o >= 0:
-                f -= C[o] @ src[i + self.coff[c, s]]
+                f -= C[o] @ src[i + self.coff[c, s], p]
+        return f
+
+    @ti.func
+    def _gather_fast(self, i, c, p):
+        """_gather of the springs for a FAST class: operator nonzeros (and, when one
+        class dominates, neighbour offsets) are compile-time constants."""
+        ui = self.U[i, p]
+        f = ti.Vector.zero(self.ft, 3)
+        for r, k, val in ti.static(self.fast["S"]):
+            f[r] -= val * ui[k]
+        for s in ti.static(range(len(self.fast_C))):
+            if ti.static(self.fast_has[s]):
+                j = i
+                if ti.static(self.fast_static_off):
+                    j = i + ti.static(self.fast["off"][s])
+                else:
+                    j = i + self.coff[c, s]
+                uj = self.U[j, p]
+                for r, k, val in ti.static(self.fast_C[s]):
+                    f[r] -= val * uj[k]
         return f
 
     @ti.func
@@ -286,23 +409,36 @@ class RBSM:
         return r
 
     @ti.func
-    def _accel(self, i, c, src: ti.template(), wsrc: ti.template()):
-        """(a, fd): acceleration from the springs and dashpots (at w), and the dashpot force."""
-        f = self._gather(i, src, self.Ssum, self.Cop)
+    def _accel(self, i, c, p, fast: ti.template()):
+        """(a, fd): acceleration from springs (u[., p]) and dashpots (w[., p]); fd the
+        dashpot force.  ``fast``: use the compiled-in operators for FAST classes (the
+        step kernels; the others keep to the tables, which compiles faster)."""
+        a = ti.Vector.zero(self.ft, 3)
+        if ti.static(fast and self.has_fast):
+            if self.cflag[c] == FAST:
+                f = self._gather_fast(i, c, p)
+                for k in ti.static(range(3)):
+                    a[k] = f[k] * ti.static(self.fast["invm"][k])
+            else:
+                a = self._gather(i, p, self.U, self.Ssum, self.Cop) * self.cinvm[c]
+        else:
+            a = self._gather(i, p, self.U, self.Ssum, self.Cop) * self.cinvm[c]
         fd = ti.Vector.zero(self.ft, 3)
         if ti.static(self.has_dash):
-            fd = self._gather(i, wsrc, self.Sdsum, self.Cdop)
-        return (f + fd) * self.cinvm[c], fd
+            fd = self._gather(i, p, self.W, self.Sdsum, self.Cdop)
+            a += fd * self.cinvm[c]
+        return a, fd
 
     @ti.func
-    def _step_body(self, i, src: ti.template(), dst: ti.template(), wsrc: ti.template(),
-                   wdst: ti.template(), t_new):
+    def _step_body(self, i, p, t_new):
+        """One leapfrog step of body i: reads buffer p, writes buffer 1 - p."""
         c = self.cls[i]
         fl = self.cflag[c]
         if fl & FIXED == 0:
-            a, fd = self._accel(i, c, src, wsrc)
+            q = 1 - p
+            a, fd = self._accel(i, c, p, True)
             dt = ti.static(self.dt)
-            wi = wsrc[i]
+            wi = self._w(i, p)
             wn = wi + dt * a
             if ti.static(self.has_rot):
                 b = ti.static(self.beta)
@@ -311,70 +447,71 @@ class RBSM:
                 self.diss[0] += 2.0 * b * ti.cast(self.cmass[c][2], ti.f64) * om * om
             if ti.static(self.has_dash):
                 self.diss[1] += -dt * ti.cast(fd.dot(0.5 * (wi + wn)), ti.f64)
-            un = src[i] + dt * wn
+            un = self.U[i, p] + dt * wn
             if ti.static(self.n_pulses > 0):
                 if fl & PRESCRIBED:
-                    for p in ti.static(range(self.n_pulses)):
-                        if self.pb[p] == i:
-                            fnew = self._pulse(p, t_new)
-                            fold = self._pulse(p, t_new - dt)
-                            for k in ti.static(range(3)):
-                                if self.pd[p] == k:
-                                    un[k] = ti.cast(fnew, self.ft)
-                                    wn[k] = ti.cast((fnew - fold) / dt, self.ft)
-            wdst[i] = wn
-            dst[i] = un
+                    for k in ti.static(range(self.n_pulses)):
+                        if self.pb[k] == i:
+                            fnew = self._pulse(k, t_new)
+                            fold = self._pulse(k, t_new - dt)
+                            for d in ti.static(range(3)):
+                                if self.pd[k] == d:
+                                    un[d] = ti.cast(fnew, self.ft)
+                                    wn[d] = ti.cast((fnew - fold) / dt, self.ft)
+            self._set_w(i, q, wn)
+            self.U[i, q] = un
 
     @ti.func
-    def _velocity(self, i, src: ti.template(), t):
-        """v_n = w_n + dt/2 a_n (zero on fixed bodies, f'(t) on prescribed DOFs)."""
-        c = self.cls[i]
+    def _velocity(self, i, c, p, t, a):
+        """v_n = w_n + dt/2 a_n given a_n (springs + dashpots); zero on fixed bodies,
+        f'(t) on prescribed DOFs."""
         fl = self.cflag[c]
         v = ti.Vector.zero(self.ft, 3)
         if fl & FIXED == 0:
-            a, fd = self._accel(i, c, src, self.W)
-            w = self.W[i]
+            w = self._w(i, p)
+            acc = a
             if ti.static(self.has_rot):
-                a[2] -= 2.0 * ti.static(self.beta / self.dt) * w[2]
-            v = w + 0.5 * ti.static(self.dt) * a
+                acc[2] -= 2.0 * ti.static(self.beta / self.dt) * w[2]
+            v = w + 0.5 * ti.static(self.dt) * acc
             if ti.static(self.n_pulses > 0):
                 if fl & PRESCRIBED:
-                    for p in ti.static(range(self.n_pulses)):
-                        if self.pb[p] == i:
-                            for k in ti.static(range(3)):
-                                if self.pd[p] == k:
-                                    v[k] = ti.cast(self._pulse_rate(p, t), self.ft)
+                    for k in ti.static(range(self.n_pulses)):
+                        if self.pb[k] == i:
+                            for d in ti.static(range(3)):
+                                if self.pd[k] == d:
+                                    v[d] = ti.cast(self._pulse_rate(k, t), self.ft)
         return v
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
-    def _k_par(self, t0: ti.f64, cur: ti.template(), nsub: ti.template()):
+    def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
+        """nsub steps, one top-level parallel loop each."""
         for s in ti.static(range(nsub)):
             for i in range(self.N):
-                self._step_body(i, self.U[(cur + s) % 2], self.U[(cur + s + 1) % 2],
-                                self.Wb[(cur + s) % 2], self.Wb[(cur + s + 1) % 2],
-                                t0 + (s + 1) * self.dt)
+                self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt)
 
     @ti.kernel
-    def _k_ser(self, npairs: ti.i32, t0: ti.f64, cur: ti.template()):
+    def _k_ser(self, nsteps: ti.i32, t0: ti.f64, p0: ti.i32):
+        """nsteps steps in one serial loop (small models: no launch or thread overhead)."""
         ti.loop_config(serialize=True)
-        for s in range(npairs):
-            t1 = t0 + (2 * s + 1) * self.dt
+        for s in range(nsteps):
+            p = (p0 + s) % 2
+            t1 = t0 + (s + 1) * self.dt
             for i in range(self.N):
-                self._step_body(i, self.U[cur], self.U[1 - cur], self.Wb[cur], self.Wb[1 - cur], t1)
-            for i in range(self.N):
-                self._step_body(i, self.U[1 - cur], self.U[cur], self.Wb[1 - cur], self.Wb[cur],
-                                t1 + self.dt)
+                self._step_body(i, p, t1)
 
     @ti.kernel
-    def _k_energy(self, t: ti.f64, cur: ti.template()):
-        for k in range(8):
+    def _k_energy(self, t: ti.f64, p: ti.i32):
+        for k in range(7):
             self.acc[k] = 0.0
         for i in range(self.N):
             c = self.cls[i]
-            u = self.U[cur][i]
-            f = self._gather(i, self.U[cur], self.Ssum, self.Cop)
-            v = self._velocity(i, self.U[cur], t)
+            u = self.U[i, p]
+            f = self._gather(i, p, self.U, self.Ssum, self.Cop)
+            a = f * self.cinvm[c]
+            if ti.static(self.has_dash):
+                a += self._gather(i, p, self.W, self.Sdsum, self.Cdop) * self.cinvm[c]
+            v = self._velocity(i, c, p, t, a)
             m = self.cmass[c]
             x = self.X[i]
             m0 = ti.cast(m[0], ti.f64)
@@ -386,53 +523,90 @@ class RBSM:
             self.acc[4] += m0 * v1
             self.acc[5] += m0 * (ti.cast(x[0], ti.f64) * v1 - ti.cast(x[1], ti.f64) * v0) \
                 + ti.cast(m[2], ti.f64) * v2
-            self.acc[6] += ti.cast(u.norm_sqr() + self.W[i].norm_sqr(), ti.f64)
+            self.acc[6] += ti.cast(u.norm_sqr() + self._w(i, p).norm_sqr(), ti.f64)
 
     @ti.kernel
-    def _k_norm(self, cur: ti.template()):
+    def _k_norm(self, p: ti.i32):
         self.acc[7] = 0.0
         for i in range(self.N):
-            self.acc[7] += ti.cast(self.U[cur][i].norm_sqr() + self.W[i].norm_sqr(), ti.f64)
+            self.acc[7] += ti.cast(self.U[i, p].norm_sqr() + self._w(i, p).norm_sqr(), ti.f64)
 
     @ti.kernel
-    def _k_vel(self, t: ti.f64, cur: ti.template()):
+    def _k_vel(self, t: ti.f64, p: ti.i32, out: ti.types.ndarray()):
         for i in range(self.N):
-            self.V[i] = self._velocity(i, self.U[cur], t)
+            c = self.cls[i]
+            a, fd = self._accel(i, c, p, False)
+            v = self._velocity(i, c, p, t, a)
+            for k in ti.static(range(3)):
+                out[i, k] = v[k]
 
     @ti.kernel
-    def _k_init_w(self, t: ti.f64, cur: ti.template()):
-        """W holds v_n on entry; V gets w_n = v_n - dt/2 a_n."""
+    def _k_get_u(self, p: ti.i32, out: ti.types.ndarray()):
+        for i in range(self.N):
+            for k in ti.static(range(3)):
+                out[i, k] = self.U[i, p][k]
+
+    @ti.kernel
+    def _k_load(self, t: ti.f64, u: ti.types.ndarray(), v: ti.types.ndarray()):
+        """u -> u[., 0] (prescribed DOFs: f(t)), v -> w[., 0]; buffers 1 zeroed."""
+        for i in range(self.N):
+            ui = ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft)
+            fl = self.cflag[self.cls[i]]
+            if ti.static(self.n_pulses > 0):
+                if fl & PRESCRIBED:
+                    for k in ti.static(range(self.n_pulses)):
+                        if self.pb[k] == i:
+                            for d in ti.static(range(3)):
+                                if self.pd[k] == d:
+                                    ui[d] = ti.cast(self._pulse(k, t), self.ft)
+            self.U[i, 0] = ui
+            self.U[i, 1] = ti.Vector.zero(self.ft, 3)
+            self._set_w(i, 0, ti.Vector([v[i, 0], v[i, 1], v[i, 2]], self.ft))
+            if ti.static(self.has_dash):
+                self.W[i, 1] = ti.Vector.zero(self.ft, 3)
+
+    @ti.kernel
+    def _k_init_w(self, t: ti.f64, out: ti.types.ndarray()):
+        """w[., 0] holds v_n: out gets w_n = v_n - dt/2 a_n (prescribed DOFs: the
+        backward difference of f)."""
         for i in range(self.N):
             c = self.cls[i]
             fl = self.cflag[c]
             w = ti.Vector.zero(self.ft, 3)
             if fl & FIXED == 0:
-                a, fd = self._accel(i, c, self.U[cur], self.W)
-                v = self.W[i]
+                a, fd = self._accel(i, c, 0, False)
+                v = self._w(i, 0)
                 if ti.static(self.has_rot):
                     a[2] -= 2.0 * ti.static(self.beta / self.dt) * v[2]
                 w = v - 0.5 * ti.static(self.dt) * a
                 if ti.static(self.n_pulses > 0):
                     if fl & PRESCRIBED:
-                        for p in ti.static(range(self.n_pulses)):
-                            if self.pb[p] == i:
-                                fn = self._pulse(p, t)
-                                rate = (fn - self._pulse(p, t - ti.static(self.dt))) / ti.static(self.dt)
-                                for k in ti.static(range(3)):
-                                    if self.pd[p] == k:
-                                        self.U[cur][i][k] = ti.cast(fn, self.ft)
-                                        w[k] = ti.cast(rate, self.ft)
-            self.V[i] = w
+                        for k in ti.static(range(self.n_pulses)):
+                            if self.pb[k] == i:
+                                rate = (self._pulse(k, t) - self._pulse(k, t - ti.static(self.dt))) \
+                                    / ti.static(self.dt)
+                                for d in ti.static(range(3)):
+                                    if self.pd[k] == d:
+                                        w[d] = ti.cast(rate, self.ft)
+            for k in ti.static(range(3)):
+                out[i, k] = w[k]
 
     @ti.kernel
-    def _k_copy_w(self):
+    def _k_store_w(self, w: ti.types.ndarray()):
         for i in range(self.N):
-            self.W[i] = self.V[i]
+            self._set_w(i, 0, ti.Vector([w[i, 0], w[i, 1], w[i, 2]], self.ft))
 
     @ti.kernel
-    def _k_forces(self):
+    def _k_forces(self, out: ti.types.ndarray()):
         for i in range(self.N):
-            self.V[i] = self._gather(i, self.Q, self.Ssum, self.Cop)
+            f = self._gather(i, 0, self.Q, self.Ssum, self.Cop)
+            for k in ti.static(range(3)):
+                out[i, k] = f[k]
+
+    @ti.kernel
+    def _k_put_q(self, u: ti.types.ndarray()):
+        for i in range(self.N):
+            self.Q[i, 0] = ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft)
 
     # ------------------------------------------------------------------ Python API
     @property
@@ -443,7 +617,8 @@ class RBSM:
     def set_state(self, u=None, v=None, t: float = 0.0) -> None:
         """Set displacements u and velocities v (N, 3) at time t (default zeros, t = 0).
 
-        Fixed bodies are set to zero; prescribed DOFs to their f(t), f'(t).
+        Fixed bodies are set to zero; prescribed DOFs follow their f(t), f'(t).
+        Resets the dissipated energies.
         """
         self._check_live()
         n = self.N
@@ -451,15 +626,11 @@ class RBSM:
         v = np.zeros((n, 3)) if v is None else np.array(v, dtype=float).reshape(n, 3)
         u[self.model.fixed] = 0.0
         v[self.model.fixed] = 0.0
-        self._cur = 0
-        self.U0.from_numpy(u.astype(self.npf))
-        self.U1.from_numpy(np.zeros((n, 3), self.npf))
-        self.W.from_numpy(v.astype(self.npf))
-        self.t_start, self.step_count = float(t), 0
-        self._k_init_w(self.t, 0)
-        self._k_copy_w()
-        if self.has_dash:
-            self.W1.from_numpy(np.zeros((n, 3), self.npf))
+        self.t_start, self.step_count, self._cur = float(t), 0, 0
+        self._k_load(self.t, u.astype(self.npf), v.astype(self.npf))
+        w = np.empty((n, 3), self.npf)
+        self._k_init_w(self.t, w)
+        self._k_store_w(w)
         self.diss.fill(0.0)
 
     def advance(self, n_steps: int, check: bool = True) -> None:
@@ -470,45 +641,31 @@ class RBSM:
         if n_steps < 0:
             raise InputError(f"n_steps must be >= 0, got {n_steps}")
         t0 = time.perf_counter()
-        left = n_steps
         if self.serial:
-            if left >= 2:
-                self._k_ser(left // 2, self.t, self._cur)
-                self.step_count += 2 * (left // 2)
-                left -= 2 * (left // 2)
+            if n_steps:
+                self._k_ser(n_steps, self.t, self._cur)
         else:
             b = self.block
-            while left >= b:
-                self._k_par(self.t, self._cur, b)
-                self.step_count += b
-                left -= b
-        while left > 0:
-            self._k_par(self.t, self._cur, 1)
-            self._cur ^= 1
-            self.step_count += 1
-            left -= 1
+            done = 0
+            while n_steps - done >= b:
+                self._k_par(self.t_start + (self.step_count + done) * self.dt, (self._cur + done) % 2, b)
+                done += b
+            while done < n_steps:
+                self._k_par(self.t_start + (self.step_count + done) * self.dt, (self._cur + done) % 2, 1)
+                done += 1
+        self.step_count += n_steps
+        self._cur = (self._cur + n_steps) % 2
         ti.sync()
         self.wall_s += time.perf_counter() - t0
         self.body_steps += n_steps * self.N
-        self._fix_w_buffer()
         if check:
             self.check_finite()
 
-    def _fix_w_buffer(self):
-        """With dashpots w ping-pongs with u: bring w_n back to W after an odd count."""
-        if self.has_dash and self._cur == 1:
-            self._k_swap_w()
-
-    @ti.kernel
-    def _k_swap_w(self):
-        for i in range(self.N):
-            self.W[i] = self.W1[i]
-
     def check_finite(self) -> None:
         """Raise NumericalError if the state has a non-finite value."""
+        self._check_live()
         self._k_norm(self._cur)
-        s = self.acc[7]
-        if not math.isfinite(s):
+        if not math.isfinite(self.acc[7]):
             raise NumericalError(self._failure_message())
 
     def _failure_message(self) -> str:
@@ -526,28 +683,34 @@ class RBSM:
     def displacements(self) -> np.ndarray:
         """(N, 3) u_n as float64."""
         self._check_live()
-        return self.U[self._cur].to_numpy().astype(np.float64)
+        out = np.empty((self.N, 3), self.npf)
+        self._k_get_u(self._cur, out)
+        return out.astype(np.float64)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(u_n, v_n), each (N, 3) float64."""
-        self._check_live()
-        self._k_vel(self.t, self._cur)
-        return self.displacements(), self.V.to_numpy().astype(np.float64)
+        u = self.displacements()
+        out = np.empty((self.N, 3), self.npf)
+        self._k_vel(self.t, self._cur, out)
+        return u, out.astype(np.float64)
 
     def forces(self, u) -> np.ndarray:
         """Elastic generalised forces -K u (N, 3) for displacements u (every body as given)."""
         self._check_live()
-        self.Q.from_numpy(np.asarray(u, dtype=float).reshape(self.N, 3).astype(self.npf))
-        self._k_forces()
-        return self.V.to_numpy().astype(np.float64)
+        if self.Q is None:
+            self.Q = ti.Vector.field(3, self.ft, shape=(self.N, 1))
+        self._k_put_q(np.ascontiguousarray(np.asarray(u, dtype=float).reshape(self.N, 3), dtype=self.npf))
+        out = np.empty((self.N, 3), self.npf)
+        self._k_forces(out)
+        return out.astype(np.float64)
 
     def energy(self) -> dict:
         """Energies (J) and momenta at the current step.
 
-        Keys: kinetic_u, kinetic_theta, potential (1/2 u.K.u), total (= the three
+        Keys: kinetic_u, kinetic_theta, potential (1/2 u.K.u), total (the three
         summed), dissipated (all mechanisms), dissipated_rotational,
         dissipated_dashpot, balance (total + dissipated), momentum (P1, P2),
-        angular_momentum (L3 about the origin, incl. spins), t.
+        angular_momentum (L3 about the origin, incl. spins), finite, t.
         """
         self._check_live()
         self._k_energy(self.t, self._cur)
@@ -564,4 +727,5 @@ class RBSM:
 
     @property
     def body_steps_per_s(self) -> float:
+        """Throughput of :meth:`advance` so far (bodies x steps / wall seconds)."""
         return self.body_steps / self.wall_s if self.wall_s > 0 else float("nan")

@@ -1,0 +1,164 @@
+"""Finite-wall and sphere builders: counts, shapes, contacts, operator types, origin."""
+import math
+
+import numpy as np
+import pytest
+
+from tibrick import contact
+from tibrick.builder import (build_hex_circle, build_wall, build_wall_size, find_contacts,
+                             wall_counts)
+from tibrick.errors import InputError
+from tibrick.lattice import touching
+
+A = (0.03, 0.015, 0.02)
+
+
+def brute_force_contacts(model):
+    """Every pair tested with lattice.touching: {(a, b): pair operator}."""
+    out = {}
+    shapes = [model.shapes[s] for s in model.shape_id]
+    for i in range(model.n_bodies):
+        for j in range(i + 1, model.n_bodies):
+            c = touching(shapes[i], model.x[i], shapes[j], model.x[j])
+            if c is not None:
+                out[(i, j)] = contact.pair_matrix(c, model.k, model.h, plane=True)
+    return out
+
+
+@pytest.mark.parametrize("pattern,edges", [("running_bond", "straight"), ("running_bond", "jagged"),
+                                           ("stack_bond", "straight")])
+def test_contacts_match_brute_force(pattern, edges):
+    m = build_wall(pattern, 5, 4, a=A, edges=edges, fixed=dict(bottom=True))
+    ref = brute_force_contacts(m)
+    got = {(int(a), int(b)): t for a, b, t in zip(m.contact_a, m.contact_b, m.contact_type)}
+    assert set(got) == set(ref)
+    ops = m.stiffness_ops
+    for key, p in ref.items():
+        np.testing.assert_allclose(ops[got[key]], p, rtol=1e-12, atol=1e-12 * np.abs(p).max())
+    m.check_slots()
+
+
+def test_running_bond_straight_geometry():
+    nx, ny = 6, 5
+    m = build_wall("running_bond", nx, ny, a=A)
+    n_even, n_odd = (ny + 1) // 2, ny // 2
+    assert m.n_bodies == nx * n_even + (nx + 1) * n_odd
+    half = m.shape_id == 1
+    assert half.sum() == 2 * n_odd
+    full_mass = 1850.0 * 8 * A[0] * A[1] * A[2]
+    np.testing.assert_allclose(m.mass[~half], full_mass)
+    np.testing.assert_allclose(m.mass[half], full_mass / 2)
+    hx = A[0] / 2
+    np.testing.assert_allclose(m.inertia[half], full_mass / 2 * (hx ** 2 + A[1] ** 2) / 3)
+    np.testing.assert_allclose(m.half[half], [[hx, A[1], A[2]]] * int(half.sum()))
+    # straight edges: every course spans the same width
+    left = m.x[:, 0] - m.half[:, 0]
+    right = m.x[:, 0] + m.half[:, 0]
+    np.testing.assert_allclose(left.min(), left[m.edges["left"]], atol=1e-12)
+    np.testing.assert_allclose(right.max(), right[m.edges["right"]], atol=1e-12)
+    # mirror symmetric about x = 0, origin at the centre of the bounding box of centres
+    np.testing.assert_allclose(m.x.min(axis=0) + m.x.max(axis=0), 0.0, atol=1e-12)
+    mirrored = {tuple(np.round(p, 9)) for p in m.x * [-1, 1]}
+    assert mirrored == {tuple(np.round(p, 9)) for p in m.x}
+    # interior full blocks have 6 contacts, interior half blocks 3
+    slots = (m.nbr >= 0).sum(axis=1)
+    course = m.meta["course"]
+    inner = (course > 0) & (course < ny - 1)
+    assert set(slots[inner & half]) == {3}
+    edge_bodies = np.concatenate([m.edges["left"], m.edges["right"]])
+    interior_full = inner & ~half & ~np.isin(np.arange(m.n_bodies), edge_bodies)
+    assert set(slots[interior_full]) == {6}
+    # a handful of operator types, however large the wall
+    assert m.n_types <= 9
+
+
+def test_jagged_and_stack_counts():
+    m = build_wall("running_bond", 6, 5, a=A, edges="jagged")
+    assert m.n_bodies == 30 and m.n_types <= 3 and len(m.shapes) == 1
+    s = build_wall("stack_bond", 6, 5, a=A)
+    assert s.n_bodies == 30 and s.n_types == 2
+    assert s.n_contacts == 5 * 5 + 6 * 4
+    assert (s.nbr >= 0).sum(axis=1).max() == 4
+
+
+def test_operator_table_does_not_grow():
+    small = build_wall("running_bond", 8, 8, a=A)
+    big = build_wall("running_bond", 120, 90, a=A)
+    assert big.n_types == small.n_types
+    assert big.ops_n.shape == (big.n_types, 6, 6)
+    assert big.slot_type.dtype == np.int32 and big.nbr.shape == (big.n_bodies, 6)
+
+
+def test_fixed_edges():
+    m = build_wall("running_bond", 5, 4, a=A, fixed=dict(bottom=True, left="fixed", top=False))
+    course = m.meta["course"]
+    assert m.fixed[course == 0].all()
+    assert m.fixed[m.edges["left"]].all()
+    assert not m.fixed[m.edges["top"]][1:].any()
+    assert m.fixed.sum() == 5 + 3
+    m2 = build_wall("stack_bond", 4, 4, a=A, fixed=("right",))
+    assert m2.fixed.sum() == 4 and m2.fixed[m2.edges["right"]].all()
+
+
+def test_nearest_and_center_body():
+    m = build_wall("running_bond", 12, 7, a=A)          # middle course 3 is odd: a block on the axis
+    c = m.center_body()
+    np.testing.assert_allclose(m.x[c], 0.0, atol=1e-12)
+    i = m.nearest_body(m.x[17] + [0.001, -0.002])
+    assert i == 17
+    # ties go to the lowest index
+    e = build_wall("running_bond", 4, 3, a=A)
+    assert e.nearest_body((0.0, 0.0)) == min(np.flatnonzero(np.isclose(np.hypot(*e.x.T),
+                                                                        np.hypot(*e.x.T).min())))
+
+
+def test_build_wall_size_thesis_counts():
+    assert wall_counts(20.3, 13.0, A) == (338, 433)
+    m = build_wall_size(0.6, 0.3, a=A)
+    assert m.meta["nx"] == 10 and m.meta["ny"] == 10
+
+
+def test_hex_circle():
+    R, a = 3.0, 0.1
+    m = build_hex_circle(R, a, density=1800.0, k=7e5, h=3e5)
+    expect = math.pi * (R - a) ** 2 / (2 * math.sqrt(3) * a * a)
+    assert abs(m.n_bodies / expect - 1) < 0.03
+    assert np.hypot(*m.x.T).max() <= R - a + 1e-9
+    np.testing.assert_allclose(m.x[m.center_body()], 0.0, atol=1e-12)
+    d = m.x[m.contact_b] - m.x[m.contact_a]
+    np.testing.assert_allclose(np.hypot(*d.T), 2 * a, rtol=1e-9)
+    slots = (m.nbr >= 0).sum(axis=1)
+    assert slots.max() == 6 and m.n_types == 3
+    assert set(np.flatnonzero(slots < 6)) == set(m.edges["rim"])
+    np.testing.assert_allclose(m.mass, 1800.0 * 4 / 3 * math.pi * a ** 3)
+    np.testing.assert_allclose(m.inertia, 0.4 * m.mass * a * a)
+
+
+def test_find_contacts_empty_and_isolated():
+    from tibrick.lattice import box
+
+    x = np.array([[0.0, 0.0], [1.0, 0.0]])
+    a, b, t, tc, on, ot = find_contacts(x, (box(0.1, 0.1, 0.1),), np.zeros(2, np.int32))
+    assert len(a) == 0 and on.shape == (0, 6, 6)
+
+
+@pytest.mark.parametrize("kwargs", [dict(nx=0), dict(ny=2.5), dict(pattern="herringbone"),
+                                    dict(edges="ragged"), dict(a=(0.03, -0.01, 0.02)),
+                                    dict(fixed=dict(middle=True)), dict(k=float("nan"))])
+def test_bad_input(kwargs):
+    args = dict(pattern="running_bond", nx=3, ny=3)
+    args.update(kwargs)
+    with pytest.raises(InputError):
+        build_wall(**args)
+
+
+@pytest.mark.slow
+def test_hex_circle_full_size_feasible():
+    """Thesis ch. 3: 72 m domain of a = 0.1 m spheres: ~470k spheres."""
+    import time
+
+    t0 = time.perf_counter()
+    m = build_hex_circle(72.0, 0.1)
+    assert 4.6e5 < m.n_bodies < 4.8e5
+    assert m.n_types == 3
+    assert time.perf_counter() - t0 < 60
