@@ -262,7 +262,7 @@ MISTAKES = [
      'must be "center" or [x, y]'),
     (BASE + "\n[particle]\nradius = 0.1\n", "particle = {radius = 0.1}", 'is for wall.pattern = "hex_spheres"'),
     (HEX + "\n[brick]\nlength = 0.1\n", "brick = {length = 0.1}", "is for brick patterns"),
-    (_with("radius = 2.0", "radius = 2.0\nnx = 5", HEX), "wall.nx = 5", "not used by hex_spheres"),
+    (_with("radius = 2.0", "radius = 2.0\nnx = 5", HEX), "wall.nx = 5", "not used by a circular hex_spheres domain"),
     (BASE + "\n[damping]\nmortar_d = -1.0\n", "damping.mortar_d = -1.0", "must be a number >= 0"),
     (BASE + "\n[analysis]\nstrip_width = 0\n", "analysis.strip_width = 0", "must be a positive integer"),
     (BASE + '\n[analysis]\nstrips = []\n', "analysis.strips = []", "must be a non-empty list"),
@@ -319,3 +319,30 @@ def test_importing_tibrick_does_not_import_taichi():
     code = ("import sys, tibrick, tibrick.scene, tibrick.cli, tibrick.errors; "
             "assert 'taichi' not in sys.modules, 'taichi imported'")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_periodic_rectangle_of_spheres_and_random_start():
+    sc = from_dict({"wall": {"pattern": "hex_spheres", "shape": "rectangle", "nx": 12, "ny": 12},
+                    "boundary": {"periodic": ["x", "y"]},
+                    "excitation": [{"kind": "random", "amplitude": 1e-4, "seed": 3}],
+                    "time": {"t_end": 0.1}})
+    assert sc.wall.nx == 12 and sc.wall.radius is None and sc.boundary.periodic == ("x", "y")
+    assert sc.excitation[0].seed == 3 and sc.excitation[0].duration is None
+    assert loads(sc.to_toml()) == sc
+    bad = [
+        ({"wall": {"pattern": "hex_spheres", "shape": "rectangle", "nx": 12, "ny": 11},
+          "boundary": {"periodic": ["y"]}}, "wall.ny"),
+        ({"wall": {"pattern": "running_bond", "nx": 2, "ny": 12}, "boundary": {"periodic": ["x"]}},
+         "boundary.periodic"),
+        ({"wall": {"pattern": "hex_spheres", "radius": 3.0}, "boundary": {"periodic": ["x"]}},
+         "boundary.periodic"),
+        ({"wall": {"pattern": "running_bond"}, "excitation": [{"kind": "random", "amplitude": -1.0}]},
+         "excitation[0].amplitude"),
+        ({"wall": {"pattern": "running_bond"}, "excitation": [{"kind": "random", "amplitude": 1.0,
+                                                               "omega": 3.0}]}, "excitation[0].omega"),
+    ]
+    for d, key in bad:
+        d = {**d, "time": {"t_end": 0.1}}
+        with pytest.raises(SceneError) as exc:
+            from_dict(d)
+        assert key in str(exc.value) and "\n" not in str(exc.value)

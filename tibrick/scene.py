@@ -44,11 +44,11 @@ PRECISIONS = ("f64", "f32")
 PATTERNS = ("running_bond", "stack_bond", "hex_spheres")
 BRICK_PATTERNS = ("running_bond", "stack_bond")
 EDGE_STYLES = ("straight", "jagged")
-DOMAIN_SHAPES = ("circle",)
+DOMAIN_SHAPES = ("circle", "rectangle")
 EDGES = ("bottom", "top", "left", "right")
 BOUNDARY_KINDS = ("free", "fixed")
 PERIODIC_AXES = ("x", "y")
-EXCITATION_KINDS = ("pulse", "release")
+EXCITATION_KINDS = ("pulse", "release", "random")
 DOFS = ("u1", "u2", "theta3")
 STRIPS = ("horizontal", "vertical")
 FIELDS = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")
@@ -82,6 +82,7 @@ _KEYS = {
 }
 _PULSE_KEYS = ("kind", "at", "dof", "amplitude", "omega")
 _RELEASE_KEYS = ("kind", "edge", "force")
+_RANDOM_KEYS = ("kind", "amplitude", "seed")
 _PROBE_KEYS = ("name", "at")
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
@@ -260,6 +261,10 @@ class Excitation:
     rad), ``omega`` (rad/s); ``edge`` and ``force`` are None.
     kind "release": ``edge`` and ``force`` (total (Fx, Fy), N); the pulse
     attributes are None.
+    kind "random": a random initial displacement (u ~ amplitude N(0, 1) m,
+    theta3 ~ amplitude / a N(0, 1)), zero velocity, from ``seed``: excites every
+    branch at once, for periodic supercells (``tibrick verify`` compares each
+    Bloch wave with CFIS).
     """
 
     kind: str
@@ -269,6 +274,7 @@ class Excitation:
     omega: float | None = None
     edge: str | None = None
     force: tuple[float, float] | None = None
+    seed: int | None = None
 
     @property
     def duration(self) -> float | None:
@@ -837,20 +843,32 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                            for k in _KEYS["particle"]})
 
     if spheres:
-        for k in ("nx", "ny", "width", "height"):
-            if k in tw:
-                raise c.err(f"wall.{k}", tw[k],
-                            'not used by hex_spheres: give wall.radius (domain radius, m)')
         shape = c.choice(tw, "wall", "shape", DOMAIN_SHAPES, "circle")
-        radius = c.number(tw, "wall", "radius", lo=0, lo_open=True,
-                          what="a positive number (domain radius, m)")
-        if radius < 2.0 * particle.radius:
-            raise c.err("wall.radius", tw["radius"],
-                        f"must be at least one particle diameter (2 particle.radius = "
-                        f"{2 * particle.radius:g} m)")
-        wall = Wall(pattern=pattern, nx=None, ny=None, width=None, height=None,
-                    edges=c.choice(tw, "wall", "edges", EDGE_STYLES, "straight"),
-                    shape=shape, radius=radius)
+        if shape == "circle":
+            for k in ("nx", "ny", "width", "height"):
+                if k in tw:
+                    raise c.err(f"wall.{k}", tw[k],
+                                'not used by a circular hex_spheres domain: give wall.radius (m), '
+                                'or wall.shape = "rectangle" with nx and ny')
+            radius = c.number(tw, "wall", "radius", lo=0, lo_open=True,
+                              what="a positive number (domain radius, m)")
+            if radius < 2.0 * particle.radius:
+                raise c.err("wall.radius", tw["radius"],
+                            f"must be at least one particle diameter (2 particle.radius = "
+                            f"{2 * particle.radius:g} m)")
+            wall = Wall(pattern=pattern, nx=None, ny=None, width=None, height=None,
+                        edges=c.choice(tw, "wall", "edges", EDGE_STYLES, "straight"),
+                        shape=shape, radius=radius)
+        else:
+            for k in ("radius", "width", "height"):
+                if k in tw:
+                    raise c.err(f"wall.{k}", tw[k],
+                                'a rectangular hex_spheres patch is sized by wall.nx (spheres per row) '
+                                'and wall.ny (rows)')
+            wall = Wall(pattern=pattern, nx=c.integer(tw, "wall", "nx", DEFAULT_NX),
+                        ny=c.integer(tw, "wall", "ny", DEFAULT_NY), width=None, height=None,
+                        edges=c.choice(tw, "wall", "edges", EDGE_STYLES, "straight"),
+                        shape=shape, radius=None)
     else:
         for k in ("shape", "radius"):
             if k in tw:
@@ -897,9 +915,15 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                 if edges[e] == "fixed":
                     raise c.err("boundary.periodic", tbd["periodic"],
                                 f'"{axis}" cannot be periodic with boundary.{e} = "fixed"')
-    if periodic and spheres:
+    if periodic and spheres and wall.shape == "circle":
         raise c.err("boundary.periodic", tbd["periodic"],
-                    'must be empty for a circular hex_spheres domain (wall.shape = "circle")')
+                    'must be empty for a circular hex_spheres domain (use wall.shape = "rectangle")')
+    for axis, count in (("x", wall.nx), ("y", wall.ny)):
+        if axis in periodic and count is not None and count < 3:
+            raise c.err("boundary.periodic", tbd["periodic"],
+                        f'"{axis}" periodic needs at least 3 bodies along it (wall.n{axis} = {count})')
+    if "y" in periodic and pattern != "stack_bond" and wall.ny is not None and wall.ny % 2:
+        raise c.err("wall.ny", wall.ny, f"must be even with a periodic y: {pattern} rows alternate")
     boundary = Boundary(periodic=periodic, **edges)
 
     # [[excitation]]
@@ -924,6 +948,13 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                 omega=c.number(te, prefix, "omega", lo=0, lo_open=True,
                                what="a positive number (rad/s)"),
             ))
+        elif kind == "random":
+            c.known(te, prefix, _RANDOM_KEYS, 'for kind = "random"')
+            excitations.append(Excitation(
+                kind=kind,
+                amplitude=c.number(te, prefix, "amplitude", lo=0, lo_open=True,
+                                   what="a positive number (m)"),
+                seed=c.integer(te, prefix, "seed", 0, lo=0)))
         else:
             c.known(te, prefix, _RELEASE_KEYS, 'for kind = "release"')
             edge = c.choice(te, prefix, "edge", EDGES)

@@ -10,7 +10,9 @@ advances the Taichi integrator (:mod:`tibrick.rbsm`) in chunks between output
 events (Python never enters the step loop itself), and writes every file of the
 contract: ``summary.json``, ``scene.toml``, ``probes.csv``, ``energy.csv``,
 ``snapshots/t_<seconds>.npz``, ``strips.npz`` (for ``tibrick verify``; format in
-:mod:`tibrick.analysis.verify`), the PNGs of the requested fields with the
+:mod:`tibrick.analysis.verify`), ``field.npz`` for a doubly periodic run with an
+``[analysis]`` section (arrays ``t`` (n_t,), ``x`` (N, 2), ``u`` (n_t, N, 3), ``dt``,
+``period`` (W, H): the whole field, every ``analysis.every`` steps), the PNGs of the requested fields with the
 analytic p- and s-fronts overlaid, and an animation on request.
 """
 from __future__ import annotations
@@ -56,6 +58,7 @@ class RunResult:
     strips: dict = field(default_factory=dict)
     out_dir: Path | None = None
     images: list = field(default_factory=list)
+    field: dict | None = None
 
 
 # ---------------------------------------------------------------------------- model
@@ -65,10 +68,23 @@ def build_model(scene: Scene) -> Model:
     if scene.method != "rbsm":
         raise InputError(f"{scene.path}: scene.method = \"{scene.method}\": only \"rbsm\" is implemented "
                          "in this build (PDS-FEM is planned)")
-    if scene.boundary.periodic:
-        raise InputError(f"{scene.path}: boundary.periodic = {list(scene.boundary.periodic)}: periodic "
-                         "supercells are not implemented in this build")
     dash = (dmp.mortar_d, dmp.mortar_dbar)
+    if scene.boundary.periodic or (w.pattern == "hex_spheres" and w.shape == "rectangle"):
+        from .lattice import box, sphere
+        from .periodic import build_box
+
+        if any(getattr(scene.boundary, e) == "fixed" for e in ("bottom", "top", "left", "right")):
+            raise InputError(f"{scene.path}: boundary: fixed edges are not supported on a lattice box "
+                             "(periodic or rectangular sphere patch) in this build")
+        if w.pattern == "hex_spheres":
+            shp, dens = sphere(scene.particle.radius), scene.particle.density
+        else:
+            b = scene.brick
+            shp, dens = box(b.a1, b.a2, b.a3), b.density
+        nx = w.nx if w.nx is not None else max(1, int(round(w.width / (2 * shp.half[0]))))
+        ny = w.ny if w.ny is not None else max(1, int(round(w.height / (2 * shp.half[1]))))
+        return build_box(w.pattern, nx, ny, shp, dens, scene.mortar.k, scene.mortar.h,
+                         periodic=scene.boundary.periodic, damping=dash)
     if w.pattern == "hex_spheres":
         p = scene.particle
         return builder.build_hex_circle(w.radius, p.radius, p.density, scene.mortar.k, scene.mortar.h,
@@ -190,6 +206,11 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     for ex in scene.excitation:
         if ex.kind == "pulse":
             pulses.append(Pulse.at(model, ex.at, ex.dof, ex.amplitude, ex.omega))
+        elif ex.kind == "random":
+            from .periodic import random_state
+
+            u_r = random_state(model, ex.amplitude, ex.seed or 0)
+            u0 = u_r if u0 is None else u0 + u_r
         else:
             u_rel = release_state(model, ex.edge, ex.force)
             u0 = u_rel if u0 is None else u0 + u_rel
@@ -214,6 +235,14 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         s_every = max(1, int(scene.analysis.every))
         for name in scene.analysis.strips:
             strips[name] = strip_weights(model, lattice, source, name, scene.analysis.strip_width)
+    full_field = (scene.analysis is not None and set(scene.boundary.periodic) == {"x", "y"})
+    if full_field:
+        n_samples = n_steps // s_every + 1
+        if n_samples * model.n_bodies * 3 > 3e8:
+            raise InputError(f"{scene.path}: analysis.every = {scene.analysis.every}: a periodic run records the "
+                             f"whole field ({n_samples} samples x {model.n_bodies} bodies): too large; "
+                             "raise analysis.every or shorten time.t_end")
+    field_t, field_u = [], []
     anim_steps = []
     if out_cfg.animation != "none" and out_cfg.frames > 0:
         anim_steps = sorted({int(round(v)) for v in np.linspace(0, n_steps, out_cfg.frames + 1)[1:]})
@@ -259,6 +288,9 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
             if ev % e_every == 0 and probe_body:
                 probe_t.append(sim.t)
                 probe_rows.append(np.concatenate([u[b] for b in probe_body.values()]))
+            if full_field and ev % s_every == 0:
+                field_t.append(sim.t)
+                field_u.append(u.astype(np.float32 if settings["precision"] == "f32" else np.float64))
             if s_every and ev % s_every == 0:
                 strip_t.append(sim.t)
                 for name, (_, mat) in strips.items():
@@ -302,6 +334,9 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         res.probes = {n: P[:, 3 * i:3 * i + 3] for i, n in enumerate(probe_body)}
     for name, (pos, _) in strips.items():
         res.strips[name] = {"x": pos, "u": np.array(strip_data[name])}
+    if full_field:
+        res.field = {"t": np.array(field_t), "x": model.x.copy(), "u": np.array(field_u), "dt": dt,
+                     "period": np.array(model.meta["period"])}
 
     if write:
         _write(res, scene, out, frames, anim_field, pulses, render)
@@ -339,6 +374,8 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
             arrs[f"{name}_angle_deg"] = 0.0 if name == "horizontal" else 90.0
             arrs[f"{name}_width"] = scene.analysis.strip_width
         np.savez(out / "strips.npz", **arrs)
+    if res.field is not None:
+        np.savez(out / "field.npz", **res.field)
     if not render or not res.snapshots:
         return
     from . import render as rnd
