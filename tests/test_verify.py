@@ -268,3 +268,19 @@ def test_integrator_option(tmp_path, strips):
     assert res["strips"]["horizontal"]["integrator_shift_max"] == pytest.approx(0.0021, abs=2e-4)
     with pytest.raises(InputError, match="integrator"):
         vf.verify_run(d, plot=False, integrator="rk4")
+
+
+def test_undersampled_strips_warn(tmp_path):
+    """Spheres at dt = 0.9 dt_crit sampled every 10 steps: Nyquist far below omega_spin."""
+    lm = LatticeModel.spheres()
+    s = sp.synthetic_strip(lm, 0.0, name="horizontal", t_end=1.0, dt_sample=1.65e-2, n_x=101)
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "scene.toml").write_text(load(SCENES / "thesis_ch3_spheres_rotation.toml").to_toml())
+    (d / "summary.json").write_text(json.dumps({"dt": 1.65e-3}))
+    np.savez(d / "strips.npz", t=s.t, horizontal_x=s.x, horizontal_u=s.u)
+    with pytest.warns(UserWarning, match=r"alias.*every <= 1\)"):
+        res = vf.verify_run(d, plot=False, models=["cfis"])
+    assert res["strips"]["horizontal"]["aliased"] is True
+    r = next(row for row in res["dispersion"] if row["branch"] == "r")
+    assert r["n_points"] == 0 and r["xi_a_valid_max"] is None

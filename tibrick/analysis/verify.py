@@ -60,6 +60,7 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -234,7 +235,18 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
                       "integrator_dt": dt_run,
                       # how far the time step alone shifts the highest CFIS frequency of the strip
                       "integrator_shift_max": (float(sp.verlet_omega(w_top, dt_run) / w_top - 1.0)
-                                               if dt_run else None)}
+                                               if dt_run else None),
+                      "omega_cfis_max": w_top,
+                      "aliased": bool(w_top >= res.omega[-1])}
+        if w_top >= res.omega[-1]:
+            hint = ""
+            if dt_run:
+                every = max(1, int(math.pi / (1.05 * w_top * dt_run)))
+                hint = f"; sample at least every {every} step(s) ([analysis] every <= {every})"
+            warnings.warn(f"{strips_path}: strip {name!r} is sampled every {s.dt:.3g} s, whose Nyquist "
+                          f"{res.omega[-1]:.4g} rad/s is below the highest CFIS frequency "
+                          f"{w_top:.4g} rad/s: branches above it alias and are not measured{hint}",
+                          stacklevel=2)
         if plot:
             figures.extend(_plot_strip(run_dir, res, models, tol))
     return {"dispersion": rows, "wavefronts": _wavefronts(run_dir, wavefronts),
