@@ -6,7 +6,7 @@ be compared entry for entry.  DOF order: ``3 i + (u1, u2, theta3)``.
 
 * :func:`stiffness_matrix`, :func:`damping_matrix` (CSR, 3N x 3N), :func:`mass_vector`;
 * :func:`dt_crit`: 2 / omega_max of the free DOFs, omega_max^2 the largest
-  eigenvalue of M^-1 K by Lanczos (ARPACK) on M^-1/2 K M^-1/2;
+  eigenvalue of M^-1 K, by Lanczos on M^-1/2 K M^-1/2 (3x3-block BSR);
 * :func:`static_solve`: K u = f on the free DOFs (the "release" excitation).
 """
 from __future__ import annotations
@@ -21,20 +21,51 @@ from .errors import InputError, NumericalError
 from .model import Model
 
 
-def _assemble(model: Model, ops: np.ndarray) -> sp.csr_matrix:
-    """Sum of the per-contact (6, 6) operators scattered to (3a.., 3b..)."""
-    n = model.n_dof
+def _assemble_blocks(model: Model, ops: np.ndarray, bodies: np.ndarray | None = None) -> sp.bsr_matrix:
+    """Sum of the per-contact (6, 6) operators as a 3x3-block matrix (BSR).
+
+    Each contact c = (a, b, type) adds its four 3x3 blocks P_AA, P_AB, P_BA, P_BB at
+    block positions (a, a), (a, b), (b, a), (b, b).  ``bodies``: keep only these
+    bodies' rows and columns (renumbered in the given order), e.g. the free ones.
+    """
+    n = model.n_bodies
     a, b, t = model.contact_a, model.contact_b, model.contact_type
-    if len(a) == 0:
-        return sp.csr_matrix((n, n))
-    dofs = np.concatenate([3 * a[:, None] + np.arange(3), 3 * b[:, None] + np.arange(3)], axis=1)  # (C, 6)
-    rows = np.broadcast_to(dofs[:, :, None], (len(a), 6, 6)).reshape(-1)
-    cols = np.broadcast_to(dofs[:, None, :], (len(a), 6, 6)).reshape(-1)
-    vals = ops[t].reshape(-1)
-    keep = vals != 0.0
-    k = sp.coo_matrix((vals[keep], (rows[keep], cols[keep])), shape=(n, n)).tocsr()
-    k.sum_duplicates()
-    return k
+    if bodies is None:
+        m, new = n, np.arange(n)
+    else:
+        m = len(bodies)
+        new = np.full(n, -1, np.int64)
+        new[bodies] = np.arange(m)
+    if m == 0:
+        return sp.bsr_matrix((0, 0), blocksize=(3, 3))
+    na, nb = new[a], new[b]
+    blk = ops.reshape(-1, 2, 3, 2, 3).transpose(0, 1, 3, 2, 4).reshape(-1, 4, 9)  # AA, AB, BA, BB
+    # diagonal blocks: a sum over contacts, by bincount
+    diag = np.zeros((m, 9))
+    ka, kb = na >= 0, nb >= 0
+    for k in range(9):
+        diag[:, k] = (np.bincount(na[ka], weights=blk[t[ka], 0, k], minlength=m)
+                      + np.bincount(nb[kb], weights=blk[t[kb], 3, k], minlength=m))
+    both = ka & kb
+    rows = np.concatenate([np.arange(m), na[both], nb[both]])
+    cols = np.concatenate([np.arange(m), nb[both], na[both]])
+    data = np.concatenate([diag, blk[t[both], 1], blk[t[both], 2]])
+    key = rows * m + cols
+    order = np.argsort(key, kind="stable")
+    key, data = key[order], data[order]
+    first = np.concatenate([[True], key[1:] != key[:-1]])
+    if not first.all():                       # several contacts between one pair of bodies
+        start = np.flatnonzero(first)
+        data = np.add.reduceat(data, start, axis=0)
+        key = key[start]
+    brow, bcol = key // m, key % m
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(brow, minlength=m))])
+    return sp.bsr_matrix((data.reshape(-1, 3, 3), bcol, indptr), shape=(3 * m, 3 * m))
+
+
+def _assemble(model: Model, ops: np.ndarray) -> sp.csr_matrix:
+    """:func:`_assemble_blocks` over every body, as CSR."""
+    return _assemble_blocks(model, ops).tocsr()
 
 
 def stiffness_matrix(model: Model, kn: float | None = None, kt: float | None = None) -> sp.csr_matrix:
@@ -127,7 +158,7 @@ def _lanczos_max(a: sp.csr_matrix, v: np.ndarray, tol: float, maxiter: int) -> f
     return float(eigvalsh_tridiagonal(np.array(alpha), np.array(beta[:len(alpha) - 1]))[-1])
 
 
-def omega_max(model: Model, tol: float = 1e-9, maxiter: int = 5000) -> float:
+def omega_max(model: Model, tol: float = 1e-8, maxiter: int = 5000) -> float:
     """Largest natural frequency (rad/s) of the free DOFs (fixed bodies held).
 
     omega_max^2 is the largest eigenvalue of M^-1/2 K M^-1/2 (free DOFs): dense for
@@ -140,9 +171,14 @@ def omega_max(model: Model, tol: float = 1e-9, maxiter: int = 5000) -> float:
     free = model.free_dofs()
     if len(free) == 0:
         raise InputError("every body is fixed: the model has no free DOF")
-    k = stiffness_matrix(model)[free][:, free]
-    s = 1.0 / np.sqrt(mass_vector(model)[free])
-    a = (sp.diags(s) @ k @ sp.diags(s)).tocsr()
+    bodies = np.flatnonzero(~model.fixed)
+    a = _assemble_blocks(model, model.stiffness_ops, bodies)
+    s = (1.0 / np.sqrt(model.mass_diag()[bodies])).reshape(-1)       # = M^-1/2 on the free DOFs
+    sb = s.reshape(-1, 3)
+    brow = np.repeat(np.arange(len(bodies)), np.diff(a.indptr))
+    a.data *= sb[brow][:, :, None] * sb[a.indices][:, None, :]
+    a = a.tocsr()                              # scipy's CSR product beats its BSR one
+    a.eliminate_zeros()
     if a.shape[0] <= 600:
         lam = float(np.linalg.eigvalsh(a.toarray()).max())
     else:
@@ -152,7 +188,7 @@ def omega_max(model: Model, tol: float = 1e-9, maxiter: int = 5000) -> float:
     return w
 
 
-def dt_crit(model: Model, tol: float = 1e-9) -> float:
+def dt_crit(model: Model, tol: float = 1e-8) -> float:
     """Critical time step 2 / omega_max of (undamped) velocity Verlet (s).
 
     omega_max^2 is the largest eigenvalue of M^-1 K over the free DOFs (see
