@@ -187,12 +187,16 @@ def _reference_run(path: Path, scene_file: Path, overrides, width: int = 3) -> P
             n = np.arange(row.min() + 1, row.max())
             pts = [[(x0 + c * 2 * a1, k) for c in range(-half_w, half_w + 1)] for k in n]
             pos = n * 2 * a2
-        w = np.zeros((len(n), len(x)))
+        import scipy.sparse as sps
+        ri, ci, vals = [], [], []
         for i, group in enumerate(pts):
             for xs, r in group:
-                wt = np.clip(1 - np.abs(x[:, 0] - xs) / (2 * a1), 0, None) * (row == r) * full
-                w[i] += wt / wt.sum() / len(group)
-        return pos, w
+                idx = np.flatnonzero((row == r) & full & (np.abs(x[:, 0] - xs) < 2 * a1))
+                wt = 1 - np.abs(x[idx, 0] - xs) / (2 * a1)
+                ri += [i] * len(idx)
+                ci += list(idx)
+                vals += list(wt / wt.sum() / len(group))
+        return pos, sps.csr_matrix((vals, (ri, ci)), shape=(len(n), len(x)))
 
     strips = {name: weights(name) for name in scene.analysis.strips}
     dt, every = scene.time.dt, scene.analysis.every
