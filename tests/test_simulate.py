@@ -113,36 +113,48 @@ def test_s_wave_speeds_on_the_axes(tmp_path):
     assert s90 == pytest.approx(sp["s"][1], rel=0.02)
 
 
+def _arrival(t, sig, t_expect, half_window):
+    """Time of the largest positive sample near t_expect, refined by a parabola."""
+    sel = np.flatnonzero(np.abs(t - t_expect) <= half_window)
+    k = sel[np.argmax(sig[sel])]
+    y0, y1, y2 = sig[k - 1], sig[k], sig[k + 1]
+    den = y0 - 2 * y1 + y2
+    return t[k] + (0.5 * (y0 - y2) / den if den else 0.0) * (t[1] - t[0])
+
+
 def test_spheres_are_isotropic(tmp_path):
+    """p-wave arrival times at probes 3 m and 7 m from the source along 0, 30 and 90 deg."""
     omega = 430.0
-    base = {
-        "wall": {"pattern": "hex_spheres", "shape": "circle", "radius": 10.0},
-        "time": {"t_end": 0.125, "dt": "auto"},
-        "output": {"snapshots": [0.07, 0.125], "fields": ["umag"]},
-    }
     lm = LatticeModel.spheres()
     c_p = lm.speeds([0])["p"][0]
     t_peak = 4 * math.pi / (3 * omega)
     speeds = {}
     for dof, angles in (("u1", (0.0, 30.0)), ("u2", (90.0,))):
-        sc = from_dict({**base, "scene": {"name": f"sph-{dof}"},
+        probes = [{"name": f"a{int(a)}r{r}", "at": [r * math.cos(math.radians(a)), r * math.sin(math.radians(a))]}
+                  for a in angles for r in (3, 7)]
+        sc = from_dict({"scene": {"name": f"sph-{dof}"},
+                        "wall": {"pattern": "hex_spheres", "shape": "circle", "radius": 10.0},
                         "excitation": [{"kind": "pulse", "at": "center", "dof": dof, "amplitude": 0.002,
-                                        "omega": omega}]})
+                                        "omega": omega}],
+                        "time": {"t_end": 0.13, "dt": "auto", "dt_safety": 0.5},
+                        "output": {"snapshots": [0.13], "fields": ["umag"], "every": 1, "probe": probes}})
         res = simulate.run(sc, tmp_path / dof, render=False)
-        for ang in angles:
-            e = np.array([math.cos(math.radians(ang)), math.sin(math.radians(ang))])
-            pos = []
-            for t, s in sorted(res.snapshots.items()):
-                radial = s["u"][:, :2] @ e
-                prof = section_profile(s["x"], radial, (0.0, 0.0), e, 0.4, one_sided=True)
-                near = c_p * (t - t_peak)
-                pos.append((t, crest_position(prof[0], prof[1], near, 0.3 * near)))
-            (ta, da), (tb, db) = pos
-            speeds[ang] = (db - da) / (tb - ta)
-    for ang, v in speeds.items():
-        assert v == pytest.approx(c_p, rel=0.02), (ang, v)
+        src = res.model.x[res.summary["source_body"]]
+        for a in angles:
+            arr = []
+            for r in (3, 7):
+                name = f"a{int(a)}r{r}"
+                body = res.model.nearest_body(next(p["at"] for p in probes if p["name"] == name))
+                rel = res.model.x[body] - src
+                dist = float(np.hypot(*rel))
+                radial = res.probes[name][:, :2] @ (rel / dist)
+                arr.append((dist, _arrival(res.probe_t, radial, dist / c_p + t_peak, 0.25 * dist / c_p)))
+            (d1, t1), (d2, t2) = arr
+            speeds[a] = (d2 - d1) / (t2 - t1)
+    for a, v in speeds.items():
+        assert v == pytest.approx(c_p, rel=0.02), (a, v)
     vals = np.array(list(speeds.values()))
-    assert vals.max() / vals.min() - 1 < 0.02
+    assert vals.max() / vals.min() - 1 < 0.02, speeds
 
 
 def test_dt_above_dt_crit_exits_3(tmp_path):
