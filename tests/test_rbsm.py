@@ -387,3 +387,31 @@ def test_vertical_p_wave_speed():
     speed = (y2 - y1) / (t2 - t1)
     assert speed == pytest.approx(c_ref, rel=0.02)
     assert speed == pytest.approx(c_ref, rel=2e-3)       # what it actually achieves
+
+
+def test_point_source_p_wave_crest():
+    """Thesis sec. 4.4.1: a vertical pulse (A = 2 mm, omega = 1.57e4 rad/s, dt = 1 us) at
+    the centre; the p-wave crest along the vertical axis moves at sqrt(2 k a2 / rho)."""
+    m = build_wall("running_bond", 80, 263, **BRICK)       # 4.8 m x 7.9 m; middle course odd
+    c_ref = math.sqrt(2 * BRICK["k"] * A[1] / BRICK["density"])
+    p = Pulse.at(m, "center", "u2", 0.002, 1.57e4)
+    assert np.allclose(m.x[p.body], 0.0)
+    dt = 1e-6
+    sim = rbsm(m, dt, pulses=[p], dt_crit=assemble.dt_crit(m))
+    sim.set_state()
+    axis = np.flatnonzero(np.abs(m.x[:, 0]) < 1e-9)
+    axis = axis[np.argsort(m.x[axis, 1])]
+    y = m.x[axis, 1]
+
+    def crest():
+        u2 = sim.displacements()[axis, 1]
+        up = np.flatnonzero(y > 0.3)
+        j = up[np.argmax(u2[up])]
+        a, b, c = u2[j - 1], u2[j], u2[j + 1]
+        return y[j] + 0.5 * (y[j + 1] - y[j - 1]) * (a - c) / (2 * (a - 2 * b + c))
+
+    sim.advance(800)
+    y1, t1 = crest(), sim.t
+    sim.advance(500)
+    y2, t2 = crest(), sim.t
+    assert (y2 - y1) / (t2 - t1) == pytest.approx(c_ref, rel=0.02)
