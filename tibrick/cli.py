@@ -296,8 +296,38 @@ def cmd_verify(args) -> int:
     if args.json:
         _print_json(result)
     else:
-        _print_mapping(_jsonable(result))
+        print(_verify_text(result))
     return 0
+
+
+def _verify_text(result: dict) -> str:
+    """The verification as tables: dispersion per strip/model/branch, fronts, periodic."""
+    tol = result.get("tol", 0.02)
+    lines = [f"{result.get('run_dir', '')}: double-FFT dispersion (median relative error; "
+             f"xi*a_i up to which it stays under {tol:.0%})",
+             f"{'strip':>11} {'model':>6} {'branch':>6} {'median_err':>11} {'xi_a_valid':>10} {'bins':>5}"]
+    for r in result.get("dispersion", []):
+        med = r.get("median_rel_err")
+        med_s = "-" if med is None or med != med else f"{med:.3%}"
+        xv = r.get("xi_a_valid_max")
+        xv_s = "-" if xv is None or xv != xv else f"{xv:.3f}"
+        lines.append(f"{r['strip']:>11} {r['model']:>6} {r['branch']:>6} {med_s:>11} {xv_s:>10} "
+                     f"{r.get('n_bins', 0):>5}")
+    fronts = result.get("wavefronts") or []
+    if fronts:
+        lines.append("wavefronts (crest speed between the first and last snapshot)")
+        lines.append(f"{'wave':>5} {'section':>8} {'angle':>6} {'measured':>10} {'predicted':>10} {'error':>8}")
+        for r in fronts:
+            lines.append(f"{r['wave']:>5} {r['section']:>8} {r['angle_deg']:>6g} {r['measured']:>10.2f} "
+                         f"{r['predicted']:>10.2f} {r['rel_err']:>8.2%}")
+    per = result.get("periodic")
+    if per:
+        lines.append(f"periodic supercell: {per['n_modes']} Bloch modes at {per['n_wavevectors']} wave vectors "
+                     f"against CFIS: max error {per['max_rel_err']:.2e}, median {per['median_rel_err']:.2e}, "
+                     f"{per['n_within_tol']} within {per['tol']:.1%}: {'passed' if per['passed'] else 'FAILED'}")
+    for f in result.get("figures", []):
+        lines.append(f"figure: {f}")
+    return "\n".join(lines)
 
 
 def cmd_bench(args) -> int:

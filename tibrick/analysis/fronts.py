@@ -291,3 +291,56 @@ def measure_speed(profiles, times, near, window: float, kind: str = "abs") -> di
     """
     pos = [crest_position(p[0], p[1], n_, window, kind) for p, n_ in zip(profiles, near)]
     return {"positions": pos, "speed": speed_between(times[0], times[-1], pos[0], pos[-1])}
+
+
+def verify_fronts(run_dir, tol: float = 0.02) -> list[dict]:
+    """Wavefront speeds of a pulse run: crests along the sections P-P and S-S.
+
+    For a pulse on u2 (u1) the P-P section is vertical (horizontal) and S-S the
+    other axis, as in thesis Figs 3.9, 3.10, 4.7 and 4.8.  The tracked signal is
+    the pulsed component itself (longitudinal along P-P, transverse along S-S),
+    its main crest (the wavelet's peak, 4 pi / (3 omega) after the start) is
+    located in the first and the last snapshot, and the speed between them is
+    compared with the analytic front speed along the section.  Writes
+    ``profiles.png``.  A run without a u1/u2 pulse or with fewer than two
+    snapshots gives [].
+    """
+    from pathlib import Path
+
+    from ..continuum import LatticeModel
+    from ..render import list_snapshots, profiles_from_snapshots, render_profiles
+    from ..scene import load
+
+    run_dir = Path(run_dir)
+    scene_file = run_dir / "scene.toml"
+    if not scene_file.is_file():
+        return []
+    scene = load(scene_file)
+    pulses = [e for e in scene.excitation if e.kind == "pulse" and e.dof in ("u1", "u2")]
+    snaps = [f for t, f in list_snapshots(run_dir) if t is not None]
+    if not pulses or len(snaps) < 2:
+        return []
+    ex = pulses[0]
+    lm = LatticeModel.from_scene(scene)
+    summary = run_dir / "summary.json"
+    src = "center"
+    if summary.is_file():
+        import json
+
+        src = tuple(json.loads(summary.read_text()).get("source_xy", (0.0, 0.0)))
+    res = profiles_from_snapshots(run_dir, lm, source_xy=src, field=ex.dof, excitation=ex.dof,
+                                  crest_delay=4 * math.pi / (3 * ex.omega),
+                                  kind="max" if ex.amplitude > 0 else "min")
+    try:
+        render_profiles(run_dir / "profiles.png", res["sections"])
+    except Exception:  # noqa: BLE001 - the figure is a by-product; the numbers still count
+        pass
+    rows = []
+    p_dir, s_dir = (90.0, 0.0) if ex.dof == "u2" else (0.0, 90.0)
+    for wave, section, ang in (("p", "P-P", p_dir), ("s", "S-S", s_dir)):
+        sp = res["speeds"][wave]
+        meas, pred = float(sp["measured"]), float(sp["predicted"])
+        err = abs(meas / pred - 1) if math.isfinite(meas) and pred > 0 else float("nan")
+        rows.append({"wave": wave, "section": section, "angle_deg": ang, "measured": meas,
+                     "predicted": pred, "rel_err": err, "passed": bool(err <= tol)})
+    return rows

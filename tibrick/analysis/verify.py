@@ -249,5 +249,11 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
                           stacklevel=2)
         if plot:
             figures.extend(_plot_strip(run_dir, res, models, tol))
-    return {"dispersion": rows, "wavefronts": _wavefronts(run_dir, wavefronts),
-            "strips": info, "figures": figures, "tol": float(tol), "run_dir": str(run_dir)}
+    out = {"dispersion": rows, "wavefronts": _wavefronts(run_dir, wavefronts),
+           "strips": info, "figures": figures, "tol": float(tol), "run_dir": str(run_dir)}
+    from .periodic import verify_periodic
+
+    per = verify_periodic(run_dir)        # a doubly periodic run: every Bloch wave against CFIS
+    if per is not None:
+        out["periodic"] = per
+    return out
