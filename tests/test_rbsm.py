@@ -133,6 +133,25 @@ def test_layouts_and_kernels_agree(wall_fixed):
             np.testing.assert_allclose(v, ref[1], rtol=0, atol=1e-13 * np.abs(ref[1]).max())
 
 
+def test_fast_path_matches_tables_with_damping():
+    """The compiled-in operators (springs and dashpots) give the table path's trajectory."""
+    m = build_wall("running_bond", 16, 14, fixed=dict(top=True), **BRICK)
+    damp = dict(mortar_d=3e6, mortar_dbar=1e6, rotational_zeta=0.03)
+    u0, out = random_u(m, 7), []
+    for fast in (True, False):
+        sim = rbsm(m, 2e-7, fast=fast, damping=damp)
+        assert sim.has_fast == fast
+        sim.set_state(u0)
+        sim.advance(40)
+        out.append((sim.state(), sim.energy()))
+    (u1, v1), e1 = out[0]
+    (u2, v2), e2 = out[1]
+    np.testing.assert_allclose(u1, u2, rtol=0, atol=1e-13 * np.abs(u2).max())
+    np.testing.assert_allclose(v1, v2, rtol=0, atol=1e-13 * np.abs(v2).max())
+    assert e1["dissipated_dashpot"] == pytest.approx(e2["dissipated_dashpot"], rel=1e-12)
+    assert e1["dissipated_rotational"] == pytest.approx(e2["dissipated_rotational"], rel=1e-12)
+
+
 # ---------------------------------------------------------------------------- time stepping
 def reference_leapfrog(m, dt, u0, v0, n, d=0.0, dbar=0.0, zeta=0.0, pulses=()):
     """The documented scheme with scipy.sparse K and C: the integrator's spec."""

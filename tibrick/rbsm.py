@@ -53,7 +53,7 @@ FAST = 4                   # class flag: free body with the dominant slot operat
 LAYOUTS = ("aos", "soa", "vec")
 DEFAULT_LAYOUT = "aos"
 DEFAULT_BLOCK = 4          # steps per launch of the parallel kernel
-SERIAL_BELOW = 4000        # bodies: below this, one serial kernel runs all the steps
+SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
 
 
 def class_tables(model: Model, flags: np.ndarray) -> dict:
@@ -88,15 +88,17 @@ def _self_sums(tab: dict, s_blocks: np.ndarray) -> np.ndarray:
     return out
 
 
-def fast_path(tab: dict, s_blocks: np.ndarray, c_blocks: np.ndarray, mass: np.ndarray,
-              shape_of_class: np.ndarray, n_bodies: int, min_share: float = 0.5):
+def fast_path(tab: dict, blocks, mass: np.ndarray, shape_of_class: np.ndarray, n_bodies: int,
+              min_share: float = 0.5):
     """The dominant slot-operator signature, to be compiled in as constants.
 
     Among free, unprescribed classes, the (shape, slot operators) signature that
     covers most bodies; if it covers at least ``min_share`` of them, returns
-    dict(classes, S (nonzeros of S_sum as (row, col, value)), C (per slot, the
-    nonzeros of its cross block), invm (3,), off (per-slot offsets, when one
-    class alone covers ``min_share``, else None)); else None.
+    dict(classes, S, C, invm (3,), off), where for each operator set (s_blocks,
+    c_blocks) of ``blocks`` (springs, then dashpots) S[k] is the nonzeros of its
+    S_sum as (row, col, value) and C[k][slot] those of the slot's cross block;
+    off are the per-slot offsets when one class alone covers ``min_share``, else
+    None.  Returns None when no signature is dominant.
     """
     cnt = np.bincount(tab["cls"], minlength=len(tab["flags"]))
     free = np.flatnonzero(tab["flags"] == 0)
@@ -117,14 +119,17 @@ def fast_path(tab: dict, s_blocks: np.ndarray, c_blocks: np.ndarray, mass: np.nd
         return [(r, k, float(m[r, k])) for r in range(3) for k in range(3)
                 if scale > 0 and abs(m[r, k]) > 1e-14 * scale]
 
-    flat_s, flat_c = s_blocks.reshape(-1, 3, 3), c_blocks.reshape(-1, 3, 3)
-    ssum = sum(flat_s[o] for o in op if o >= 0)
+    S, C = [], []
+    for s_blocks, c_blocks in blocks:
+        flat_s, flat_c = s_blocks.reshape(-1, 3, 3), c_blocks.reshape(-1, 3, 3)
+        S.append(nonzeros(sum(flat_s[o] for o in op if o >= 0)))
+        C.append([nonzeros(flat_c[o]) if o >= 0 else [] for o in op])
     big = classes[np.argmax(cnt[classes])]
     off = None
     if cnt[big] >= min_share * n_bodies:
         classes = np.array([big])
         off = [int(v) for v in tab["off"][big]]
-    return dict(classes=classes, S=nonzeros(ssum), C=[nonzeros(flat_c[o]) if o >= 0 else None for o in op],
+    return dict(classes=classes, S=S, C=C, has=[bool(o >= 0) for o in op],
                 invm=[float(1.0 / v) for v in mass[classes[0]]], off=off)
 
 
@@ -168,7 +173,7 @@ class RBSM:
     def __init__(self, model: Model, dt: float, precision: str | None = None, arch: str | None = None,
                  damping=None, pulses=(), dt_crit: float | None = None, allow_unstable: bool = False,
                  layout: str = DEFAULT_LAYOUT, block: int = DEFAULT_BLOCK, serial: bool | None = None,
-                 threads: int | None = None, fast: bool = True):
+                 threads: int | None = None, fast: bool = True, block_dim: int = 0):
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be a positive number, got {dt!r}")
         if layout not in LAYOUTS:
@@ -185,8 +190,10 @@ class RBSM:
                                  "velocity Verlet would be unstable")
         self.layout = layout
         self.block = int(block)
+        self.block_dim = int(block_dim)
         self.N = model.n_bodies
-        self.serial = (self.N < SERIAL_BELOW) if serial is None else bool(serial)
+        on_cpu = self.settings["arch"] == "cpu"
+        self.serial = (on_cpu and self.N < SERIAL_BELOW) if serial is None else bool(serial)
         self.pulses = tuple(pulses)
         for p in self.pulses:
             if not isinstance(p, Pulse):
@@ -211,14 +218,15 @@ class RBSM:
         self._tab = class_tables(model, flags)
         self.ns = self._tab["ns"]
         self.n_classes = len(self._tab["flags"])
-        s_b, c_b = Model.slot_blocks(model.stiffness_ops)
         self.fast = None
         if fast:
-            self.fast = fast_path(self._tab, s_b, c_b, model.mass_diag()[self._tab["rep"]],
+            sets = [Model.slot_blocks(model.stiffness_ops)]
+            if self.has_dash:
+                sets.append(Model.slot_blocks(model.operators(self.d, self.dbar)))
+            self.fast = fast_path(self._tab, sets, model.mass_diag()[self._tab["rep"]],
                                   model.shape_id[self._tab["rep"]], self.N)
         self.has_fast = self.fast is not None
-        self.fast_C = self.fast["C"] if self.has_fast else []
-        self.fast_has = [c is not None for c in self.fast_C]
+        self.fast_has = self.fast["has"] if self.has_fast else []
         self.fast_static_off = self.has_fast and self.fast["off"] is not None
         if self.has_fast:
             self._tab["flags"][self.fast["classes"]] |= FAST
@@ -273,7 +281,11 @@ class RBSM:
             self.pw = ti.field(ti.f64, shape=p)
             self.pt0 = ti.field(ti.f64, shape=p)
         self.acc = ti.field(ti.f64, shape=8)
-        self.diss = ti.field(ti.f64, shape=2)
+        self.diss = ti.field(ti.f64, shape=2)            # reduced from the per-body sums below
+        # per-body dissipated energy (f64), only for the mechanisms in use: a per-step
+        # reduction into one scalar would be an atomic (a CAS loop on CPU) per body-step
+        self.Drot = ti.field(ti.f64, shape=n) if self.has_rot else None
+        self.Ddash = ti.field(ti.f64, shape=n) if self.has_dash else None
 
     def _upload(self):
         """All tables in one kernel (from_numpy would compile one kernel per field)."""
@@ -333,8 +345,7 @@ class RBSM:
                 self.pA[k] = pf[k, 0]
                 self.pw[k] = pf[k, 1]
                 self.pt0[k] = pf[k, 2]
-        for k in range(2):
-            self.diss[k] = 0.0
+        self._zero_diss()
 
     def _check_live(self):
         if runtime.generation() != self._gen:
@@ -371,23 +382,24 @@ class RBSM:
         return f
 
     @ti.func
-    def _gather_fast(self, i, c, p):
-        """_gather of the springs for a FAST class: operator nonzeros (and, when one
-        class dominates, neighbour offsets) are compile-time constants."""
-        ui = self.U[i, p]
+    def _gather_fast(self, i, c, p, src: ti.template(), k: ti.template()):
+        """_gather for a FAST class with operator set k (0 springs, 1 dashpots): the
+        operators' nonzeros (and, when one class dominates, the neighbour offsets)
+        are compile-time constants."""
+        ui = src[i, p]
         f = ti.Vector.zero(self.ft, 3)
-        for r, k, val in ti.static(self.fast["S"]):
-            f[r] -= val * ui[k]
-        for s in ti.static(range(len(self.fast_C))):
+        for r, q, val in ti.static(self.fast["S"][k]):
+            f[r] -= val * ui[q]
+        for s in ti.static(range(len(self.fast_has))):
             if ti.static(self.fast_has[s]):
                 j = i
                 if ti.static(self.fast_static_off):
                     j = i + ti.static(self.fast["off"][s])
                 else:
                     j = i + self.coff[c, s]
-                uj = self.U[j, p]
-                for r, k, val in ti.static(self.fast_C[s]):
-                    f[r] -= val * uj[k]
+                uj = src[j, p]
+                for r, q, val in ti.static(self.fast["C"][k][s]):
+                    f[r] -= val * uj[q]
         return f
 
     @ti.func
@@ -414,15 +426,24 @@ class RBSM:
         dashpot force.  ``fast``: use the compiled-in operators for FAST classes (the
         step kernels; the others keep to the tables, which compiles faster)."""
         a = ti.Vector.zero(self.ft, 3)
+        fd = ti.Vector.zero(self.ft, 3)
         if ti.static(fast and self.has_fast):
             if self.cflag[c] == FAST:
-                f = self._gather_fast(i, c, p)
+                f = self._gather_fast(i, c, p, self.U, 0)
+                if ti.static(self.has_dash):
+                    fd = self._gather_fast(i, c, p, self.W, 1)
+                    f += fd
                 for k in ti.static(range(3)):
                     a[k] = f[k] * ti.static(self.fast["invm"][k])
             else:
-                a = self._gather(i, p, self.U, self.Ssum, self.Cop) * self.cinvm[c]
+                a, fd = self._accel_tables(i, c, p)
         else:
-            a = self._gather(i, p, self.U, self.Ssum, self.Cop) * self.cinvm[c]
+            a, fd = self._accel_tables(i, c, p)
+        return a, fd
+
+    @ti.func
+    def _accel_tables(self, i, c, p):
+        a = self._gather(i, p, self.U, self.Ssum, self.Cop) * self.cinvm[c]
         fd = ti.Vector.zero(self.ft, 3)
         if ti.static(self.has_dash):
             fd = self._gather(i, p, self.W, self.Sdsum, self.Cdop)
@@ -444,9 +465,9 @@ class RBSM:
                 b = ti.static(self.beta)
                 wn[2] = (wi[2] * (1.0 - b) + dt * a[2]) / (1.0 + b)
                 om = ti.cast(0.5 * (wi[2] + wn[2]), ti.f64)
-                self.diss[0] += 2.0 * b * ti.cast(self.cmass[c][2], ti.f64) * om * om
+                self.Drot[i] += 2.0 * b * ti.cast(self.cmass[c][2], ti.f64) * om * om
             if ti.static(self.has_dash):
-                self.diss[1] += -dt * ti.cast(fd.dot(0.5 * (wi + wn)), ti.f64)
+                self.Ddash[i] += -dt * ti.cast(fd.dot(0.5 * (wi + wn)), ti.f64)
             un = self.U[i, p] + dt * wn
             if ti.static(self.n_pulses > 0):
                 if fl & PRESCRIBED:
@@ -487,6 +508,8 @@ class RBSM:
     def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
         """nsub steps, one top-level parallel loop each."""
         for s in ti.static(range(nsub)):
+            if ti.static(self.block_dim > 0):
+                ti.loop_config(block_dim=self.block_dim)
             for i in range(self.N):
                 self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt)
 
@@ -524,6 +547,28 @@ class RBSM:
             self.acc[5] += m0 * (ti.cast(x[0], ti.f64) * v1 - ti.cast(x[1], ti.f64) * v0) \
                 + ti.cast(m[2], ti.f64) * v2
             self.acc[6] += ti.cast(u.norm_sqr() + self._w(i, p).norm_sqr(), ti.f64)
+
+    @ti.func
+    def _zero_diss(self):
+        for i in range(self.N):
+            if ti.static(self.has_rot):
+                self.Drot[i] = 0.0
+            if ti.static(self.has_dash):
+                self.Ddash[i] = 0.0
+
+    @ti.kernel
+    def _k_zero_diss(self):
+        self._zero_diss()
+
+    @ti.kernel
+    def _k_sum_diss(self):
+        self.diss[0] = 0.0
+        self.diss[1] = 0.0
+        for i in range(self.N):
+            if ti.static(self.has_rot):
+                self.diss[0] += self.Drot[i]
+            if ti.static(self.has_dash):
+                self.diss[1] += self.Ddash[i]
 
     @ti.kernel
     def _k_norm(self, p: ti.i32):
@@ -631,7 +676,7 @@ class RBSM:
         w = np.empty((n, 3), self.npf)
         self._k_init_w(self.t, w)
         self._k_store_w(w)
-        self.diss.fill(0.0)
+        self._k_zero_diss()
 
     def advance(self, n_steps: int, check: bool = True) -> None:
         """Advance ``n_steps`` steps; then (``check``) raise NumericalError if any
@@ -715,6 +760,8 @@ class RBSM:
         self._check_live()
         self._k_energy(self.t, self._cur)
         acc = self.acc.to_numpy()
+        if self.has_rot or self.has_dash:
+            self._k_sum_diss()
         diss = self.diss.to_numpy()
         ku, kth, pot = float(acc[0]), float(acc[1]), float(acc[2])
         total = ku + kth + pot

@@ -4,9 +4,10 @@
     python tools/bench_rbsm.py --quick         # fewer variants
     python tools/bench_rbsm.py --json out.json
 
-Each variant (threads x precision x layout) runs in its own subprocess (Taichi
-is initialised once per process).  Figures are the best of ``--repeat`` timed
-chunks of ``--steps`` steps, after a warm-up that compiles.  Also: a Taichi
+Each (threads, precision) runs in its own subprocess (Taichi is initialised once
+per process), where the layouts are timed in turns.  Figures are the best of
+``--repeat`` timed chunks of ``--steps`` steps, after a warm-up that compiles.
+The scipy baseline runs in the main process; ratios are taken against it.  Also: a Taichi
 copy kernel (bandwidth probe for the roofline), and the full thesis ch. 4 run
 (build + dt_crit + compile + 2000 steps with the centre pulse), wall clock.
 """
@@ -58,26 +59,32 @@ def bench_scipy(steps: int, repeat: int) -> dict:
     return dict(code="scipy.sparse CSR velocity Verlet", nnz=int(k.nnz), body_steps_per_s=best)
 
 
-def bench_taichi(threads: int, precision: str, layout: str, steps: int, repeat: int, block: int) -> dict:
+def bench_taichi(threads: int, precision: str, layouts, steps: int, repeat: int, block: int) -> list:
+    """One process per (threads, precision); the layouts' sims are timed in turns,
+    chunk after chunk, so that the machine's drifts hit them all alike."""
     from tibrick import runtime
     from tibrick.excite import Pulse
     from tibrick.rbsm import RBSM
 
     runtime.init("cpu", precision, threads=threads)
     m = _model()
-    t0 = time.perf_counter()
-    sim = RBSM(m, DT, layout=layout, block=block, serial=False,
-               pulses=[Pulse.at(m, "center", "u2", 0.002, 1.57e4)])
-    sim.set_state()
-    sim.advance(block)
-    compile_s = time.perf_counter() - t0
-    best = 0.0
+    sims, compile_s = {}, {}
+    for layout in layouts:
+        t0 = time.perf_counter()
+        sim = RBSM(m, DT, layout=layout, block=block, serial=False,
+                   pulses=[Pulse.at(m, "center", "u2", 0.002, 1.57e4)])
+        sim.set_state()
+        sim.advance(block)
+        sims[layout], compile_s[layout] = sim, time.perf_counter() - t0
+    best = dict.fromkeys(layouts, 0.0)
     for _ in range(repeat):
-        sim.wall_s, sim.body_steps = 0.0, 0
-        sim.advance(steps)
-        best = max(best, sim.body_steps_per_s)
-    return dict(code="tibrick RBSM", threads=threads, precision=precision, layout=layout, block=block,
-                classes=sim.n_classes, compile_s=compile_s, body_steps_per_s=best)
+        for layout, sim in sims.items():
+            sim.wall_s, sim.body_steps = 0.0, 0
+            sim.advance(steps)
+            best[layout] = max(best[layout], sim.body_steps_per_s)
+    return [dict(code="tibrick RBSM", threads=threads, precision=precision, layout=layout, block=block,
+                 classes=sims[layout].n_classes, compile_s=compile_s[layout],
+                 body_steps_per_s=best[layout]) for layout in layouts]
 
 
 def bench_serial(precision: str, n_side: int, steps: int, repeat: int) -> dict:
@@ -104,32 +111,36 @@ def bench_serial(precision: str, n_side: int, steps: int, repeat: int) -> dict:
 
 
 def bench_copy(threads: int, precision: str, repeat: int) -> dict:
-    """Bandwidth probe: y = x on vec3 fields of the wall's size x 8 (out of cache)."""
+    """Bandwidth probe: y = x on vec3 fields, of the wall's size (the state of the
+    kernel: cache resident here) and of 2^25 elements (768 MB in f64: main memory)."""
     import taichi as ti
 
     from tibrick import runtime
 
     runtime.init("cpu", precision, threads=threads)
-    n = 8 * 146570
-    x = ti.Vector.field(3, runtime.float_type(), shape=n)
-    y = ti.Vector.field(3, runtime.float_type(), shape=n)
+    out = dict(code="taichi copy kernel", threads=threads, precision=precision)
+    for label, n in (("wall", 146570), ("dram", 1 << 25)):
+        x = ti.Vector.field(3, runtime.float_type(), shape=n)
+        y = ti.Vector.field(3, runtime.float_type(), shape=n)
 
-    @ti.kernel
-    def copy():
-        for i in range(n):
-            y[i] = x[i]
+        @ti.kernel
+        def copy():
+            for i in range(n):
+                y[i] = x[i]
 
-    copy()
-    ti.sync()
-    best = 0.0
-    bytes_per = 2 * 3 * (8 if precision == "f64" else 4)
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(20):
-            copy()
+        copy()
         ti.sync()
-        best = max(best, 20 * n * bytes_per / (time.perf_counter() - t0))
-    return dict(code="taichi copy kernel", threads=threads, precision=precision, bytes_per_s=best)
+        reps = max(2, int(2e8 // n))
+        best = 0.0
+        bytes_per = 2 * 3 * (8 if precision == "f64" else 4)
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                copy()
+            ti.sync()
+            best = max(best, reps * n * bytes_per / (time.perf_counter() - t0))
+        out[f"bytes_per_s_{label}"] = best
+    return out
 
 
 def full_run(threads: int, precision: str = "f64") -> dict:
@@ -157,7 +168,7 @@ def full_run(threads: int, precision: str = "f64") -> dict:
                 energy_initial=e0["total"])
 
 
-def _sub(fn: str, **kw) -> dict:
+def _sub(fn: str, **kw):
     code = (f"import sys, json; sys.path.insert(0, {ROOT!r}); sys.path.insert(0, {os.path.dirname(__file__)!r});"
             f"import bench_rbsm as b; print('RESULT', json.dumps(b.{fn}(**{kw!r})))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
@@ -189,9 +200,8 @@ def main(argv=None):
     layouts = (DEFAULT_LAYOUT,) if args.quick else LAYOUTS
     for threads in (1, 2):
         for precision in ("f64", "f32"):
-            for layout in layouts:
-                r = _sub("bench_taichi", threads=threads, precision=precision, layout=layout,
-                         steps=args.steps, repeat=args.repeat, block=block)
+            for r in _sub("bench_taichi", threads=threads, precision=precision, layouts=list(layouts),
+                          steps=args.steps, repeat=args.repeat, block=block):
                 r["ratio_vs_scipy"] = r["body_steps_per_s"] / base["body_steps_per_s"]
                 show(r)
         show(_sub("bench_copy", threads=threads, precision="f64", repeat=args.repeat))
