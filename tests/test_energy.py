@@ -48,7 +48,7 @@ def quarters(err):
 def errors(wall):
     dtc = assemble.dt_crit(wall)
     dt = 0.1 * dtc
-    t_pulse = 50 * dt
+    t_pulse = 50 * dtc           # smooth against the top of the spectrum: errors in the dt^2 regime
     try:
         return dict(dt=energy_error(wall, dt, t_pulse, 100_000, 50),
                     dt2=energy_error(wall, dt / 2, t_pulse, 200_000, 100))
@@ -60,6 +60,7 @@ def test_no_energy_drift(errors):
     first, last = quarters(errors["dt"])
     assert 0 < first < 1e-3
     assert last <= 1.2 * first
+    assert errors["dt"].max() < 2e-4
 
 
 def test_energy_error_is_second_order(errors):
@@ -72,7 +73,7 @@ def test_energy_error_is_second_order(errors):
 def test_energy_f32(wall):
     dtc = assemble.dt_crit(wall)
     try:
-        err = energy_error(wall, 0.1 * dtc, 5 * dtc, 100_000, 50, precision="f32")
+        err = energy_error(wall, 0.1 * dtc, 50 * dtc, 100_000, 50, precision="f32")
     finally:
         runtime.init("cpu", "f64")
     assert err.max() < 1e-3
