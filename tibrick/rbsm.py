@@ -421,6 +421,28 @@ class RBSM:
         return r
 
     @ti.func
+    def _prescribe(self, i, fl, vec, t, kind: ti.template()):
+        """vec with the prescribed DOFs of body i set to f(t) (kind 0), f'(t) (kind 1)
+        or the backward difference (f(t) - f(t - dt)) / dt (kind 2, the step's w)."""
+        out = vec
+        if ti.static(self.n_pulses > 0):
+            if fl & PRESCRIBED:
+                for k in ti.static(range(self.n_pulses)):
+                    if self.pb[k] == i:
+                        val = ti.cast(0.0, ti.f64)
+                        if ti.static(kind == 0):
+                            val = self._pulse(k, t)
+                        elif ti.static(kind == 1):
+                            val = self._pulse_rate(k, t)
+                        else:
+                            val = (self._pulse(k, t) - self._pulse(k, t - ti.static(self.dt))) \
+                                / ti.static(self.dt)
+                        for d in ti.static(range(3)):
+                            if self.pd[k] == d:
+                                out[d] = ti.cast(val, self.ft)
+        return out
+
+    @ti.func
     def _accel(self, i, c, p, fast: ti.template()):
         """(a, fd): acceleration from springs (u[., p]) and dashpots (w[., p]); fd the
         dashpot force.  ``fast``: use the compiled-in operators for FAST classes (the
@@ -468,18 +490,8 @@ class RBSM:
                 self.Drot[i] += 2.0 * b * ti.cast(self.cmass[c][2], ti.f64) * om * om
             if ti.static(self.has_dash):
                 self.Ddash[i] += -dt * ti.cast(fd.dot(0.5 * (wi + wn)), ti.f64)
-            un = self.U[i, p] + dt * wn
-            if ti.static(self.n_pulses > 0):
-                if fl & PRESCRIBED:
-                    for k in ti.static(range(self.n_pulses)):
-                        if self.pb[k] == i:
-                            fnew = self._pulse(k, t_new)
-                            fold = self._pulse(k, t_new - dt)
-                            for d in ti.static(range(3)):
-                                if self.pd[k] == d:
-                                    un[d] = ti.cast(fnew, self.ft)
-                                    wn[d] = ti.cast((fnew - fold) / dt, self.ft)
-            self._set_w(i, q, wn)
+            un = self._prescribe(i, fl, self.U[i, p] + dt * wn, t_new, 0)
+            self._set_w(i, q, self._prescribe(i, fl, wn, t_new, 2))
             self.U[i, q] = un
 
     @ti.func
@@ -493,14 +505,7 @@ class RBSM:
             acc = a
             if ti.static(self.has_rot):
                 acc[2] -= 2.0 * ti.static(self.beta / self.dt) * w[2]
-            v = w + 0.5 * ti.static(self.dt) * acc
-            if ti.static(self.n_pulses > 0):
-                if fl & PRESCRIBED:
-                    for k in ti.static(range(self.n_pulses)):
-                        if self.pb[k] == i:
-                            for d in ti.static(range(3)):
-                                if self.pd[k] == d:
-                                    v[d] = ti.cast(self._pulse_rate(k, t), self.ft)
+            v = self._prescribe(i, fl, w + 0.5 * ti.static(self.dt) * acc, t, 1)
         return v
 
     # ------------------------------------------------------------------ kernels
@@ -596,15 +601,7 @@ class RBSM:
         """u -> u[., 0] (prescribed DOFs: f(t)), v -> w[., 0]; buffers 1 zeroed."""
         for i in range(self.N):
             ui = ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft)
-            fl = self.cflag[self.cls[i]]
-            if ti.static(self.n_pulses > 0):
-                if fl & PRESCRIBED:
-                    for k in ti.static(range(self.n_pulses)):
-                        if self.pb[k] == i:
-                            for d in ti.static(range(3)):
-                                if self.pd[k] == d:
-                                    ui[d] = ti.cast(self._pulse(k, t), self.ft)
-            self.U[i, 0] = ui
+            self.U[i, 0] = self._prescribe(i, self.cflag[self.cls[i]], ui, t, 0)
             self.U[i, 1] = ti.Vector.zero(self.ft, 3)
             self._set_w(i, 0, ti.Vector([v[i, 0], v[i, 1], v[i, 2]], self.ft))
             if ti.static(self.has_dash):
@@ -623,16 +620,7 @@ class RBSM:
                 v = self._w(i, 0)
                 if ti.static(self.has_rot):
                     a[2] -= 2.0 * ti.static(self.beta / self.dt) * v[2]
-                w = v - 0.5 * ti.static(self.dt) * a
-                if ti.static(self.n_pulses > 0):
-                    if fl & PRESCRIBED:
-                        for k in ti.static(range(self.n_pulses)):
-                            if self.pb[k] == i:
-                                rate = (self._pulse(k, t) - self._pulse(k, t - ti.static(self.dt))) \
-                                    / ti.static(self.dt)
-                                for d in ti.static(range(3)):
-                                    if self.pd[k] == d:
-                                        w[d] = ti.cast(rate, self.ft)
+                w = self._prescribe(i, fl, v - 0.5 * ti.static(self.dt) * a, t, 2)
             for k in ti.static(range(3)):
                 out[i, k] = w[k]
 
