@@ -1,0 +1,136 @@
+"""``tibrick bench``: speed against the baselines, and speed against error, in one run.
+
+Measured in this process, on the thesis ch. 4 wall (338 x 433 running-bond
+bricks, 146,570 bodies) unless told otherwise:
+
+* the Taichi RBSM step (gather kernel, fused velocity Verlet) in f64 and f32;
+* the baseline a user would write: velocity Verlet with a scipy.sparse CSR
+  product of the same assembled stiffness (``tibrick.assemble``);
+* a bandwidth probe: a Taichi copy kernel over the same state size, giving the
+  roofline ``bandwidth / bytes per body-step``;
+* speed against error: the f32 run's deviation from the f64 run after the same
+  steps, and for each time-step choice the Verlet phase error at omega_spin
+  (the top of the spectrum) and at a 1.57e4 rad/s pulse, against the wall time
+  per simulated millisecond.
+
+Figures are ratios taken in one run (the machine's absolute speed varies);
+the first call of each kernel (compilation) is not timed.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from . import assemble, builder, runtime
+from .continuum import LatticeModel
+
+CH4 = dict(pattern="running_bond", a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
+
+
+def _state(model, seed=0):
+    """A smooth random displacement (long waves), the same for every variant."""
+    rng = np.random.default_rng(seed)
+    x = model.x / np.abs(model.x).max()
+    u = np.zeros((model.n_bodies, 3))
+    for _ in range(6):
+        kx, ky = rng.uniform(-8, 8, 2)
+        ph = rng.uniform(0, 2 * np.pi)
+        w = np.cos(kx * x[:, 0] + ky * x[:, 1] + ph)
+        u += 1e-6 * w[:, None] * rng.standard_normal(3)[None, :] * np.array([1, 1, 30])
+    return u
+
+
+def scipy_baseline(model, dt, steps, u0) -> dict:
+    k = assemble.stiffness_matrix(model)
+    invm = 1.0 / assemble.mass_vector(model)
+    u = u0.reshape(-1).copy()
+    v = np.zeros_like(u)
+    a = -invm * (k @ u)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        v += 0.5 * dt * a
+        u += dt * v
+        a = -invm * (k @ u)
+        v += 0.5 * dt * a
+    wall = time.perf_counter() - t0
+    return {"code": "scipy.sparse CSR velocity Verlet", "nnz": int(k.nnz),
+            "body_steps_per_s": steps * model.n_bodies / wall, "u": u.reshape(-1, 3)}
+
+
+def taichi_run(model, dt, steps, u0, precision) -> dict:
+    from .rbsm import RBSM
+
+    runtime.init("cpu", precision)
+    sim = RBSM(model, dt)
+    sim.set_state(u0)
+    sim.advance(8)                                    # compile and warm up, not timed
+    sim.set_state(u0)
+    t0 = time.perf_counter()
+    sim.advance(steps, check=False)
+    wall = time.perf_counter() - t0
+    u = sim.displacements()
+    return {"code": f"tibrick RBSM ({precision})", "body_steps_per_s": steps * model.n_bodies / wall, "u": u}
+
+
+def bandwidth_probe(n_bodies, precision, repeat=20) -> dict:
+    import taichi as ti
+
+    runtime.init("cpu", precision)
+    ft = runtime.float_type()
+    a = ti.Vector.field(3, ft, shape=n_bodies)
+    b = ti.Vector.field(3, ft, shape=n_bodies)
+
+    @ti.kernel
+    def copy():
+        for i in range(n_bodies):
+            b[i] = a[i]
+
+    copy()
+    ti.sync()
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        copy()
+    ti.sync()
+    wall = (time.perf_counter() - t0) / repeat
+    itemsize = 8 if precision == "f64" else 4
+    gbs = n_bodies * 3 * itemsize * 2 / wall / 1e9       # one read and one write per element
+    per_step = 4 * 3 * itemsize                           # read and write u and v per body-step
+    return {"GB_per_s": gbs, "bytes_per_body_step": per_step,
+            "roofline_body_steps_per_s": gbs * 1e9 / per_step}
+
+
+def run_bench(nx: int = 338, ny: int = 433, steps: int = 200) -> dict:
+    """The benchmark table (see the module docstring); returns a JSON-able dict."""
+    model = builder.build_wall(nx=nx, ny=ny, **CH4)
+    lm = LatticeModel.bricks()
+    dt = 1.0e-6
+    u0 = _state(model)
+    base = scipy_baseline(model, dt, steps, u0)
+    t64 = taichi_run(model, dt, steps, u0, "f64")
+    t32 = taichi_run(model, dt, steps, u0, "f32")
+    bw = bandwidth_probe(model.n_bodies, "f64")
+    ref = base["u"]
+    norm = np.linalg.norm(ref)
+    err64 = float(np.linalg.norm(t64["u"] - ref) / norm)
+    err32 = float(np.linalg.norm(t32["u"] - ref) / norm)
+    rows = []
+    for r, err in ((base, 0.0), (t64, err64), (t32, err32)):
+        rows.append({"code": r["code"], "body_steps_per_s": r["body_steps_per_s"],
+                     "vs_scipy": r["body_steps_per_s"] / base["body_steps_per_s"],
+                     "vs_roofline": r["body_steps_per_s"] / bw["roofline_body_steps_per_s"],
+                     "rel_diff_vs_scipy_f64": err})
+    dtc = 2.0 / lm.omega_max()
+    tradeoff = []
+    for safety in (0.9, 0.5, 0.25, 0.11):
+        dts = safety * dtc
+        wall_per_ms = 1e-3 / dts * model.n_bodies / t64["body_steps_per_s"]
+        ph = {f"phase_err_at_{name}": float(2 / dts * math.asin(min(1.0, w * dts / 2)) / w - 1)
+              for name, w in (("omega_spin", lm.omega_spin), ("pulse_1.57e4", 1.57e4))}
+        tradeoff.append({"dt_over_dt_crit": safety, "dt": dts, "wall_s_per_simulated_ms": wall_per_ms, **ph})
+    return {"case": f"thesis ch.4 wall {nx} x {ny} ({model.n_bodies} bodies), {steps} steps of dt = {dt:g} s",
+            "threads": runtime.settings().get("threads"), "rows": rows, "bandwidth_probe": bw,
+            "speed_vs_error": tradeoff,
+            "notes": "f32 difference is against the f64 scipy path after the same steps; phase errors are "
+                     "velocity Verlet's (2/dt) asin(omega dt / 2) / omega - 1"}
