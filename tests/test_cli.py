@@ -364,17 +364,25 @@ def test_run_scene_errors_exit_2(capsys, tmp_path, fake_simulator):
 def test_verify_and_bench_wiring(capsys, tmp_path, monkeypatch):
     seen = []
     verify = types.ModuleType("tibrick.analysis.verify")
-    verify.verify_run = lambda run_dir: seen.append(run_dir) or {"fronts": {"p": {"rel_err": np.float64(0.01)}},
-                                                                 "passed": True}
+    fake = {"dispersion": [{"model": "cfis", "branch": "r", "strip": "horizontal",
+                            "median_rel_err": np.float64(0.01), "xi_a_valid_max": 1.5, "n_bins": 12}],
+            "wavefronts": [{"wave": "p", "section": "P-P", "angle_deg": 90.0, "measured": 2890.0,
+                            "predicted": 2881.4, "rel_err": 0.003}],
+            "tol": 0.02, "run_dir": "RUN"}
+    verify.verify_run = lambda run_dir: seen.append(run_dir) or fake
     bench = types.ModuleType("tibrick.bench")
     bench.run_bench = lambda: {"rows": [{"case": "ch4", "body_steps_per_s": 1.5e7}]}
     monkeypatch.setitem(sys.modules, "tibrick.analysis.verify", verify)
     monkeypatch.setitem(sys.modules, "tibrick.bench", bench)
     rc, out, _ = cli(capsys, "verify", tmp_path, "--json")
-    assert rc == 0 and json.loads(out) == {"fronts": {"p": {"rel_err": 0.01}}, "passed": True}
+    assert rc == 0 and json.loads(out)["dispersion"][0]["median_rel_err"] == 0.01
     assert seen == [str(tmp_path)]
     rc, out, _ = cli(capsys, "verify", tmp_path)
-    assert rc == 0 and "rel_err: 0.01" in out
+    assert rc == 0
+    row = next(line for line in out.splitlines() if "horizontal" in line)
+    assert row.split() == ["horizontal", "cfis", "r", "1.000%", "1.500", "12"]
+    front = next(line for line in out.splitlines() if "P-P" in line)
+    assert front.split()[-1] == "0.30%"
     rc, out, _ = cli(capsys, "bench", "--json")
     assert rc == 0 and json.loads(out)["rows"][0]["case"] == "ch4"
     rc, out, _ = cli(capsys, "bench")

@@ -317,7 +317,10 @@ def verify_fronts(run_dir, tol: float = 0.02) -> list[dict]:
         return []
     scene = load(scene_file)
     pulses = [e for e in scene.excitation if e.kind == "pulse" and e.dof in ("u1", "u2")]
-    snaps = [f for t, f in list_snapshots(run_dir) if t is not None]
+    try:
+        snaps = [f for t, f in list_snapshots(run_dir) if t is not None]
+    except FileNotFoundError:                       # a run without snapshots: no fronts
+        snaps = []
     if not pulses or len(snaps) < 2:
         return []
     ex = pulses[0]
