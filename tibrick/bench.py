@@ -74,10 +74,12 @@ def taichi_run(model, dt, steps, u0, precision) -> dict:
     return {"code": f"tibrick RBSM ({precision})", "body_steps_per_s": steps * model.n_bodies / wall, "u": u}
 
 
-def bandwidth_probe(n_bodies, precision, repeat=20) -> dict:
+def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
+    """Best copy bandwidth y = x over vec3 fields of ``n_bodies`` (GB/s) and the
+    roofline it implies for a step that reads and writes u and v."""
     import taichi as ti
 
-    runtime.init("cpu", precision)
+    runtime.init("cpu", precision, threads=threads)
     ft = runtime.float_type()
     a = ti.Vector.field(3, ft, shape=n_bodies)
     b = ti.Vector.field(3, ft, shape=n_bodies)
@@ -89,16 +91,18 @@ def bandwidth_probe(n_bodies, precision, repeat=20) -> dict:
 
     copy()
     ti.sync()
-    t0 = time.perf_counter()
-    for _ in range(repeat):
-        copy()
-    ti.sync()
-    wall = (time.perf_counter() - t0) / repeat
     itemsize = 8 if precision == "f64" else 4
-    gbs = n_bodies * 3 * itemsize * 2 / wall / 1e9       # one read and one write per element
+    reps = max(2, int(2e8 // n_bodies))
+    best = 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            copy()
+        ti.sync()
+        best = max(best, reps * n_bodies * 3 * itemsize * 2 / (time.perf_counter() - t0))
     per_step = 4 * 3 * itemsize                           # read and write u and v per body-step
-    return {"GB_per_s": gbs, "bytes_per_body_step": per_step,
-            "roofline_body_steps_per_s": gbs * 1e9 / per_step}
+    return {"GB_per_s": best / 1e9, "bytes_per_body_step": per_step,
+            "roofline_body_steps_per_s": best / per_step}
 
 
 def run_bench(nx: int = 338, ny: int = 433, steps: int = 200) -> dict:

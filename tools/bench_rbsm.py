@@ -111,35 +111,13 @@ def bench_serial(precision: str, n_side: int, steps: int, repeat: int) -> dict:
 
 
 def bench_copy(threads: int, precision: str, repeat: int) -> dict:
-    """Bandwidth probe: y = x on vec3 fields, of the wall's size (the state of the
-    kernel: cache resident here) and of 2^25 elements (768 MB in f64: main memory)."""
-    import taichi as ti
+    """Bandwidth probe (:func:`tibrick.bench.bandwidth_probe`): y = x on vec3 fields of
+    the wall's size (cache resident here) and of 2^25 elements (768 MB in f64: main memory)."""
+    from tibrick.bench import bandwidth_probe
 
-    from tibrick import runtime
-
-    runtime.init("cpu", precision, threads=threads)
     out = dict(code="taichi copy kernel", threads=threads, precision=precision)
     for label, n in (("wall", 146570), ("dram", 1 << 25)):
-        x = ti.Vector.field(3, runtime.float_type(), shape=n)
-        y = ti.Vector.field(3, runtime.float_type(), shape=n)
-
-        @ti.kernel
-        def copy():
-            for i in range(n):
-                y[i] = x[i]
-
-        copy()
-        ti.sync()
-        reps = max(2, int(2e8 // n))
-        best = 0.0
-        bytes_per = 2 * 3 * (8 if precision == "f64" else 4)
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            for _ in range(reps):
-                copy()
-            ti.sync()
-            best = max(best, reps * n * bytes_per / (time.perf_counter() - t0))
-        out[f"bytes_per_s_{label}"] = best
+        out[f"bytes_per_s_{label}"] = 1e9 * bandwidth_probe(n, precision, repeat, threads)["GB_per_s"]
     return out
 
 
