@@ -92,7 +92,7 @@ def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
     copy()
     ti.sync()
     itemsize = 8 if precision == "f64" else 4
-    reps = max(2, int(2e8 // n_bodies))
+    reps = max(2, min(500, int(2e8 // n_bodies)))      # ~0.2 GB per timing, few launches
     best = 0.0
     for _ in range(repeat):
         t0 = time.perf_counter()
