@@ -169,3 +169,58 @@ def test_dt_above_dt_crit_exits_3(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "dt = 1e-05" in lines[0] and "dt_crit" in lines[0]
     assert "Traceback" not in r.stderr
+
+
+def test_device_sampler_equals_host_product():
+    from scipy import sparse
+
+    from tibrick import builder
+    from tibrick.rbsm import RBSM
+    from tibrick.sampling import DeviceSampler
+
+    model = builder.build_wall(nx=9, ny=7)
+    rng = np.random.default_rng(5)
+    w = sparse.random(11, model.n_bodies, density=0.2, random_state=3, format="csr")
+    sim = RBSM(model, 1e-6)
+    sim.set_state(1e-6 * rng.standard_normal((model.n_bodies, 3)))
+    smp = DeviceSampler(w, 3)
+    want = []
+    for _ in range(3):
+        sim.advance(3)
+        smp.sample(sim)
+        want.append(w @ sim.displacements())
+    np.testing.assert_allclose(smp.to_numpy(), np.array(want), rtol=1e-12, atol=1e-22)
+    with pytest.raises(IndexError):
+        smp.sample(sim)
+
+
+def test_release_conserves_the_static_energy(tmp_path):
+    """A cantilever wall (bottom fixed) released from a static top load: the run starts
+    with potential energy 1/2 F.u of the static solution and keeps it (undamped)."""
+    sc = from_dict({"scene": {"name": "release"}, "wall": {"pattern": "running_bond", "nx": 12, "ny": 20},
+                    "boundary": {"bottom": "fixed"},
+                    "excitation": [{"kind": "release", "edge": "top", "force": [9000.0, 0.0]}],
+                    "time": {"t_end": 2e-3, "dt": "auto", "dt_safety": 0.5},
+                    "output": {"snapshots": [2e-3], "fields": ["umag"], "every": 5,
+                               "probe": [{"name": "T", "at": [0.0, 0.3]}]}})
+    res = simulate.run(sc, tmp_path, render=False)
+    e = res.energy
+    from tibrick.excite import edge_load, release_state
+
+    u0 = release_state(res.model, "top", (9000.0, 0.0))
+    f = edge_load(res.model, "top", (9000.0, 0.0))
+    assert e["potential"][0] == pytest.approx(0.5 * float((f * u0).sum()), rel=1e-9)
+    assert e["kinetic_u"][0] == 0.0
+    drift = np.abs(e["total"] / e["total"][0] - 1).max()
+    assert drift < 5e-3 and res.summary["energy_max_rel_drift"] < 5e-3
+    assert res.probes["T"][0, 0] > 0 and res.probes["T"][:, 0].min() < 0   # it swings back
+    np.testing.assert_allclose(res.snapshots[next(iter(res.snapshots))]["u"][res.model.fixed], 0.0)
+
+
+def test_animation_on_request(tmp_path):
+    sc = wall_scene("u2", nx=31, ny=41, t_end=2e-4)
+    sc = sc.replace(output={"animation": "gif", "frames": 4, "fields": ["umag"], "snapshots": [2e-4]},
+                    analysis=None)
+    res = simulate.run(sc, tmp_path, render=True)
+    assert (tmp_path / "umag.gif").is_file() and (tmp_path / "umag.gif").stat().st_size > 10_000
+    assert any(p.endswith(".png") for p in map(str, res.images))

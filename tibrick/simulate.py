@@ -253,8 +253,26 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         events.update(range(0, n_steps + 1, s_every))
     events = sorted(events)
 
-    energy_rows, probe_rows, probe_t = [], [], []
-    strip_t, strip_data = [], {n: [] for n in strips}
+    # strips and probes are gathered on the device (tibrick.sampling): no host copy per sample
+    from .sampling import DeviceSampler
+
+    probe_ids = list(probe_body.values())
+    probe_sampler = None
+    if probe_ids:
+        w_p = sparse.csr_matrix((np.ones(len(probe_ids)), (np.arange(len(probe_ids)), probe_ids)),
+                                shape=(len(probe_ids), model.n_bodies))
+        probe_sampler = DeviceSampler(w_p, sum(1 for ev in events if ev % e_every == 0))
+    strip_sampler, strip_rows = None, {}
+    if strips:
+        mats, r0 = [], 0
+        for name, (_, mat) in strips.items():
+            strip_rows[name] = (r0, r0 + mat.shape[0])
+            r0 += mat.shape[0]
+            mats.append(mat)
+        strip_sampler = DeviceSampler(sparse.vstack(mats).tocsr(), sum(1 for ev in events if ev % s_every == 0))
+
+    energy_rows, probe_t = [], []
+    strip_t = []
     snaps, frames = {}, []
     anim_field = out_cfg.fields[0] if out_cfg.fields else "umag"
 
@@ -270,8 +288,6 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
             if bar is not None:
                 bar.update(ev - step)
             step = ev
-        need_u = (ev % e_every == 0 and probe_body) or (s_every and ev % s_every == 0) \
-            or ev in snap_steps or ev in anim_steps
         if ev % e_every == 0 or ev == n_steps:
             e = sim.energy()
             if not e["finite"]:
@@ -280,21 +296,20 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
             energy_rows.append((e["t"], e["kinetic_u"], e["kinetic_theta"], e["potential"],
                                 e["dissipated"], e["total"], e["dissipated_rotational"],
                                 e["dissipated_dashpot"]))
-        if need_u:
+        if probe_sampler is not None and ev % e_every == 0:
+            probe_t.append(sim.t)
+            probe_sampler.sample(sim)
+        if strip_sampler is not None and ev % s_every == 0:
+            strip_t.append(sim.t)
+            strip_sampler.sample(sim)
+        if ev in snap_steps or ev in anim_steps or (full_field and ev % s_every == 0):
             if ev in snap_steps:
                 u, v = sim.state()
             else:
                 u, v = sim.displacements(), None
-            if ev % e_every == 0 and probe_body:
-                probe_t.append(sim.t)
-                probe_rows.append(np.concatenate([u[b] for b in probe_body.values()]))
             if full_field and ev % s_every == 0:
                 field_t.append(sim.t)
                 field_u.append(u.astype(np.float32 if settings["precision"] == "f32" else np.float64))
-            if s_every and ev % s_every == 0:
-                strip_t.append(sim.t)
-                for name, (_, mat) in strips.items():
-                    strip_data[name].append(mat @ u)
             if ev in snap_steps:
                 snaps[sim.t] = {"x": model.x.copy(), "u": u, "v": v}
             if ev in anim_steps:
@@ -329,11 +344,14 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     }
     res = RunResult(summary=summary, model=model, lattice=lattice, energy=energy,
                     probe_t=np.array(probe_t), snapshots=snaps, strip_t=np.array(strip_t), out_dir=out)
-    if probe_body:
-        P = np.array(probe_rows)
-        res.probes = {n: P[:, 3 * i:3 * i + 3] for i, n in enumerate(probe_body)}
-    for name, (pos, _) in strips.items():
-        res.strips[name] = {"x": pos, "u": np.array(strip_data[name])}
+    if probe_sampler is not None:
+        P = probe_sampler.to_numpy()                                   # (n_t, n_probes, 3)
+        res.probes = {n: P[:, i, :] for i, n in enumerate(probe_body)}
+    if strip_sampler is not None:
+        S = strip_sampler.to_numpy()
+        for name, (pos, _) in strips.items():
+            a, b = strip_rows[name]
+            res.strips[name] = {"x": pos, "u": S[:, a:b, :]}
     if full_field:
         res.field = {"t": np.array(field_t), "x": model.x.copy(), "u": np.array(field_u), "dt": dt,
                      "period": np.array(model.meta["period"])}

@@ -1,0 +1,63 @@
+"""Sampling on the device: weighted sums of body states into a device buffer.
+
+Strips (averages across the strip width at each position along it) and probes
+(one body each) are rows of one sparse matrix W (n_rows, N).  At a sample step
+:meth:`DeviceSampler.sample` runs one gather kernel, ``buf[k, r] = sum_e
+w[e] u[col[e]]`` over the row's few entries, reading the integrator's current
+displacement field in place, so the step loop never copies the state to the
+host; :meth:`DeviceSampler.to_numpy` fetches the whole record once at the end.
+"""
+
+import numpy as np
+import taichi as ti
+from scipy import sparse
+
+from . import runtime
+
+
+@ti.data_oriented
+class DeviceSampler:
+    """Samples ``W @ u`` of an :class:`~tibrick.rbsm.RBSM` at up to ``n_samples`` times.
+
+    Args:
+      weights: (n_rows, N) scipy.sparse matrix (CSR after conversion).
+      n_samples: capacity of the record.
+    """
+
+    def __init__(self, weights, n_samples: int):
+        w = sparse.csr_matrix(weights)
+        self.n_rows = int(w.shape[0])
+        self.n_samples = int(n_samples)
+        self.count = 0
+        ft = runtime.float_type()
+        nnz = max(int(w.nnz), 1)
+        self.indptr = ti.field(ti.i32, shape=self.n_rows + 1)
+        self.col = ti.field(ti.i32, shape=nnz)
+        self.w = ti.field(ft, shape=nnz)
+        self.buf = ti.Vector.field(3, ft, shape=(max(self.n_samples, 1), max(self.n_rows, 1)))
+        self.indptr.from_numpy(w.indptr.astype(np.int32))
+        if w.nnz:
+            self.col.from_numpy(w.indices.astype(np.int32))
+            self.w.from_numpy(w.data.astype(runtime.np_float()))
+
+    @ti.kernel
+    def _gather(self, k: ti.i32, U: ti.template(), p: ti.i32):
+        for r in range(self.n_rows):
+            acc = ti.Vector.zero(self.w.dtype, 3)
+            for e in range(self.indptr[r], self.indptr[r + 1]):
+                acc += self.w[e] * U[self.col[e], p]
+            self.buf[k, r] = acc
+
+    def sample(self, sim) -> None:
+        """Record W @ u of the integrator's current step (no host copy)."""
+        if self.count >= self.n_samples:
+            raise IndexError(f"sampler full ({self.n_samples} samples)")
+        if self.n_rows:
+            self._gather(self.count, sim.U, sim._cur)
+        self.count += 1
+
+    def to_numpy(self) -> np.ndarray:
+        """(count, n_rows, 3) float64: the record so far."""
+        if not self.n_rows:
+            return np.zeros((self.count, 0, 3))
+        return self.buf.to_numpy()[: self.count].astype(np.float64)
