@@ -321,6 +321,24 @@ def _default_cmap(signed):
     return "RdBu_r" if signed else "turbo"
 
 
+def _field_figure(x, shape_kind, half, radius, extent, fill, raster, width_px, height_px, dpi,
+                  cmap, signed, lo, hi, label, normalise, background, source) -> "_FieldFigure":
+    """The figure of a field map (pixel map built unless ``raster`` is given), with the
+    source marked: shared by :func:`render_field` and :func:`render_animation`."""
+    if raster is None:
+        ext = extent if extent is not None else body_extent(x, shape_kind, half, radius)
+        _, _, rect = _layout(ext, width_px, height_px)
+        raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
+                              extent=ext, fill=fill)
+    ff = _FieldFigure(raster, width_px=width_px, height_px=height_px, dpi=dpi,
+                      cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
+                      cbar_label=_cbar_label(label, normalise),
+                      background=background or _default_background(signed))
+    if source is not None:
+        ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
+    return ff
+
+
 def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None,
                  title: str | None = None, t: float | None = None, normalise: bool = True,
                  signed: bool | None = None, vmax: float | None = None, cmap: str | None = None,
@@ -355,19 +373,11 @@ def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None
     t_start = _time.perf_counter()
     x = np.asarray(x, float)
     data, lo, hi, signed, vmax = _scale(values, normalise, signed, vmax)
-    if raster is None:
-        ext = extent if extent is not None else body_extent(x, shape_kind, half, radius)
-        _, _, rect = _layout(ext, width_px, height_px)
-        raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
-                              extent=ext, fill=fill)
-    ff = _FieldFigure(raster, width_px=width_px, height_px=height_px, dpi=dpi,
-                      cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
-                      cbar_label=_cbar_label(label, normalise),
-                      background=background or _default_background(signed))
+    ff = _field_figure(x, shape_kind, half, radius, extent, fill, raster, width_px, height_px, dpi,
+                       cmap, signed, lo, hi, label, normalise, background, source)
+    raster = ff.raster
     ff.set_values(data)
     ff.set_overlays(overlays)
-    if source is not None:
-        ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
     ff.set_title(_title(title, t))
     path = Path(path_png)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -555,16 +565,8 @@ def render_animation(path, frames, x, *, shape_kind: str, half=None, radius=None
     if signed is None:
         signed = any(np.nanmin(np.asarray(v, float)) < -1e-12 * vmax for _, v in frames)
     _, lo, hi, signed, vmax = _scale(frames[0][1], normalise, signed, vmax)
-    ext = extent if extent is not None else body_extent(x, shape_kind, half, radius)
-    _, _, rect = _layout(ext, width_px, height_px)
-    raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
-                          extent=ext, fill=fill)
-    ff = _FieldFigure(raster, width_px=width_px, height_px=height_px, dpi=dpi,
-                      cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
-                      cbar_label=_cbar_label(label, normalise),
-                      background=background or _default_background(signed))
-    if source is not None:
-        ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
+    ff = _field_figure(x, shape_kind, half, radius, extent, fill, None, width_px, height_px, dpi,
+                       cmap, signed, lo, hi, label, normalise, background, source)
     images = []
     for t, v in frames:
         data = np.asarray(v, float) / vmax if normalise else np.asarray(v, float)

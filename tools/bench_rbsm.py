@@ -37,26 +37,15 @@ def _model():
 
 
 def bench_scipy(steps: int, repeat: int) -> dict:
-    """u'' = -M^-1 K u by velocity Verlet with a CSR product (what a user would write)."""
-    from tibrick import assemble
+    """u'' = -M^-1 K u by velocity Verlet with a CSR product (what a user would write):
+    :func:`tibrick.bench.scipy_baseline`, best of ``repeat``."""
+    from tibrick.bench import scipy_baseline
 
     m = _model()
-    k = assemble.stiffness_matrix(m)
-    invm = 1.0 / assemble.mass_vector(m)
-    rng = np.random.default_rng(0)
-    u = 1e-6 * rng.standard_normal(m.n_dof)
-    v = np.zeros(m.n_dof)
-    a = -invm * (k @ u)
-    best = 0.0
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            v += 0.5 * DT * a
-            u += DT * v
-            a = -invm * (k @ u)
-            v += 0.5 * DT * a
-        best = max(best, steps * m.n_bodies / (time.perf_counter() - t0))
-    return dict(code="scipy.sparse CSR velocity Verlet", nnz=int(k.nnz), body_steps_per_s=best)
+    u0 = 1e-6 * np.random.default_rng(0).standard_normal((m.n_bodies, 3))
+    runs = [scipy_baseline(m, DT, steps, u0) for _ in range(repeat)]
+    best = max(runs, key=lambda r: r["body_steps_per_s"])
+    return dict(code=best["code"], nnz=best["nnz"], body_steps_per_s=best["body_steps_per_s"])
 
 
 def bench_taichi(threads: int, precision: str, layouts, steps: int, repeat: int, block: int) -> list:
