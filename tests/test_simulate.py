@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tibrick import simulate
-from tibrick.analysis.fronts import crest_position, section_profile
+from tibrick.analysis.fronts import crest_position
 from tibrick.continuum import LatticeModel
 from tibrick.scene import from_dict
 

@@ -156,7 +156,6 @@ def _reference_run(path: Path, scene_file: Path, overrides, width: int = 3) -> P
     """Integrate the scene's lattice with velocity Verlet on the scipy.sparse reference
     path (no Taichi) and write scene.toml, summary.json and strips.npz as ``tibrick run``
     does: a stand-in for the simulator, to test the analysis on a true lattice response."""
-    import math
     from tibrick.assemble import mass_vector, stiffness_matrix
     from tibrick.builder import build_wall, wall_counts
     from tibrick.excite import pulse, pulse_duration

@@ -716,7 +716,7 @@ class _Checker:
             rng = f"{'>' if lo_open else '>='} {lo:g}"
         else:
             rng = "finite"
-        desc = what or (f"a positive number" if rng == "positive" else f"a number {rng}")
+        desc = what or ("a positive number" if rng == "positive" else f"a number {rng}")
         if v is MISSING:
             raise self.err(key, MISSING, f"required, {desc}")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):

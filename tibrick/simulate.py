@@ -124,12 +124,10 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
     if direction == "horizontal":
         n_lo, n_hi = int(math.ceil((lo[0] - x0) / dx)), int(math.floor((hi[0] - x0) / dx))
         along = np.arange(n_lo, n_hi + 1)
-        pts = [(x0 + n * dx, m) for n in along for m in offs]
         pos = along * dx
     else:
         n_lo, n_hi = int(math.ceil((lo[1] - y0) / dy)), int(math.floor((hi[1] - y0) / dy))
         along = np.arange(n_lo, n_hi + 1)
-        pts = [(x0 + m * dx, n) for n in along for m in offs]
         pos = along * dy
     order = np.lexsort((x[:, 0], row))
     rows_sorted = row[order]
