@@ -151,23 +151,15 @@ class LatticeModel:
 
     # ------------------------------------------------------------------ tensors
     def _compute_tensors(self) -> Tensors:
-        dims = self.offsets
-        vol = self.volume
-        c = np.zeros((2, 2, 2, 2))
-        v = np.zeros((2, 2))
-        q = np.zeros((2, 2))
+        """The in-plane tensors: the (u1, u2, th3) slices of :meth:`tensors3d`, plus
+        v_rel, the part of v from the relative-rotation springs K= (kept by GEC)."""
+        t3 = self.tensors3d()
         v_rel = np.zeros((2, 2))
-        for dvec, pab, p2 in zip(dims, self._ab2, self._p2):
-            # K= of Eq. 4.5 from the pair operator: (P[thA,thA] - P[thA,thB]) / 2
-            kdbar = 0.5 * (p2[2, 2] - p2[2, 5])
-            v_rel += 1.0 / vol * np.outer(dvec, dvec) * kdbar
-            sym = pab + pab.T
-            anti = pab - pab.T
-            c += -0.5 / vol * np.einsum("i,k,jl->ijkl", dvec, dvec, sym[:2, :2])
-            v += -0.5 / vol * np.outer(dvec, dvec) * sym[2, 2]
-            q += 1.0 / vol * np.outer(anti[:2, 2], dvec)
-        d0 = (self._self2 + (self._ab2 + self._ab2.transpose(0, 2, 1)).sum(0)) / vol
-        return Tensors(c=c, q=q, d=float(d0[2, 2]), v=v, v_rel=v_rel)
+        for dvec, p2 in zip(self.offsets, self._p2):
+            kdbar = 0.5 * (p2[2, 2] - p2[2, 5])          # K=_33: (P[thA,thA] - P[thA,thB]) / 2
+            v_rel += np.outer(dvec, dvec) * kdbar / self.volume
+        return Tensors(c=t3["c"][:2, :2, :2, :2].copy(), q=t3["q"][:2, :2, 2].copy(),
+                       d=float(t3["d"][2, 2]), v=t3["v"][:2, 2, :2, 2].copy(), v_rel=v_rel)
 
     @property
     def tensors(self) -> Tensors:

@@ -108,7 +108,7 @@ def build_box(pattern: str, nx: int, ny: int, shape: Shape, density: float, k: f
 def allowed_wavevectors(model: Model) -> np.ndarray:
     """(M, 2) the Bloch wave vectors of a doubly periodic box, (m, n) in the half plane
     (xi and -xi carry the same mode of a real field), excluding xi = 0."""
-    if tuple(model.meta.get("periodic", ())) != ("x", "y") and set(model.meta.get("periodic", ())) != {"x", "y"}:
+    if set(model.meta.get("periodic", ())) != {"x", "y"}:
         raise ValueError("allowed_wavevectors needs a box periodic in x and y")
     nx, ny = model.meta["nx"], model.meta["ny"]
     W, H = model.meta["period"]

@@ -927,16 +927,8 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     boundary = Boundary(periodic=periodic, **edges)
 
     # [[excitation]]
-    exc_raw = raw.get("excitation", [])
-    if isinstance(exc_raw, dict):
-        exc_raw = [exc_raw]
-    if not isinstance(exc_raw, list):
-        raise c.err("excitation", exc_raw, "must be a list of tables ([[excitation]] sections)")
     excitations = []
-    for i, te in enumerate(exc_raw):
-        prefix = f"excitation[{i}]"
-        if not isinstance(te, dict):
-            raise c.err(prefix, te, "must be a table ([[excitation]] section)")
+    for prefix, te in _table_list(c, raw.get("excitation", []), "excitation"):
         kind = c.choice(te, prefix, "kind", EXCITATION_KINDS)
         if kind == "pulse":
             c.known(te, prefix, _PULSE_KEYS, 'for kind = "pulse"')
@@ -1006,16 +998,8 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         if (isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s)
                 or not 0 < s <= t_end):
             raise c.err("output.snapshots", snaps, f"{_fmt(s)} is outside; must be {what}")
-    probes_raw = to.get("probe", [])
-    if isinstance(probes_raw, dict):
-        probes_raw = [probes_raw]
-    if not isinstance(probes_raw, list):
-        raise c.err("output.probe", probes_raw, "must be a list of tables ([[output.probe]] sections)")
     probes = []
-    for i, tpr in enumerate(probes_raw):
-        prefix = f"output.probe[{i}]"
-        if not isinstance(tpr, dict):
-            raise c.err(prefix, tpr, "must be a table ([[output.probe]] section)")
+    for prefix, tpr in _table_list(c, to.get("probe", []), "output.probe"):
         c.known(tpr, prefix, _PROBE_KEYS)
         name = c.string(tpr, prefix, "name", pattern=_PROBE_NAME_RE,
                         what="a name of letters, digits, _ and - (it heads probes.csv columns)")
@@ -1036,6 +1020,21 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     return Scene(scene=info, wall=wall, brick=brick, particle=particle, mortar=mortar,
                  boundary=boundary, excitation=excitations, damping=damping, analysis=analysis,
                  time=time, output=output, path=file, _raw=raw_copy)
+
+
+def _table_list(c, value, key: str):
+    """[(prefix, table)] of an array of tables (``[[key]]``); one table is taken as a list of one."""
+    if isinstance(value, dict):
+        value = [value]
+    if not isinstance(value, list):
+        raise c.err(key, value, f"must be a list of tables ([[{key}]] sections)")
+    out = []
+    for i, table in enumerate(value):
+        prefix = f"{key}[{i}]"
+        if not isinstance(table, dict):
+            raise c.err(prefix, table, f"must be a table ([[{key}]] section)")
+        out.append((prefix, table))
+    return out
 
 
 def _nonzero(c: _Checker, table, prefix, k):
