@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from tibrick import simulate
+from tibrick.sim import run as simulate
 from tibrick.analysis.fronts import crest_position
 from tibrick.scene import from_dict
 

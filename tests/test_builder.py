@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from tibrick import contact
-from tibrick.builder import (build_hex_circle, build_wall, build_wall_size, find_contacts,
+from tibrick.operators import contact
+from tibrick.geometry.builder import (build_hex_circle, build_wall, build_wall_size, find_contacts,
                              wall_counts)
 from tibrick.errors import InputError
-from tibrick.lattice import touching
+from tibrick.geometry.lattice import touching
 
 A = (0.03, 0.015, 0.02)
 
@@ -135,7 +135,7 @@ def test_hex_circle():
 
 
 def test_find_contacts_empty_and_isolated():
-    from tibrick.lattice import box
+    from tibrick.geometry.lattice import box
 
     x = np.array([[0.0, 0.0], [1.0, 0.0]])
     a, b, t, tc, on, ot = find_contacts(x, (box(0.1, 0.1, 0.1),), np.zeros(2, np.int32))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tibrick.cli import main
-from tibrick.continuum import LatticeModel
+from tibrick.theory.continuum import LatticeModel
 from tibrick.errors import InputError, NumericalError
 from tibrick.scene import load
 
@@ -283,7 +283,7 @@ def test_help_and_version(capsys):
 @pytest.fixture
 def fake_simulator(monkeypatch):
     calls = []
-    mod = types.ModuleType("tibrick.simulate")
+    mod = types.ModuleType("tibrick.sim.run")
 
     def run_scene(scene, out_dir, arch, precision, overwrite, quiet):
         calls.append(dict(scene=scene, out_dir=out_dir, arch=arch, precision=precision,
@@ -297,7 +297,7 @@ def fake_simulator(monkeypatch):
     mod.run_scene = run_scene
     mod.fail = None
     mod.calls = calls
-    monkeypatch.setitem(sys.modules, "tibrick.simulate", mod)
+    monkeypatch.setitem(sys.modules, "tibrick.sim.run", mod)
     return mod
 
 
@@ -350,7 +350,7 @@ def test_unexpected_exception_exit_1(capsys, tmp_path, fake_simulator):
 
 
 def test_run_without_simulator_exit_2(capsys, tmp_path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "tibrick.simulate", None)
+    monkeypatch.setitem(sys.modules, "tibrick.sim.run", None)
     rc, out, err = cli(capsys, "run", CH4, "--out", tmp_path / "r")
     assert_one_line(rc, err, "tibrick run: error: the simulator is not installed in this build")
 

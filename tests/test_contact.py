@@ -6,8 +6,8 @@ import pytest
 import sympy as sp
 from scipy import integrate
 
-from tibrick import contact as C
-from tibrick import lattice as L
+from tibrick.operators import contact as C
+from tibrick.geometry import lattice as L
 
 K_BR, H_BR = 5.12e11, 2.22e11
 K_SP, H_SP = 7e5, 3e5

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tibrick.continuum import LatticeModel
+from tibrick.theory.continuum import LatticeModel
 
 DATA = Path(__file__).parent / "data" / "lattice_dispersion.json"
 REF = json.loads(DATA.read_text())
@@ -221,7 +221,7 @@ def test_brick_characteristic_matrices_sec431(model):
 
 def test_cfis_equals_eq422_sums():
     """Eq. 4.22 typed from the thesis blocks: 4 sum K sin^2, 2i sum K^ sin, 4 K- cos^2 + 4 K= sin^2."""
-    from tibrick.contact import thesis_blocks
+    from tibrick.operators.contact import thesis_blocks
     lm = LatticeModel.bricks()
     rng = np.random.default_rng(3)
     xi = rng.uniform(-60, 60, (20, 2))

@@ -9,9 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from tibrick import assemble, runtime
-from tibrick.builder import build_hex_circle, build_wall
-from tibrick.excite import Pulse
+from tibrick.operators import assemble
+from tibrick import runtime
+from tibrick.geometry.builder import build_hex_circle, build_wall
+from tibrick.sim.excite import Pulse
 
 BRICK = dict(a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
 

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from tibrick.continuum import LatticeModel
+from tibrick.theory.continuum import LatticeModel
 from tibrick.errors import InputError
-from tibrick.estimate import SpeedData, fit_kh, model_speeds, read_speeds_csv
+from tibrick.theory.estimate import SpeedData, fit_kh, model_speeds, read_speeds_csv
 
 CASES = {
     "ch4": (LatticeModel.bricks(), 5.12e11, 2.22e11),

@@ -6,7 +6,7 @@ import pytest
 
 from tibrick.analysis import fields as F
 from tibrick.analysis import fronts as W
-from tibrick.continuum import LatticeModel
+from tibrick.theory.continuum import LatticeModel
 
 A1, A2 = 0.03, 0.015
 

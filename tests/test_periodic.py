@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from tibrick import simulate
-from tibrick.analysis.periodic import peak_frequency, verify_periodic, verlet_to_exact
-from tibrick.lattice import box, sphere
-from tibrick.periodic import allowed_wavevectors, build_box
+from tibrick.sim import run as simulate
+from tibrick.analysis.bloch import peak_frequency, verify_periodic, verlet_to_exact
+from tibrick.geometry.lattice import box, sphere
+from tibrick.geometry.box import allowed_wavevectors, build_box
 from tibrick.scene import from_dict
 
 

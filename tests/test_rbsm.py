@@ -4,10 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from tibrick import assemble, contact, runtime
-from tibrick.builder import build_hex_circle, build_wall
+from tibrick.operators import assemble, contact
+from tibrick import runtime
+from tibrick.geometry.builder import build_hex_circle, build_wall
 from tibrick.errors import InputError, NumericalError
-from tibrick.excite import Pulse, pulse, pulse_velocity, release_state
+from tibrick.sim.excite import Pulse, pulse, pulse_velocity, release_state
 
 A = (0.03, 0.015, 0.02)
 BRICK = dict(a=A, density=1850.0, k=5.12e11, h=2.22e11)
@@ -329,7 +330,7 @@ def test_static_solve_and_release(wall_fixed):
     u = release_state(m, "top", (9000.0, -500.0))
     sim = rbsm(m, 1e-7)
     f = sim.forces(u)
-    from tibrick.excite import edge_load
+    from tibrick.sim.excite import edge_load
 
     load = edge_load(m, "top", (9000.0, -500.0))
     free = ~m.fixed

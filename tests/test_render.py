@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from tibrick import render as R
+from tibrick.plot import render as R
 from tibrick.analysis import fronts as W
-from tibrick.continuum import LatticeModel
+from tibrick.theory.continuum import LatticeModel
 
 A1, A2 = 0.03, 0.015
 

@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from tibrick import simulate
+from tibrick.sim import run as simulate
 from tibrick.analysis.fronts import crest_position
-from tibrick.continuum import LatticeModel
+from tibrick.theory.continuum import LatticeModel
 from tibrick.scene import from_dict
 
 
@@ -174,9 +174,9 @@ def test_dt_above_dt_crit_exits_3(tmp_path):
 def test_device_sampler_equals_host_product():
     from scipy import sparse
 
-    from tibrick import builder
+    from tibrick.geometry import builder
     from tibrick.rbsm import RBSM
-    from tibrick.sampling import DeviceSampler
+    from tibrick.sim.sampling import DeviceSampler
 
     model = builder.build_wall(nx=9, ny=7)
     rng = np.random.default_rng(5)
@@ -205,7 +205,7 @@ def test_release_conserves_the_static_energy(tmp_path):
                                "probe": [{"name": "T", "at": [0.0, 0.3]}]}})
     res = simulate.run(sc, tmp_path, render=False)
     e = res.energy
-    from tibrick.excite import edge_load, release_state
+    from tibrick.sim.excite import edge_load, release_state
 
     u0 = release_state(res.model, "top", (9000.0, 0.0))
     f = edge_load(res.model, "top", (9000.0, 0.0))

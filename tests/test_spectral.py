@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from tibrick.analysis import spectral as sp
-from tibrick.continuum import LatticeModel
+from tibrick.theory.continuum import LatticeModel
 
 TOL = 0.02
 BIN = 0.1

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from tibrick import simulate
+from tibrick.sim import run as simulate
 from tibrick.analysis.verify import verify_run
 from tibrick.scene import from_dict, load
 

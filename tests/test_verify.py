@@ -11,7 +11,7 @@ import pytest
 
 from tibrick.analysis import spectral as sp
 from tibrick.analysis import verify as vf
-from tibrick.continuum import LatticeModel
+from tibrick.theory.continuum import LatticeModel
 from tibrick.errors import InputError
 from tibrick.scene import load
 
@@ -156,9 +156,9 @@ def _reference_run(path: Path, scene_file: Path, overrides, width: int = 3) -> P
     """Integrate the scene's lattice with velocity Verlet on the scipy.sparse reference
     path (no Taichi) and write scene.toml, summary.json and strips.npz as ``tibrick run``
     does: a stand-in for the simulator, to test the analysis on a true lattice response."""
-    from tibrick.assemble import mass_vector, stiffness_matrix
-    from tibrick.builder import build_wall, wall_counts
-    from tibrick.excite import pulse, pulse_duration
+    from tibrick.operators.assemble import mass_vector, stiffness_matrix
+    from tibrick.geometry.builder import build_wall, wall_counts
+    from tibrick.sim.excite import pulse, pulse_duration
 
     scene = load(scene_file, overrides)
     b = scene.brick

@@ -5,7 +5,7 @@ bricks, 146,570 bodies) unless told otherwise:
 
 * the Taichi RBSM step (gather kernel, fused velocity Verlet) in f64 and f32;
 * the baseline a user would write: velocity Verlet with a scipy.sparse CSR
-  product of the same assembled stiffness (``tibrick.assemble``);
+  product of the same assembled stiffness (``tibrick.operators.assemble``);
 * a bandwidth probe: a Taichi copy kernel over the same state size, giving the
   roofline ``bandwidth / bytes per body-step``;
 * speed against error: the f32 run's deviation from the f64 run after the same
@@ -23,8 +23,10 @@ import time
 
 import numpy as np
 
-from . import assemble, builder, runtime
-from .continuum import LatticeModel
+from .operators import assemble
+from .geometry import builder
+from . import runtime
+from .theory.continuum import LatticeModel
 
 CH4 = dict(pattern="running_bond", a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
 

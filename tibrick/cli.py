@@ -127,7 +127,7 @@ def _load_scene(args):
 
 
 def _lattice(scene, cmd: str):
-    continuum = _import("tibrick.continuum", "the analytical toolkit", cmd)
+    continuum = _import("tibrick.theory.continuum", "the analytical toolkit", cmd)
     return continuum, continuum.LatticeModel.from_scene(scene)
 
 
@@ -235,7 +235,7 @@ def cmd_dispersion(args) -> int:
 def cmd_estimate(args) -> int:
     scene = _load_scene(args)
     _, lm = _lattice(scene, "estimate")
-    est = _import("tibrick.estimate", "the analytical toolkit", "estimate")
+    est = _import("tibrick.theory.estimate", "the analytical toolkit", "estimate")
     data = est.read_speeds_csv(args.speeds)
     res = est.fit_kh(lm, data)
     d = res.to_dict() if hasattr(res, "to_dict") else dict(res)
@@ -272,7 +272,7 @@ def cmd_run(args) -> int:
     if out.is_dir() and any(out.iterdir()) and not args.overwrite:
         raise InputError(f'output dir = "{out}": exists and is not empty; '
                          "pass --overwrite to replace it or --out DIR for another")
-    sim = _import("tibrick.simulate", "the simulator", "run")
+    sim = _import("tibrick.sim.run", "the simulator", "run")
     summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch, precision=scene.precision,
                             overwrite=args.overwrite, quiet=args.quiet)
     if args.json:

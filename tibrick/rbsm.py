@@ -20,7 +20,7 @@ without atomics:
 Bodies are compressed into *classes* (same flags, shape, neighbour index
 offsets and slot operators): a regular wall has a few dozen classes, so per
 body only one int32 is read besides the state.  The operator blocks come from
-:meth:`tibrick.model.Model.operators` (the same as :mod:`tibrick.assemble`).
+:meth:`tibrick.geometry.model.Model.operators` (the same as :mod:`tibrick.operators.assemble`).
 
 Damping (compiled in only when used; allocates nothing otherwise):
 
@@ -32,7 +32,7 @@ Damping (compiled in only when used; allocates nothing otherwise):
 The dissipated energy of each mechanism is the work of its force over each
 kick, accumulated in f64.
 
-Prescribed DOFs (:class:`tibrick.excite.Pulse`) are set to f(t) every step;
+Prescribed DOFs (:class:`tibrick.sim.excite.Pulse`) are set to f(t) every step;
 fixed bodies (Model.fixed) are never updated and stay at zero.
 """
 
@@ -44,8 +44,8 @@ import taichi as ti
 
 from . import runtime
 from .errors import InputError, NumericalError
-from .excite import PULSE_SCALE, Pulse
-from .model import Model
+from .sim.excite import PULSE_SCALE, Pulse
+from .geometry.model import Model
 
 FIXED = 1
 PRESCRIBED = 2
@@ -151,7 +151,7 @@ def _damping_params(model: Model, damping) -> tuple[float, float, float, float |
 
 @ti.data_oriented
 class RBSM:
-    """One simulation of a :class:`~tibrick.model.Model`.
+    """One simulation of a :class:`~tibrick.geometry.model.Model`.
 
     Args:
       model: the packing.
@@ -161,8 +161,8 @@ class RBSM:
       damping: None (the model's dashpots, no rotational damping), or a dict /
         object with ``rotational_zeta``, ``mortar_d``, ``mortar_dbar`` (the
         scene's [damping]) and optionally ``omega_spin`` (default: the lattice's).
-      pulses: prescribed DOFs (:class:`tibrick.excite.Pulse`).
-      dt_crit: the critical step if known (:func:`tibrick.assemble.dt_crit`);
+      pulses: prescribed DOFs (:class:`tibrick.sim.excite.Pulse`).
+      dt_crit: the critical step if known (:func:`tibrick.operators.assemble.dt_crit`);
         a dt above it raises NumericalError unless ``allow_unstable``.
       layout: "aos" | "soa" | "vec" storage of the per-body state.
       block: steps per launch of the parallel kernel (even).
@@ -197,7 +197,7 @@ class RBSM:
         self.pulses = tuple(pulses)
         for p in self.pulses:
             if not isinstance(p, Pulse):
-                raise InputError(f"pulses must be tibrick.excite.Pulse, got {type(p).__name__}")
+                raise InputError(f"pulses must be tibrick.sim.excite.Pulse, got {type(p).__name__}")
             if not 0 <= p.body < self.N:
                 raise InputError(f"pulse body {p.body} out of range (0..{self.N - 1})")
             if model.fixed[p.body]:
@@ -705,7 +705,7 @@ class RBSM:
         dtc = self.dt_crit
         if dtc is None:
             try:
-                from .assemble import dt_crit
+                from .operators.assemble import dt_crit
 
                 dtc = dt_crit(self.model)
             except Exception:  # noqa: BLE001 - the message must come out anyway

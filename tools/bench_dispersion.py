@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from tibrick.continuum import MODELS, LatticeModel
+from tibrick.theory.continuum import MODELS, LatticeModel
 
 
 def main(argv=None):

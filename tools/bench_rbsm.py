@@ -31,7 +31,7 @@ DT = 1e-6
 
 
 def _model():
-    from tibrick.builder import build_wall
+    from tibrick.geometry.builder import build_wall
 
     return build_wall(**CH4)
 
@@ -52,7 +52,7 @@ def bench_taichi(threads: int, precision: str, layouts, steps: int, repeat: int,
     """One process per (threads, precision); the layouts' sims are timed in turns,
     chunk after chunk, so that the machine's drifts hit them all alike."""
     from tibrick import runtime
-    from tibrick.excite import Pulse
+    from tibrick.sim.excite import Pulse
     from tibrick.rbsm import RBSM
 
     runtime.init("cpu", precision, threads=threads)
@@ -79,7 +79,7 @@ def bench_taichi(threads: int, precision: str, layouts, steps: int, repeat: int,
 def bench_serial(precision: str, n_side: int, steps: int, repeat: int) -> dict:
     """Small walls: the serial kernel against the parallel one (launch overhead)."""
     from tibrick import runtime
-    from tibrick.builder import build_wall
+    from tibrick.geometry.builder import build_wall
     from tibrick.rbsm import RBSM
 
     runtime.init("cpu", precision)
@@ -113,8 +113,9 @@ def bench_copy(threads: int, precision: str, repeat: int) -> dict:
 def full_run(threads: int, precision: str = "f64") -> dict:
     """The thesis ch. 4 run as a user runs it: build, dt_crit, compile, 2000 steps, energy."""
     t0 = time.perf_counter()
-    from tibrick import assemble, runtime
-    from tibrick.excite import Pulse
+    from tibrick.operators import assemble
+    from tibrick import runtime
+    from tibrick.sim.excite import Pulse
     from tibrick.rbsm import RBSM
 
     runtime.init("cpu", precision, threads=threads)

@@ -2,7 +2,7 @@
 
 Everything here works from body centres ``x`` (N, 2) and generalised
 displacements ``u`` (N, 3) = (u1, u2, theta3) alone, i.e. from a
-``snapshots/t_<seconds>.npz`` file, without the :class:`~tibrick.model.Model`.
+``snapshots/t_<seconds>.npz`` file, without the :class:`~tibrick.geometry.model.Model`.
 
 Neighbours
 ----------

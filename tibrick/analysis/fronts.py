@@ -21,7 +21,7 @@ arrive along one ray) and are drawn as they come.
 
 ``speeds`` everywhere is anything that gives c(phi):
 
-* a :class:`~tibrick.continuum.LatticeModel` (or any object with
+* a :class:`~tibrick.theory.continuum.LatticeModel` (or any object with
   ``.speeds(angles_deg) -> {"p": ..., "s": ...}``),
 * a callable ``f(angles_deg) -> c`` (arrays),
 * a number (an isotropic medium), or a dict ``{"p": c_p, "s": c_s}`` of numbers.
@@ -307,8 +307,8 @@ def verify_fronts(run_dir, tol: float = 0.02) -> list[dict]:
     """
     from pathlib import Path
 
-    from ..continuum import LatticeModel
-    from ..render import list_snapshots, profiles_from_snapshots, render_profiles
+    from ..theory.continuum import LatticeModel
+    from ..plot.render import list_snapshots, profiles_from_snapshots, render_profiles
     from ..scene import load
 
     run_dir = Path(run_dir)

@@ -400,7 +400,7 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
     0.9 dt_crit) is not charged to the continuum forms.  ``ridges`` then hold
     the mapped-back values, ``ridges_raw`` the frequencies in the spectrum.
 
-    ``lattice`` is a :class:`tibrick.continuum.LatticeModel`.
+    ``lattice`` is a :class:`tibrick.theory.continuum.LatticeModel`.
     """
     t = np.asarray(strip.t, float)
     x = np.asarray(strip.x, float)

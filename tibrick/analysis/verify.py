@@ -132,7 +132,7 @@ def load_strips(path) -> dict[str, sp.StripSamples]:
 
 
 def _load_lattice(run_dir: Path):
-    from ..continuum import LatticeModel
+    from ..theory.continuum import LatticeModel
     from ..scene import load
     scene_path = run_dir / "scene.toml"
     if not scene_path.is_file():
@@ -251,7 +251,7 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
             figures.extend(_plot_strip(run_dir, res, models, tol))
     out = {"dispersion": rows, "wavefronts": _wavefronts(run_dir, wavefronts),
            "strips": info, "figures": figures, "tol": float(tol), "run_dir": str(run_dir)}
-    from .periodic import verify_periodic
+    from .bloch import verify_periodic
 
     per = verify_periodic(run_dir)        # a doubly periodic run: every Bloch wave against CFIS
     if per is not None:

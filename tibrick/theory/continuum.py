@@ -3,7 +3,7 @@ long-wave speeds; omega_spin; mode shapes.
 
 Everything is derived from one object, the exact Bloch (dynamical) matrix of
 the discrete equations of motion (Eq. 3.7, 4.6), assembled from the pair
-operators of :mod:`tibrick.contact`:
+operators of :mod:`tibrick.operators.contact`:
 
     D(xi) = sum_gamma [ P_AA + P_BB + P_AB e^{i xi.d} + P_BA e^{-i xi.d} ],
     D(xi) Q = omega^2 M Q,   M = diag(m, m, I33),   d = 2 r^gamma.
@@ -37,8 +37,8 @@ import math
 
 import numpy as np
 
-from . import contact as _contact
-from .lattice import UnitCell, box, sphere, unit_cell
+from ..operators import contact as _contact
+from ..geometry.lattice import UnitCell, box, sphere, unit_cell
 
 MODELS = ("gec", "cfste", "cfis")
 BRANCHES = ("p", "s", "r")
@@ -71,7 +71,7 @@ class LatticeModel:
     """The analytical toolkit for one periodic lattice (one body per cell).
 
     Args:
-      cell: a :class:`~tibrick.lattice.UnitCell`.
+      cell: a :class:`~tibrick.geometry.lattice.UnitCell`.
       k, h: normal and tangential spring constants (per unit area for faces).
       density: body density (kg/m^3).
     """

@@ -1,6 +1,6 @@
 """Exact test of a simulation against CFIS on a doubly periodic supercell.
 
-On a periodic box (:func:`tibrick.periodic.build_box`) every normal mode is a
+On a periodic box (:func:`tibrick.geometry.box.build_box`) every normal mode is a
 Bloch wave ``q_j = e_b(xi) exp(i xi . x_j)`` at an allowed wave vector, with
 omega_b(xi) from CFIS.  From the full field u_j(t) of a run started in a
 random state, the modal amplitude
@@ -47,7 +47,7 @@ def bloch_comparison(x, t, u, lattice, xis, dt_step: float, mass_diag=None, min_
 
     Args:
       x: (N, 2) body centres; t: (n_t,) sample times (uniform); u: (n_t, N, 3).
-      lattice: :class:`~tibrick.continuum.LatticeModel`; xis: (M, 2) wave vectors.
+      lattice: :class:`~tibrick.theory.continuum.LatticeModel`; xis: (M, 2) wave vectors.
       dt_step: the integrator's time step (for the Verlet correction).
       min_rel_amp: skip modes whose peak is below this fraction of the strongest.
 
@@ -89,10 +89,10 @@ def verify_periodic(run_dir, tol: float = 5e-3) -> dict | None:
     """
     from pathlib import Path
 
-    from ..continuum import LatticeModel
-    from ..periodic import allowed_wavevectors
+    from ..theory.continuum import LatticeModel
+    from ..geometry.box import allowed_wavevectors
     from ..scene import load
-    from ..simulate import build_model
+    from ..sim.run import build_model
 
     run_dir = Path(run_dir)
     f = run_dir / "field.npz"

@@ -1,4 +1,4 @@
-"""Finite packings -> :class:`~tibrick.model.Model` (numpy; static topology).
+"""Finite packings -> :class:`~tibrick.geometry.model.Model` (numpy; static topology).
 
 * :func:`build_wall` / :func:`build_wall_size`: running bond or stack bond
   brick walls, with straight edges (half bricks close alternate courses) or
@@ -6,10 +6,10 @@
 * :func:`build_hex_circle`: hexagonally packed spheres inside a circle (ch. 3).
 
 Contacts are found generically: candidate pairs come from a k-d tree (O(N log N)),
-and :func:`tibrick.lattice.touching` decides each *class* of pair, a class being
+and :func:`tibrick.geometry.lattice.touching` decides each *class* of pair, a class being
 the two shapes and the centre offset (rounded to 1e-9 of a body size): a regular
 packing has a handful of classes however many bodies it has, so ``touching``
-and :func:`tibrick.contact.pair_matrix` run a handful of times.  Contacts whose
+and :func:`tibrick.operators.contact.pair_matrix` run a handful of times.  Contacts whose
 operators agree (for the springs and for the dashpots alike) share a *type*.
 """
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import Iterable, Mapping
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import contact as _contact
-from .errors import InputError
+from ..operators import contact as _contact
+from ..errors import InputError
 from .lattice import Contact, Shape, box, sphere, touching
 from .model import EDGE_NAMES, MAX_SLOTS, Model
 

@@ -39,8 +39,8 @@ from typing import Iterable, NamedTuple, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .analysis import fields as _fields
-from .analysis import fronts as _fronts
+from ..analysis import fields as _fields
+from ..analysis import fronts as _fronts
 
 # figure margins in pixels: left, right (colour bar), top (title), bottom (axis label)
 _MARGINS = (78, 120, 44, 54)
@@ -461,7 +461,7 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
     Args:
       run_dir_or_npz: a run directory (its ``snapshots/t_*.npz``) or one file.
       fields: names from "umag", "u1", "u2", "theta3", "hydrostatic", "max_shear".
-      lm: a :class:`~tibrick.continuum.LatticeModel`: the body shape and, with
+      lm: a :class:`~tibrick.theory.continuum.LatticeModel`: the body shape and, with
         ``overlay``, the analytic fronts (None: give shape_kind / half / radius).
       source_xy: "center" or (x, y) relative to the bounding-box centre; snapped to
         the nearest body (the pulse's body).
@@ -694,7 +694,7 @@ def profiles_from_snapshots(snapshots, lm, source_xy="center", *, field: str = "
 
     Args:
       snapshots: snapshot files (two or more times) or a run directory.
-      lm: the :class:`~tibrick.continuum.LatticeModel` of the packing.
+      lm: the :class:`~tibrick.theory.continuum.LatticeModel` of the packing.
       source_xy: as :func:`source_point`.
       field: the field along the sections.
       excitation: "u2" (vertical pulse: P-P vertical, S-S horizontal) or "u1".

@@ -1,7 +1,7 @@
 """The scipy.sparse reference path: global matrices from the model's contact operators.
 
 Everything here is assembled from the same per-type operators that the Taichi
-kernels gather (:meth:`tibrick.model.Model.operators`), so the two paths can
+kernels gather (:meth:`tibrick.geometry.model.Model.operators`), so the two paths can
 be compared entry for entry.  DOF order: ``3 i + (u1, u2, theta3)``.
 
 * :func:`stiffness_matrix`, :func:`damping_matrix` (CSR, 3N x 3N), :func:`mass_vector`;
@@ -17,8 +17,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import InputError, NumericalError
-from .model import Model
+from ..errors import InputError, NumericalError
+from ..geometry.model import Model
 
 
 def _assemble_blocks(model: Model, ops: np.ndarray, bodies: np.ndarray | None = None) -> sp.bsr_matrix:
@@ -98,7 +98,7 @@ def mass_vector(model: Model) -> np.ndarray:
 
 def _start_vector(model: Model, free: np.ndarray, s: np.ndarray) -> np.ndarray:
     """A Lanczos start vector rich in the top of the spectrum: the periodic lattice's
-    highest Bloch mode (from :class:`tibrick.continuum.LatticeModel`) under a smooth
+    highest Bloch mode (from :class:`tibrick.theory.continuum.LatticeModel`) under a smooth
     envelope over the packing, plus a little noise.  The top of a lattice spectrum
     is clustered, and from a random vector Lanczos needs ~sqrt(N) steps to reach it."""
     rng = np.random.default_rng(0)
@@ -106,8 +106,8 @@ def _start_vector(model: Model, free: np.ndarray, s: np.ndarray) -> np.ndarray:
     try:
         from scipy.optimize import minimize
 
-        from .continuum import LatticeModel
-        from .lattice import unit_cell
+        from ..theory.continuum import LatticeModel
+        from ..geometry.lattice import unit_cell
 
         lm = LatticeModel(unit_cell(model.pattern, model.shapes[0]), model.k, model.h, model.density)
         recip = 2 * math.pi * np.linalg.inv(lm.cell.lattice).T

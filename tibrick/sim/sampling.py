@@ -12,7 +12,7 @@ import numpy as np
 import taichi as ti
 from scipy import sparse
 
-from . import runtime
+from .. import runtime
 
 
 @ti.data_oriented

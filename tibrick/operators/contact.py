@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lattice import Contact
+from ..geometry.lattice import Contact
 
 PLANE = np.array([0, 1, 5])                   # in-plane DOFs of one body in the 3D ordering
 PLANE_PAIR = np.concatenate([PLANE, PLANE + 6])

@@ -4,8 +4,8 @@
 >>> res = simulate.run("scenes/thesis_ch4_small.toml", out_dir="runs/small", quiet=True)
 >>> res.summary["body_steps_per_s"], res.energy["total"][-1], res.probes["A"].shape
 
-``run`` builds the model (:mod:`tibrick.builder`), finds dt_crit by Lanczos
-(:mod:`tibrick.assemble`), sets up the excitations (:mod:`tibrick.excite`),
+``run`` builds the model (:mod:`tibrick.geometry.builder`), finds dt_crit by Lanczos
+(:mod:`tibrick.operators.assemble`), sets up the excitations (:mod:`tibrick.sim.excite`),
 advances the Taichi integrator (:mod:`tibrick.rbsm`) in chunks between output
 events (Python never enters the step loop itself), and writes every file of the
 contract: ``summary.json``, ``scene.toml``, ``probes.csv``, ``energy.csv``,
@@ -27,12 +27,14 @@ import time
 import numpy as np
 from scipy import sparse
 
-from . import assemble, builder, runtime
-from .continuum import LatticeModel
-from .errors import InputError, NumericalError
+from ..operators import assemble
+from ..geometry import builder
+from .. import runtime
+from ..theory.continuum import LatticeModel
+from ..errors import InputError, NumericalError
 from .excite import Pulse, release_state
-from .model import Model
-from .scene import Scene, load as load_scene
+from ..geometry.model import Model
+from ..scene import Scene, load as load_scene
 
 ENERGY_COLUMNS = ("t", "kinetic_u", "kinetic_theta", "potential", "dissipated", "total")
 
@@ -70,8 +72,8 @@ def build_model(scene: Scene) -> Model:
                          "in this build (PDS-FEM is planned)")
     dash = (dmp.mortar_d, dmp.mortar_dbar)
     if scene.boundary.periodic or (w.pattern == "hex_spheres" and w.shape == "rectangle"):
-        from .lattice import box, sphere
-        from .periodic import build_box
+        from ..geometry.lattice import box, sphere
+        from ..geometry.box import build_box
 
         if any(getattr(scene.boundary, e) == "fixed" for e in ("bottom", "top", "left", "right")):
             raise InputError(f"{scene.path}: boundary: fixed edges are not supported on a lattice box "
@@ -205,14 +207,14 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         if ex.kind == "pulse":
             pulses.append(Pulse.at(model, ex.at, ex.dof, ex.amplitude, ex.omega))
         elif ex.kind == "random":
-            from .periodic import random_state
+            from ..geometry.box import random_state
 
             u_r = random_state(model, ex.amplitude, ex.seed or 0)
             u0 = u_r if u0 is None else u0 + u_r
         else:
             u_rel = release_state(model, ex.edge, ex.force)
             u0 = u_rel if u0 is None else u0 + u_rel
-    from .rbsm import RBSM
+    from ..rbsm import RBSM
 
     dmp = scene.damping
     sim = RBSM(model, dt, damping=dict(rotational_zeta=dmp.rotational_zeta, mortar_d=dmp.mortar_d,
@@ -251,7 +253,7 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         events.update(range(0, n_steps + 1, s_every))
     events = sorted(events)
 
-    # strips and probes are gathered on the device (tibrick.sampling): no host copy per sample
+    # strips and probes are gathered on the device (tibrick.sim.sampling): no host copy per sample
     from .sampling import DeviceSampler
 
     probe_ids = list(probe_body.values())
@@ -363,7 +365,7 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
 
 
 def _field(name, model, u):
-    from .analysis.fields import field as fld
+    from ..analysis.fields import field as fld
 
     return fld(name, model.x, u, model.nbr if name in ("hydrostatic", "max_shear") else None)
 
@@ -394,7 +396,7 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
         np.savez(out / "field.npz", **res.field)
     if not render or not res.snapshots:
         return
-    from . import render as rnd
+    from ..plot import render as rnd
 
     src = tuple(res.model.x[pulses[0].body]) if pulses else "center"
     overlay = bool(pulses) and scene.output.overlay_fronts

@@ -1,7 +1,7 @@
 """Lattice patches in a rectangular box, optionally periodic (a supercell of the lattice).
 
 :func:`build_box` places ``nx`` bodies per row and ``ny`` rows of a pattern's
-unit cell (:func:`tibrick.lattice.unit_cell`) in a rectangle, and joins each
+unit cell (:func:`tibrick.geometry.lattice.unit_cell`) in a rectangle, and joins each
 body to its lattice neighbours with the cell's own contact operators; along a
 periodic axis the neighbours wrap around.  With both axes periodic the model is
 a torus whose normal modes are exactly the Bloch waves of the lattice at
@@ -9,7 +9,7 @@ a torus whose normal modes are exactly the Bloch waves of the lattice at
     xi = (2 pi m / W, 2 pi n / H),   W = nx |L1|,  H = ny L2_y
 
 (:func:`allowed_wavevectors`), so a simulation of it can be compared with CFIS
-wave vector by wave vector (:mod:`tibrick.analysis.periodic`).
+wave vector by wave vector (:mod:`tibrick.analysis.bloch`).
 
 Running bond and hex rows alternate, so a periodic ``y`` needs an even ``ny``.
 A non-periodic axis ends in free, jagged edges (no half bodies).
@@ -20,9 +20,9 @@ import math
 
 import numpy as np
 
-from . import contact as _contact
+from ..operators import contact as _contact
 from .builder import slot_tables
-from .errors import InputError
+from ..errors import InputError
 from .lattice import Shape, unit_cell
 from .model import Model
 

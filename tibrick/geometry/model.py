@@ -1,8 +1,8 @@
 """The finite packing as data (numpy side, static topology): :class:`Model`.
 
-A model is built once (:mod:`tibrick.builder`) and never changes; the Taichi
+A model is built once (:mod:`tibrick.geometry.builder`) and never changes; the Taichi
 side (:mod:`tibrick.rbsm`) and the scipy.sparse reference path
-(:mod:`tibrick.assemble`) both read the same arrays, so both apply the same
+(:mod:`tibrick.operators.assemble`) both read the same arrays, so both apply the same
 contact operators.
 
 Contacts and their operators
@@ -64,7 +64,7 @@ class Model:
       mass: (N,) kg;  inertia: (N,) I33 (kg m^2).
       fixed: (N,) bool, the body is held (all DOFs zero).
       contact_a, contact_b, contact_type: (C,) int.
-      type_contacts: (T,) representative geometry (:class:`~tibrick.lattice.Contact`) of each type.
+      type_contacts: (T,) representative geometry (:class:`~tibrick.geometry.lattice.Contact`) of each type.
       ops_n, ops_t: (T, 6, 6) pair operators for (kn, kt) = (1, 0) and (0, 1).
       k, h: spring constants (per unit area for faces, N/m for point springs).
       density: kg/m^3.
@@ -203,10 +203,10 @@ class Model:
     # ------------------------------------------------------------------ spin
     def omega_spin(self) -> float:
         """omega_spin of the packing's periodic lattice (Eq. 4.23; rad/s), via
-        :class:`tibrick.continuum.LatticeModel`: the scale of the rotational damping
+        :class:`tibrick.theory.continuum.LatticeModel`: the scale of the rotational damping
         C33 = 2 zeta I33 omega_spin (App. E)."""
         if "omega_spin" not in self._cache:
-            from .continuum import LatticeModel
+            from ..theory.continuum import LatticeModel
             from .lattice import unit_cell
 
             cell = unit_cell(self.pattern, self.shapes[0])

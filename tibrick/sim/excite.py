@@ -6,7 +6,7 @@
   controlled, velocity f'(t), and after the pulse the DOF is held at zero.
 * :func:`release_state`: the equilibrium under a static load spread over an
   edge (App. E): the initial displacement of a "release" run.
-* Fixed edges are part of the model (:attr:`tibrick.model.Model.fixed`).
+* Fixed edges are part of the model (:attr:`tibrick.geometry.model.Model.fixed`).
 """
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from .errors import InputError
-from .model import Model, dof_index
+from ..errors import InputError
+from ..geometry.model import Model, dof_index
 
 PULSE_SCALE = 4.0 / (3.0 * math.sqrt(3.0))   # makes max f = A
 
@@ -104,6 +104,6 @@ def edge_load(model: Model, edge: str, force) -> np.ndarray:
 def release_state(model: Model, edge: str, force) -> np.ndarray:
     """(N, 3) the static displacement under :func:`edge_load` (needs a fixed edge):
     the initial state of a ``kind = "release"`` excitation, with zero velocity."""
-    from .assemble import static_solve
+    from ..operators.assemble import static_solve
 
     return static_solve(model, edge_load(model, edge, force))

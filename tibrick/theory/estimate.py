@@ -16,7 +16,7 @@ import numpy as np
 from scipy import optimize, stats
 
 from .continuum import LatticeModel
-from .errors import InputError
+from ..errors import InputError
 
 WAVES = ("p", "s")
 
