@@ -1,0 +1,28 @@
+"""The shared vocabulary: every name tuple that more than one module uses, defined once.
+
+The scene parser, the command line, the builders, the simulator, the theory and
+the analysis all import these; none defines its own copy.  Order matters where a
+default is the first entry (``PRECISIONS``: f64 first).
+"""
+
+METHODS = ("rbsm", "pds")                       # scene.method
+PRECISIONS = ("f64", "f32")                     # scene.precision, --precision (default first)
+ARCHS = ("cpu", "cuda", "auto")                 # --arch
+PATTERNS = ("running_bond", "stack_bond", "hex_spheres")
+BRICK_PATTERNS = ("running_bond", "stack_bond")
+EDGE_STYLES = ("straight", "jagged")            # wall.edges
+DOMAIN_SHAPES = ("circle", "rectangle")         # wall.shape (hex_spheres)
+EDGES = ("bottom", "top", "left", "right")      # [boundary] keys, Model.edges
+BOUNDARY_KINDS = ("free", "fixed")
+PERIODIC_AXES = ("x", "y")
+EXCITATION_KINDS = ("pulse", "release", "random")
+DOFS = ("u1", "u2", "theta3")                   # per-body generalised coordinates, in this order
+STRIPS = ("horizontal", "vertical")             # [analysis] strips
+FIELDS = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")   # output.fields
+SIGNED_FIELDS = ("u1", "u2", "theta3", "hydrostatic")
+ANIMATIONS = ("none", "mp4", "gif")
+MODELS = ("gec", "cfste", "cfis")               # continuum forms
+BRANCHES = ("p", "s", "r")                      # dispersion branches (r: the rotational one)
+WAVES = ("p", "s")                              # wave types of speeds and fronts
+ENERGY_COLUMNS = ("t", "kinetic_u", "kinetic_theta", "potential", "dissipated", "total")   # energy.csv
+LAYOUTS = ("aos", "soa", "vec")                 # device storage of the per-body state
