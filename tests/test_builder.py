@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from tibrick.operators import contact
+from tibrick.operators.rbsm import pair_operators
 from tibrick.geometry.builder import (build_hex_circle, build_wall, build_wall_size, find_contacts,
                              wall_counts)
 from tibrick.errors import InputError
@@ -32,10 +33,11 @@ def test_contacts_match_brute_force(pattern, edges):
     ref = brute_force_contacts(m)
     got = {(int(a), int(b)): t for a, b, t in zip(m.contact_a, m.contact_b, m.contact_type)}
     assert set(got) == set(ref)
-    ops = m.stiffness_ops
+    ops = pair_operators(m, m.k, m.h)
     for key, p in ref.items():
         np.testing.assert_allclose(ops[got[key]], p, rtol=1e-12, atol=1e-12 * np.abs(p).max())
-    m.check_slots()
+    counts = np.bincount(np.concatenate([m.contact_a, m.contact_b]), minlength=m.n_bodies)
+    assert np.array_equal(counts, (m.neighbours() >= 0).sum(axis=1))
 
 
 def test_running_bond_straight_geometry():
@@ -61,7 +63,7 @@ def test_running_bond_straight_geometry():
     mirrored = {tuple(np.round(p, 9)) for p in m.x * [-1, 1]}
     assert mirrored == {tuple(np.round(p, 9)) for p in m.x}
     # interior full blocks have 6 contacts, interior half blocks 3
-    slots = (m.nbr >= 0).sum(axis=1)
+    slots = m.contact_counts()
     course = m.meta["course"]
     inner = (course > 0) & (course < ny - 1)
     assert set(slots[inner & half]) == {3}
@@ -78,7 +80,7 @@ def test_jagged_and_stack_counts():
     s = build_wall("stack_bond", 6, 5, a=A)
     assert s.n_bodies == 30 and s.n_types == 2
     assert s.n_contacts == 5 * 5 + 6 * 4
-    assert (s.nbr >= 0).sum(axis=1).max() == 4
+    assert s.contact_counts().max() == 4
 
 
 def test_operator_table_does_not_grow():
@@ -86,7 +88,7 @@ def test_operator_table_does_not_grow():
     big = build_wall("running_bond", 120, 90, a=A)
     assert big.n_types == small.n_types
     assert big.ops_n.shape == (big.n_types, 6, 6)
-    assert big.slot_type.dtype == np.int32 and big.nbr.shape == (big.n_bodies, 6)
+    assert big.neighbours().shape == (big.n_bodies, 6)
 
 
 def test_fixed_edges():
@@ -127,7 +129,7 @@ def test_hex_circle():
     np.testing.assert_allclose(m.x[m.center_body()], 0.0, atol=1e-12)
     d = m.x[m.contact_b] - m.x[m.contact_a]
     np.testing.assert_allclose(np.hypot(*d.T), 2 * a, rtol=1e-9)
-    slots = (m.nbr >= 0).sum(axis=1)
+    slots = m.contact_counts()
     assert slots.max() == 6 and m.n_types == 3
     assert set(np.flatnonzero(slots < 6)) == set(m.edges["rim"])
     np.testing.assert_allclose(m.mass, 1800.0 * 4 / 3 * math.pi * a ** 3)

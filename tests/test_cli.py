@@ -361,6 +361,40 @@ def test_run_scene_errors_exit_2(capsys, tmp_path, fake_simulator):
     assert fake_simulator.calls == []
 
 
+@pytest.mark.parametrize("text,sets,fragment", [
+    ('[scene]\nmethod = "pds"\n', [], 'scene.method = "pds": not implemented in this build'),
+    ("", ["scene.method=pds"], 'scene.method = "pds" (from --set): not implemented in this build'),
+    ("[damping]\nomega0_ratio = 0.5\n", [], 'damping.omega0_ratio = 0.5: belongs to scene.method = "pds"'),
+    ("", ["damping.omega0_ratio=0.5"], 'damping.omega0_ratio = 0.5 (from --set): belongs to scene.method = "pds"'),
+    ("", ["time.dt=1e-7", "time.dt_safety=0.5"], 'time.dt_safety = 0.5 (from --set): only used with time.dt = "auto"'),
+    ('[wall]\npattern = "stack_bond"\nedges = "jagged"\n', [], 'wall.edges = "jagged": only for wall.pattern'),
+    ("[output]\nframes = 12\n", [], "output.frames = 12: only used with output.animation"),
+])
+def test_run_refuses_keys_that_would_be_ignored(capsys, tmp_path, fake_simulator, text, sets, fragment):
+    f = tmp_path / "s.toml"
+    f.write_text(text + '[time]\nt_end = 1e-4\n[[excitation]]\nkind = "pulse"\ndof = "u2"\n'
+                 'amplitude = 1e-3\nomega = 1e4\n')
+    argv = ["run", f, "--out", tmp_path / "r"] + [a for kv in sets for a in ("--set", kv)]
+    rc, out, err = cli(capsys, *argv)
+    assert out == ""
+    assert_one_line(rc, err, f"tibrick run: error: {f}: {fragment}")
+    assert fake_simulator.calls == []
+    assert not (tmp_path / "r").exists()
+
+
+def test_run_refusals_in_a_subprocess_leak_no_traceback(tmp_path):
+    f = tmp_path / "pds.toml"
+    f.write_text('[scene]\nmethod = "pds"\n[time]\nt_end = 1e-4\n')
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    for extra in ([], ["--set", "scene.method=rbsm", "--set", "damping.omega0_ratio=0.2"]):
+        p = subprocess.run([sys.executable, "-m", "tibrick", "run", str(f), "--out", str(tmp_path / "r"), *extra],
+                           capture_output=True, text=True, env=env, cwd=tmp_path)
+        assert p.returncode == 2 and p.stdout == "", p.stderr
+        assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        key = "damping.omega0_ratio = 0.2 (from --set)" if extra else 'scene.method = "pds"'
+        assert p.stderr.startswith(f"tibrick run: error: {f}: {key}: "), p.stderr
+
+
 def test_verify_and_bench_wiring(capsys, tmp_path, monkeypatch):
     seen = []
     verify = types.ModuleType("tibrick.analysis.verify")

@@ -24,7 +24,7 @@ def wall():
 
 def energy_error(model, dt, t_pulse, n_steps, every, precision="f64"):
     """|E - E0| / E0 sampled every ``every`` steps over ``n_steps`` steps after the pulse."""
-    from tibrick.rbsm import RBSM
+    from tibrick.sim import rbsm_simulation as RBSM
 
     runtime.init("cpu", precision)
     p = Pulse.at(model, "center", "u2", 1e-3, 4 * math.pi / t_pulse)

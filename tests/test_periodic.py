@@ -14,7 +14,7 @@ def test_box_topology_matches_the_cell():
                                ("hex_spheres", sphere(0.1), 3)):
         m = build_box(pattern, 6, 4, shp, 1800.0, 1.0, 1.0)
         assert m.n_contacts == ncon * 24                      # every body, every direction, wrapped
-        assert ((m.nbr >= 0).sum(1) == 2 * ncon).all()
+        assert (m.contact_counts() == 2 * ncon).all()
         free = build_box(pattern, 6, 4, shp, 1800.0, 1.0, 1.0, periodic=())
         assert free.n_contacts < m.n_contacts
         # the same contact geometry everywhere: the wrapped neighbour sits at the cell offset

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from tibrick.operators import assemble, contact
+from tibrick.operators.rbsm import omega_spin, pair_operators
 from tibrick import runtime
 from tibrick.geometry.builder import build_hex_circle, build_wall
 from tibrick.errors import InputError, NumericalError
@@ -20,7 +21,7 @@ def f64():
 
 
 def rbsm(*args, **kw):
-    from tibrick.rbsm import RBSM
+    from tibrick.sim import rbsm_simulation as RBSM
 
     return RBSM(*args, **kw)
 
@@ -49,7 +50,7 @@ def random_u(model, seed=0, scale=1e-5):
 
 def potential_numpy(model, u):
     """1/2 sum over contacts of q.P.q, contact by contact (an independent path)."""
-    ops = model.stiffness_ops
+    ops = pair_operators(model, model.k, model.h)
     return sum(contact.energy(ops[t], u[a], u[b])
                for a, b, t in zip(model.contact_a, model.contact_b, model.contact_type))
 
@@ -126,7 +127,7 @@ def test_layouts_and_kernels_agree(wall_fixed):
                    pulses=[Pulse.at(m, "center", "u1", 1e-4, 2e5)])
         sim.set_state(u0)
         sim.advance(37)
-        u, v = sim.state()
+        u, v = sim.snapshot()
         if ref is None:
             ref = (u, v)
         else:
@@ -144,7 +145,7 @@ def test_fast_path_matches_tables_with_damping():
         assert sim.has_fast == fast
         sim.set_state(u0)
         sim.advance(40)
-        out.append((sim.state(), sim.energy()))
+        out.append((sim.snapshot(), sim.energy()))
     (u1, v1), e1 = out[0]
     (u2, v2), e2 = out[1]
     np.testing.assert_allclose(u1, u2, rtol=0, atol=1e-13 * np.abs(u2).max())
@@ -162,7 +163,7 @@ def reference_leapfrog(m, dt, u0, v0, n, d=0.0, dbar=0.0, zeta=0.0, pulses=()):
     free = np.repeat(~m.fixed, 3)
     beta = np.zeros(m.n_dof)
     if zeta:
-        beta[2::3] = zeta * m.omega_spin() * dt
+        beta[2::3] = zeta * omega_spin(m) * dt
     u = np.where(free, u0.reshape(-1), 0.0)
     v = np.where(free, v0.reshape(-1), 0.0)
     pd = [(3 * p.body + p.dof, p) for p in pulses]
@@ -214,7 +215,7 @@ def test_pulse_and_fixed_bodies(wall_fixed):
     sim.set_state()
     for n in (13, 37, 50, 60):
         sim.advance(n)
-        u, v = sim.state()
+        u, v = sim.snapshot()
         assert np.all(u[m.fixed] == 0) and np.all(v[m.fixed] == 0)
         np.testing.assert_allclose(u[p.body, 2], pulse(sim.t, 1e-3, p.omega), rtol=1e-12, atol=1e-18)
         np.testing.assert_allclose(v[p.body, 2], pulse_velocity(sim.t, 1e-3, p.omega),
@@ -232,7 +233,7 @@ def test_momentum_conserved_free_wall(wall_free):
     e0 = sim.energy()
     sim.advance(500)
     e1 = sim.energy()
-    p_scale = np.abs(m.mass[:, None] * sim.state()[1][:, :2]).sum()
+    p_scale = np.abs(m.mass[:, None] * sim.snapshot()[1][:, :2]).sum()
     np.testing.assert_allclose(e1["momentum"], e0["momentum"], atol=1e-12 * p_scale)
     assert abs(e1["angular_momentum"] - e0["angular_momentum"]) <= 1e-12 * p_scale * np.abs(m.x).max()
 
@@ -247,7 +248,7 @@ def test_symmetric_wall_mirror_response():
     sim = rbsm(m, dt, pulses=[p])
     sim.set_state()
     sim.advance(300)
-    u, v = sim.state()
+    u, v = sim.snapshot()
     scale = np.abs(u).max(axis=0)
     assert scale[0] > 1e-3 * scale[1]           # u1 is not trivially zero
     np.testing.assert_allclose(u[mirror, 0], -u[:, 0], rtol=0, atol=1e-12 * scale[0])
@@ -321,7 +322,7 @@ def test_omega_spin_eq_4_23():
     a1, a2, _ = A
     k, h, rho = BRICK["k"], BRICK["h"], BRICK["density"]
     ref = math.sqrt((3 * k * a1 ** 2 + 12 * h * a1 * a2 + 12 * h * a2 ** 2) / (2 * rho * a1 ** 2 * a2 + 2 * rho * a2 ** 3))
-    assert m.omega_spin() == pytest.approx(ref, rel=1e-12)
+    assert omega_spin(m) == pytest.approx(ref, rel=1e-12)
 
 
 # ---------------------------------------------------------------------------- static solve

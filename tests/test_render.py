@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 from tibrick.plot import render as R
+from tibrick.plot import profiles as P
+from tibrick.analysis import fields as F
 from tibrick.analysis import fronts as W
 from tibrick.theory.continuum import LatticeModel
 
@@ -66,7 +68,7 @@ def dark_near(img, col, row, rad=2, level=40):
 # ---------------------------------------------------------------------------- raster
 def test_box_raster_is_the_containing_block():
     x = wall(30, 20)
-    hb = R._fields.box_half_sizes(x, (A1, A2))
+    hb = F.box_half_sizes(x, (A1, A2))
     ras = R.raster_index(x, "box", (300, 120), half=(A1, A2))
     assert ras.index.shape == (120, 300)
     assert (ras.index >= 0).all()                               # a straight-edged wall tessellates
@@ -211,7 +213,7 @@ def test_profiles(tmp_path):
             curves.append({"t": t, "dist": d, "values": np.exp(-((d - fr + 0.3) / 0.2) ** 2),
                            "front": fr, "crest": fr - 0.3})
         secs.append({"name": name, "curves": curves})
-    out = R.render_profiles(tmp_path / "prof.png", secs, title="profiles")
+    out = P.render_profiles(tmp_path / "prof.png", secs, title="profiles")
     img = read(out)
     assert img.shape[0] > 300 and len(np.unique(img.reshape(-1, 3), axis=0)) > 20
 
@@ -231,11 +233,11 @@ def test_profiles_from_snapshots(tmp_path):
         f = tmp_path / f"t_{t:g}.npz"
         np.savez(f, x=x, u=u, v=u * 0)
         files.append(f)
-    res = R.profiles_from_snapshots(files, lm, window=0.5)
+    res = W.profiles_from_snapshots(files, lm, window=0.5)
     assert res["speeds"]["p"]["measured"] == pytest.approx(cp, rel=0.01)
     assert res["speeds"]["s"]["measured"] == pytest.approx(cs, rel=0.01)
     assert res["speeds"]["p"]["predicted"] == pytest.approx(cp, rel=1e-4)
-    R.render_profiles(tmp_path / "pp.png", res["sections"])
+    P.render_profiles(tmp_path / "pp.png", res["sections"])
     assert (tmp_path / "pp.png").stat().st_size > 1000
 
 

@@ -93,6 +93,9 @@ def test_width_height_sizing():
 
 def test_release_probe_and_sorted_snapshots():
     s = loads(BASE + """
+[boundary]
+bottom = "fixed"
+
 [[excitation]]
 kind = "release"
 edge = "top"
@@ -162,6 +165,7 @@ def test_overrides_apply_before_validation():
 def test_overrides_new_section_and_list_items():
     s = loads(BASE, ["damping.rotational_zeta=0.05", "time.dt=1e-7", "wall.pattern=stack_bond",
                      "excitation.1.kind=release", "excitation.1.edge=left", "excitation.1.force=[0, 5]",
+                     "boundary.right=fixed",
                      'output.probe=[{name = "P", at = [0.1, 0.0]}]'])
     assert s.damping.rotational_zeta == 0.05 and s.time.dt == 1e-7
     assert s.wall.pattern == "stack_bond"
@@ -270,6 +274,36 @@ MISTAKES = [
     (BASE + '\n[scene]\nname = "a/b"\n', 'scene.name = "a/b"', "must be a name of letters"),
     (BASE + "\n[output]\nframes = true\n", "output.frames = true", "must be a positive integer"),
     ("time = 3\n" + BASE.replace("[time]\nt_end = 1.0e-4", ""), "time = 3", "must be a table"),
+    # keys that would be silently ignored are refused
+    (BASE + '\n[scene]\nmethod = "pds"\n', 'scene.method = "pds"', 'not implemented in this build'),
+    (BASE + "\n[damping]\nomega0_ratio = 0.5\n", "damping.omega0_ratio = 0.5",
+     'belongs to scene.method = "pds" (the rotation-induced C-hat damping'),
+    (BASE + "\n[damping]\nomega0_ratio = 0.99\n", "damping.omega0_ratio = 0.99", "must be in [0, 1) and at most 0.98"),
+    (_with("t_end = 1.0e-4", "t_end = 1.0e-4\ndt = 1e-7\ndt_safety = 0.5"), "time.dt_safety = 0.5",
+     'only used with time.dt = "auto"'),
+    (_with("ny = 11", 'ny = 11\nedges = "jagged"', _with("running_bond", "stack_bond")), 'wall.edges = "jagged"',
+     'only for wall.pattern = "running_bond"'),
+    (_with("radius = 2.0", 'radius = 2.0\nedges = "jagged"', HEX), 'wall.edges = "jagged"',
+     'only for wall.pattern = "running_bond"'),
+    (_with("ny = 11", 'ny = 12\nedges = "jagged"') + '\n[boundary]\nperiodic = ["x"]\n', 'wall.edges = "jagged"',
+     'has no effect with boundary.periodic containing "x"'),
+    (HEX + '\n[boundary]\nbottom = "fixed"\n', 'boundary.bottom = "fixed"',
+     "a circular hex_spheres domain has no bottom, top, left or right edge"),
+    (BASE + '\n[boundary]\ntop = "fixed"\nperiodic = ["x"]\n', 'boundary.top = "fixed"',
+     "fixed edges are not supported on a periodic box"),
+    (HEX.replace("radius = 2.0", 'shape = "rectangle"\nnx = 6\nny = 6') + '\n[boundary]\nleft = "fixed"\n',
+     'boundary.left = "fixed"', "fixed edges are not supported on a rectangular hex_spheres patch"),
+    (BASE + '\n[[excitation]]\nkind = "release"\nedge = "top"\nforce = [1.0, 0.0]\n',
+     'excitation[1].kind = "release"', "the static load needs a fixed edge"),
+    (BASE + "\n[output]\nframes = 12\n", "output.frames = 12", 'only used with output.animation = "mp4" or "gif"'),
+    (BASE + '\n[output]\nanimation = "gif"\nsnapshots = []\n', 'output.animation = "gif"',
+     "nothing is drawn in a run without snapshots"),
+    (BASE + '\n[output]\nfields = ["u1"]\nsnapshots = []\n', 'output.fields = ["u1"]',
+     "nothing is drawn in a run without snapshots"),
+    (HEX + "\n[output]\noverlay_fronts = false\n", "output.overlay_fronts = false",
+     'no [[excitation]] kind = "pulse"'),
+    (BASE + "\n[output]\noverlay_fronts = false\nfields = []\n", "output.overlay_fronts = false",
+     'nothing is drawn: output.fields = [] and output.animation = "none"'),
 ]
 MISTAKES[8] = (_with('shape = "circle"', 'shape = "square"', HEX.replace("radius = 2.0", 'radius = 2.0\nshape = "circle"')),
                'wall.shape = "square"', 'must be one of "circle"')
@@ -287,6 +321,30 @@ def test_scene_mistakes_give_one_line(tmp_path, text, key, allowed):
     assert allowed in msg, msg
     assert isinstance(e.value, InputError)
     assert e.value.file == str(f)
+
+
+def test_ignored_keys_keep_their_defaults_accepted():
+    """The refusals of keys that cannot take effect spare their defaults: a scene as
+    run (every default written out) loads again, and 0 / "straight" / 0.9 stay valid."""
+    s = loads(BASE + '\n[damping]\nomega0_ratio = 0.0\n[scene]\nmethod = "rbsm"\n'
+              '[output]\nframes = 40\noverlay_fronts = true\n', ["time.dt=1e-7", "time.dt_safety=0.9"])
+    assert s.damping.omega0_ratio == 0.0 and s.time.dt_safety == 0.9 and s.output.frames == 40
+    h = loads(_with("radius = 2.0", 'radius = 2.0\nedges = "straight"', HEX) + '\n[boundary]\nbottom = "free"\n')
+    for scene in (s, h, load(CH4)):
+        assert loads(scene.to_toml()) == scene
+    ok = loads(BASE + '\n[boundary]\nbottom = "fixed"\n[[excitation]]\nkind = "release"\nedge = "top"\n'
+                      'force = [1.0, 0.0]\n[output]\nanimation = "gif"\nframes = 5\n')
+    assert ok.releases and ok.output.frames == 5
+    assert loads(_with("ny = 11", 'ny = 12\nedges = "jagged"') + '\n[boundary]\nperiodic = ["y"]\n').wall.edges == "jagged"
+
+
+def test_ignored_keys_from_set_say_so():
+    with pytest.raises(SceneError) as e:
+        load(CH4, ["damping.omega0_ratio=0.3"])
+    assert str(e.value).startswith(f"{CH4}: damping.omega0_ratio = 0.3 (from --set): belongs to scene.method")
+    with pytest.raises(SceneError) as e:
+        load(CH4, ["scene.method=pds"])
+    assert str(e.value).startswith(f'{CH4}: scene.method = "pds" (from --set): not implemented in this build')
 
 
 def test_file_level_mistakes(tmp_path):

@@ -175,7 +175,7 @@ def test_device_sampler_equals_host_product():
     from scipy import sparse
 
     from tibrick.geometry import builder
-    from tibrick.rbsm import RBSM
+    from tibrick.sim import rbsm_simulation as RBSM
     from tibrick.sim.sampling import DeviceSampler
 
     model = builder.build_wall(nx=9, ny=7)

@@ -62,7 +62,7 @@ def scipy_baseline(model, dt, steps, u0) -> dict:
 
 
 def taichi_run(model, dt, steps, u0, precision) -> dict:
-    from .rbsm import RBSM
+    from .sim import rbsm_simulation as RBSM
 
     runtime.init("cpu", precision)
     sim = RBSM(model, dt)

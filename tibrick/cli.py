@@ -18,12 +18,10 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .errors import InputError, NumericalError, TibrickError
+from .vocab import ARCHS, MODELS, PRECISIONS
 
 __all__ = ["main", "build_parser"]
 
-MODELS = ("gec", "cfste", "cfis")
-ARCHS = ("cpu", "cuda", "auto")
-PRECISIONS = ("f32", "f64")
 DEFAULT_ANGLES = "0,45,90"
 
 
@@ -209,7 +207,9 @@ def cmd_dispersion(args) -> int:
         if zone is not None:
             xi_max = max(xi_max or 0.0, float(zone(angle)))
         try:
-            continuum.plot_dispersion(lm, angle, str(plot), xi_max=xi_max)
+            from .plot.dispersion import plot_dispersion
+
+            plot_dispersion(lm, angle, str(plot), xi_max=xi_max)
         except OSError as exc:
             raise InputError(f'--plot = "{args.plot}": cannot write: '
                              f"{exc.strerror or exc}") from None

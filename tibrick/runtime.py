@@ -13,9 +13,9 @@ import os
 import numpy as np
 
 from .errors import InputError
+from .vocab import ARCHS, PRECISIONS
 
-ARCHES = ("cpu", "cuda", "auto")
-PRECISIONS = ("f64", "f32")
+ARCHES = ARCHS        # the old name, kept importable
 
 _settings: dict | None = None
 _generation = 0

@@ -39,20 +39,14 @@ __all__ = [
 # --------------------------------------------------------------------------
 # vocabulary
 
-METHODS = ("rbsm", "pds")
-PRECISIONS = ("f64", "f32")
-PATTERNS = ("running_bond", "stack_bond", "hex_spheres")
-BRICK_PATTERNS = ("running_bond", "stack_bond")
-EDGE_STYLES = ("straight", "jagged")
-DOMAIN_SHAPES = ("circle", "rectangle")
-EDGES = ("bottom", "top", "left", "right")
-BOUNDARY_KINDS = ("free", "fixed")
-PERIODIC_AXES = ("x", "y")
-EXCITATION_KINDS = ("pulse", "release", "random")
-DOFS = ("u1", "u2", "theta3")
-STRIPS = ("horizontal", "vertical")
-FIELDS = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")
-ANIMATIONS = ("none", "mp4", "gif")
+from .vocab import (ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
+                    EDGES, EXCITATION_KINDS, FIELDS, METHODS, PATTERNS, PERIODIC_AXES, PRECISIONS,
+                    STRIPS)
+
+#: the methods this build can run (scene.method = "pds" is part of the contract, refused until it lands)
+IMPLEMENTED_METHODS = ("rbsm",)
+#: damping.omega0_ratio must stay this far below 1 (C-hat is singular at omega0 = omega_spin)
+OMEGA0_RATIO_MAX = 0.98
 
 #: bodies per course / courses of a brick wall when neither nx/width nor ny/height is given
 DEFAULT_NX = 41
@@ -819,6 +813,10 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         method=c.choice(t, "scene", "method", METHODS, "rbsm"),
         precision=c.choice(t, "scene", "precision", PRECISIONS, "f64"),
     )
+    if info.method not in IMPLEMENTED_METHODS:
+        raise c.err("scene.method", t["method"],
+                    f"not implemented in this build: only {_quoted(IMPLEMENTED_METHODS)} runs "
+                    f"(PDS-FEM is planned)")
 
     # [wall]: the pattern first, everything else depends on it
     tw = c.table(raw, "wall")
@@ -924,6 +922,25 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                         f'"{axis}" periodic needs at least 3 bodies along it (wall.n{axis} = {count})')
     if "y" in periodic and pattern != "stack_bond" and wall.ny is not None and wall.ny % 2:
         raise c.err("wall.ny", wall.ny, f"must be even with a periodic y: {pattern} rows alternate")
+    fixed = [e for e in EDGES if edges[e] == "fixed"]
+    if fixed and spheres and wall.shape == "circle":
+        raise c.err(f"boundary.{fixed[0]}", tbd[fixed[0]],
+                    'a circular hex_spheres domain has no bottom, top, left or right edge to hold; '
+                    'every [boundary] edge must stay "free"')
+    if fixed and (periodic or (spheres and wall.shape == "rectangle")):
+        where = ("a periodic box (boundary.periodic)" if periodic
+                 else 'a rectangular hex_spheres patch (wall.shape = "rectangle")')
+        raise c.err(f"boundary.{fixed[0]}", tbd[fixed[0]],
+                    f"fixed edges are not supported on {where} in this build; every edge is \"free\"")
+    if wall.edges != "straight":
+        if pattern != "running_bond":
+            raise c.err("wall.edges", tw["edges"],
+                        f'only for wall.pattern = "running_bond" (half blocks close its alternate courses); '
+                        f'{pattern} has none: leave wall.edges = "straight"')
+        if "x" in periodic:
+            raise c.err("wall.edges", tw["edges"],
+                        'has no effect with boundary.periodic containing "x": the courses have no ends; '
+                        'leave wall.edges = "straight"')
     boundary = Boundary(periodic=periodic, **edges)
 
     # [[excitation]]
@@ -956,12 +973,26 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
             excitations.append(Excitation(
                 kind=kind, edge=edge,
                 force=c.pair(te, prefix, "force", "[Fx, Fy]: two numbers, total force in N")))
+            if not fixed:
+                raise c.err(f"{prefix}.kind", te["kind"],
+                            'the static load needs a fixed edge to rest on: set one of boundary.bottom, '
+                            'top, left, right = "fixed" (a brick wall without boundary.periodic)')
     excitations = tuple(excitations)
 
     # [damping]
     td = c.table(raw, "damping")
     c.known(td, "damping", _KEYS["damping"])
     damping = Damping(**{k: c.number(td, "damping", k, 0.0, lo=0) for k in _KEYS["damping"]})
+    if damping.omega0_ratio > 0:
+        if damping.omega0_ratio > OMEGA0_RATIO_MAX:
+            raise c.err("damping.omega0_ratio", td["omega0_ratio"],
+                        f"must be in [0, 1) and at most {OMEGA0_RATIO_MAX:g} (C-hat is singular at "
+                        f"omega0 = omega_spin)")
+        if info.method != "pds":
+            raise c.err("damping.omega0_ratio", td["omega0_ratio"],
+                        f'belongs to scene.method = "pds" (the rotation-induced C-hat damping at omega0 = '
+                        f'ratio x omega_spin), which is not implemented in this build; scene.method = '
+                        f'"{info.method}" would ignore it: use 0 or leave it out')
 
     # [analysis]
     if "analysis" in raw:
@@ -986,6 +1017,9 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
             raise c.err("time.dt", tt["dt"], f"must be smaller than time.t_end = {t_end:g} s")
     time = Time(t_end=t_end, dt=dt,
                 dt_safety=c.number(tt, "time", "dt_safety", 0.9, lo=0, lo_open=True, hi=1))
+    if dt != "auto" and time.dt_safety != Time.dt_safety:
+        raise c.err("time.dt_safety", tt["dt_safety"],
+                    f'only used with time.dt = "auto" (dt = dt_safety x dt_crit); time.dt = {dt:g} s is given')
 
     # [output]
     to = c.table(raw, "output")
@@ -1016,6 +1050,27 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         overlay_fronts=c.boolean(to, "output", "overlay_fronts", True),
         every=c.integer(to, "output", "every", 10),
     )
+    # what is drawn: the PNGs of output.fields at each snapshot and the animation (frames of
+    # output.fields[0]), both only when there is a snapshot; the fronts around a pulse source
+    defaults = Output(dir="", snapshots=())
+    if output.animation == "none" and output.frames != defaults.frames:
+        raise c.err("output.frames", to["frames"],
+                    'only used with output.animation = "mp4" or "gif" (output.animation = "none")')
+    if not output.snapshots:
+        for k in ("animation", "fields", "overlay_fronts"):
+            if getattr(output, k) != getattr(defaults, k):
+                raise c.err(f"output.{k}", to[k],
+                            "nothing is drawn in a run without snapshots (output.snapshots = []): "
+                            "give at least one snapshot time")
+    drawn = bool(output.snapshots) and (bool(output.fields) or output.animation != "none")
+    if output.overlay_fronts != defaults.overlay_fronts:
+        if not any(e.kind == "pulse" for e in excitations):
+            raise c.err("output.overlay_fronts", to["overlay_fronts"],
+                        'the analytic fronts are drawn around a pulse source, and this scene has no '
+                        '[[excitation]] kind = "pulse"')
+        if not drawn:
+            raise c.err("output.overlay_fronts", to["overlay_fronts"],
+                        'nothing is drawn: output.fields = [] and output.animation = "none"')
 
     return Scene(scene=info, wall=wall, brick=brick, particle=particle, mortar=mortar,
                  boundary=boundary, excitation=excitations, damping=damping, analysis=analysis,

@@ -53,7 +53,7 @@ def bench_taichi(threads: int, precision: str, layouts, steps: int, repeat: int,
     chunk after chunk, so that the machine's drifts hit them all alike."""
     from tibrick import runtime
     from tibrick.sim.excite import Pulse
-    from tibrick.rbsm import RBSM
+    from tibrick.sim import rbsm_simulation as RBSM
 
     runtime.init("cpu", precision, threads=threads)
     m = _model()
@@ -80,7 +80,7 @@ def bench_serial(precision: str, n_side: int, steps: int, repeat: int) -> dict:
     """Small walls: the serial kernel against the parallel one (launch overhead)."""
     from tibrick import runtime
     from tibrick.geometry.builder import build_wall
-    from tibrick.rbsm import RBSM
+    from tibrick.sim import rbsm_simulation as RBSM
 
     runtime.init("cpu", precision)
     m = build_wall(nx=n_side, ny=n_side)
@@ -116,7 +116,7 @@ def full_run(threads: int, precision: str = "f64") -> dict:
     from tibrick.operators import assemble
     from tibrick import runtime
     from tibrick.sim.excite import Pulse
-    from tibrick.rbsm import RBSM
+    from tibrick.sim import rbsm_simulation as RBSM
 
     runtime.init("cpu", precision, threads=threads)
     m = _model()
@@ -154,7 +154,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="default layout only; no serial/full run")
     ap.add_argument("--json", default=None, help="write all results to this file")
     args = ap.parse_args(argv)
-    from tibrick.rbsm import DEFAULT_BLOCK, DEFAULT_LAYOUT, LAYOUTS
+    from tibrick.sim.integrator import DEFAULT_BLOCK, DEFAULT_LAYOUT
+    from tibrick.vocab import LAYOUTS
 
     block = args.block or DEFAULT_BLOCK
     results = []

@@ -4,11 +4,11 @@
     python tools/regress_runs.py compare DIR_A DIR_B [--rtol 1e-12]
 
 ``run`` (from the repository root) writes each case's scene to ``OUT_DIR/<case>.toml`` and runs it through the
-command line (``tibrick run``, CPU, f64, images off by having no snapshots), so that
+command line (``tibrick run``, CPU, f64, images only for the Quick start scene), so that
 any two builds, before and after a refactor, are compared through the contract
 only.  ``compare`` reads ``probes.csv`` and ``energy.csv`` of every case in both
-directories and prints the largest difference relative to each column's largest
-magnitude; it exits 1 if any exceeds ``--rtol``.  The cases cover every force term
+directories and prints the largest difference relative to the scale of its
+quantity (displacements, rotations, energies; the files hold 10 significant digits); it exits 1 if any exceeds ``--rtol``.  The cases cover every force term
 and excitation a scene can ask for: pulses on walls and spheres, fixed edges, jagged
 and straight edges, stack bond, dashpots and rotational damping, a static release,
 a doubly periodic box with a random start, and the Quick start scene.
@@ -66,7 +66,7 @@ def run(out: Path) -> None:
     for name, text in cases.items():
         if text is None:
             scene = Path.cwd() / "scenes" / "thesis_ch4_small.toml"
-            extra = ["--set", "output.snapshots=[]"]
+            extra = ["--set", "output.snapshots=[7e-4]", "--set", 'output.fields=["umag"]']
         else:
             scene = out / f"{name}.toml"
             scene.write_text(text)
@@ -79,22 +79,39 @@ def run(out: Path) -> None:
             sys.exit(r.returncode)
 
 
-def _table(path: Path) -> np.ndarray:
-    return np.atleast_2d(np.loadtxt(path, delimiter=",", skiprows=1))
+def _table(path: Path) -> tuple[list[str], np.ndarray]:
+    cols = path.read_text().splitlines()[0].split(",")
+    return cols, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+
+
+def _groups(cols: list[str]) -> list[list[int]]:
+    """Columns that share a scale: t; displacements (every .u1, .u2); rotations
+    (every .theta3); energies (every other column, J)."""
+    kinds: dict[str, list[int]] = {}
+    for i, c in enumerate(cols):
+        kind = "t" if c == "t" else "u" if c.endswith((".u1", ".u2")) else "theta" if c.endswith(".theta3") \
+            else "energy"
+        kinds.setdefault(kind, []).append(i)
+    return list(kinds.values())
 
 
 def compare(a: Path, b: Path, rtol: float) -> int:
+    """Largest difference relative to the scale of its quantity (the largest magnitude of
+    the columns of the same kind), per file; the CSVs hold 10 significant digits."""
     worst = 0.0
     for case in sorted(p.name for p in a.iterdir() if p.is_dir()):
         for f in ("probes.csv", "energy.csv"):
-            x, y = _table(a / case / f), _table(b / case / f)
-            if x.shape != y.shape:
-                print(f"{case}/{f}: shapes differ {x.shape} vs {y.shape}")
+            (cols, x), (cols_b, y) = _table(a / case / f), _table(b / case / f)
+            if x.shape != y.shape or cols != cols_b:
+                print(f"{case}/{f}: columns or shapes differ {cols} {x.shape} vs {cols_b} {y.shape}")
                 return 1
-            scale = np.maximum(np.abs(x).max(axis=0), 1e-300)
-            rel = float((np.abs(x - y).max(axis=0) / scale).max()) if x.size else 0.0
+            rel, n_diff = 0.0, int(np.count_nonzero(x != y))
+            for g in _groups(cols):
+                scale = np.abs(x[:, g]).max() if x.size else 0.0
+                if scale > 0:
+                    rel = max(rel, float(np.abs(x[:, g] - y[:, g]).max() / scale))
             worst = max(worst, rel)
-            print(f"{case}/{f}: {x.shape[0]} rows, max rel diff {rel:.3e}")
+            print(f"{case}/{f}: {x.shape[0]} rows, {n_diff} of {x.size} entries differ, max rel diff {rel:.3e}")
     print(f"worst {worst:.3e} (rtol {rtol:g})")
     return 0 if worst <= rtol else 1
 

@@ -49,6 +49,7 @@ def bloch_comparison(x, t, u, lattice, xis, dt_step: float, mass_diag=None, min_
       x: (N, 2) body centres; t: (n_t,) sample times (uniform); u: (n_t, N, 3).
       lattice: :class:`~tibrick.theory.continuum.LatticeModel`; xis: (M, 2) wave vectors.
       dt_step: the integrator's time step (for the Verlet correction).
+      mass_diag: (3,) the cell's (m, m, I33), or (N, 3) per body (default: the lattice's).
       min_rel_amp: skip modes whose peak is below this fraction of the strongest.
 
     Returns a list of rows {"xi": [x, y], "xi_a": |xi| a, "branch": 0..2 (ascending),
@@ -58,15 +59,19 @@ def bloch_comparison(x, t, u, lattice, xis, dt_step: float, mass_diag=None, min_
     u = np.asarray(u, float)
     t = np.asarray(t, float)
     dts = float(t[1] - t[0])
-    md = lattice.mass_diag if mass_diag is None else np.asarray(mass_diag)
+    md = lattice.mass_diag if mass_diag is None else np.asarray(mass_diag, float)
+    per_body = md.ndim == 2
     omega, vec = lattice.modes(xis, "cfis")
     rows = []
     a = float(np.mean(lattice.lengths))
     for n, xi in enumerate(np.asarray(xis, float)):
         ph = np.exp(-1j * (x @ xi))                                   # (N,)
-        uh = np.einsum("tjc,j->tc", u, ph)                            # (n_t, 3)
+        if per_body:                                                  # sum_j M_j q_j e^{-i xi.x_j}
+            uh = np.einsum("tjc,jc->tc", u, ph[:, None] * md)         # (n_t, 3)
+        else:
+            uh = np.einsum("tjc,j->tc", u, ph)                        # (n_t, 3)
         for b in range(3):
-            amp_t = uh @ (np.conj(vec[n, :, b]) * md)
+            amp_t = uh @ np.conj(vec[n, :, b]) if per_body else uh @ (np.conj(vec[n, :, b]) * md)
             w_num, peak = peak_frequency(amp_t, dts)
             rows.append({"xi": [float(xi[0]), float(xi[1])], "xi_a": float(np.hypot(*xi) * a), "branch": b,
                          "omega_cfis": float(omega[n, b]), "omega_sim": float(verlet_to_exact(w_num, dt_step)),
@@ -84,26 +89,31 @@ def bloch_comparison(x, t, u, lattice, xis, dt_step: float, mass_diag=None, min_
 def verify_periodic(run_dir, tol: float = 5e-3) -> dict | None:
     """The periodic check of a run directory with ``field.npz`` (None without one).
 
+    Everything comes from the run directory (:mod:`tibrick.rundir`): the field, the
+    allowed wave vectors ``xis`` and the masses ``mass_diag`` stored with it at write
+    time, and the lattice from ``scene.toml``; no model is rebuilt.  An old
+    ``field.npz`` without ``xis`` gives None, with a warning.
+
     Returns {"n_wavevectors", "n_modes", "max_rel_err", "median_rel_err",
     "n_within_tol", "tol", "passed", "modes": [rows of :func:`bloch_comparison`]}.
     """
     from pathlib import Path
+    import warnings
 
+    from .. import rundir
     from ..theory.continuum import LatticeModel
-    from ..geometry.box import allowed_wavevectors
-    from ..scene import load
-    from ..sim.run import build_model
 
     run_dir = Path(run_dir)
-    f = run_dir / "field.npz"
-    if not f.is_file():
+    if not (run_dir / rundir.FIELD_FILE).is_file():
         return None
-    z = np.load(f)
-    scene = load(run_dir / "scene.toml")
-    lattice = LatticeModel.from_scene(scene)
-    model = build_model(scene)
-    xis = allowed_wavevectors(model)
-    rows = bloch_comparison(z["x"], z["t"], z["u"], lattice, xis, float(z["dt"]))
+    z = rundir.read_field(run_dir)
+    if "xis" not in z:
+        warnings.warn(f"{run_dir / rundir.FIELD_FILE}: no 'xis' (written by an older tibrick): "
+                      "the periodic check is skipped; rerun the scene", stacklevel=2)
+        return None
+    lattice = LatticeModel.from_scene(rundir.read_scene(run_dir))
+    xis = np.asarray(z["xis"], float)
+    rows = bloch_comparison(z["x"], z["t"], z["u"], lattice, xis, z["dt"], mass_diag=z.get("mass_diag"))
     err = np.array([r["rel_err"] for r in rows])
     n_ok = int((err <= tol).sum())
     return {"n_wavevectors": int(len(xis)), "n_modes": len(rows), "max_rel_err": float(err.max()),

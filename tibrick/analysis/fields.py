@@ -43,8 +43,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-FIELD_NAMES = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")
-SIGNED_FIELDS = ("u1", "u2", "theta3", "hydrostatic")
+from ..vocab import DOFS, FIELDS as FIELD_NAMES, SIGNED_FIELDS
+
 MIN_SLOTS = 6
 
 
@@ -260,8 +260,8 @@ def field(name: str, x: np.ndarray, u: np.ndarray, nbr=None, *, shape_kind: str 
     u = np.asarray(u, float)
     if name == "umag":
         return np.hypot(u[:, 0], u[:, 1])
-    if name in ("u1", "u2", "theta3"):
-        return u[:, ("u1", "u2", "theta3").index(name)].copy()
+    if name in DOFS:
+        return u[:, DOFS.index(name)].copy()
     if name in ("hydrostatic", "max_shear"):
         if nbr is None:
             if shape_kind is None:
@@ -289,3 +289,30 @@ def fields(names, x, u, nbr=None, *, shape_kind=None, half=None, radius=None) ->
 def is_signed(name: str) -> bool:
     """Whether a named field takes both signs (drawn on a symmetric colour scale)."""
     return name in SIGNED_FIELDS
+
+
+# ---------------------------------------------------------------------------- bodies and source
+def shape_params(lm=None, shape_kind: str | None = None, half=None, radius=None):
+    """``(shape_kind, half, radius)`` of the bodies: as given, or from a
+    :class:`~tibrick.theory.continuum.LatticeModel` ``lm`` when ``shape_kind`` is None."""
+    if shape_kind is None:
+        if lm is None:
+            raise ValueError("give lm or shape_kind (box | sphere)")
+        shp = lm.cell.shape
+        shape_kind = shp.kind
+        if shape_kind == "box" and half is None:
+            half = shp.half[:2]
+        if shape_kind == "sphere" and radius is None:
+            radius = shp.radius
+    return shape_kind, half, radius
+
+
+def source_point(x, source_xy="center") -> np.ndarray:
+    """The excited body's centre: ``source_xy`` ("center" or (x, y), relative to the
+    centre of the bounding box of all body centres, the scene convention) snapped
+    to the nearest body centre."""
+    x = np.asarray(x, float)
+    c = 0.5 * (x.min(0) + x.max(0))
+    p = c if (isinstance(source_xy, str) and source_xy == "center") else c + np.asarray(source_xy, float)
+    i = int(np.argmin(((x - p) ** 2).sum(1)))
+    return x[i].copy()

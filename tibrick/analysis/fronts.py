@@ -34,15 +34,23 @@ distance along the line; :func:`crest_position` locates an extremum near an
 expected distance with sub-sample parabolic refinement, and
 :func:`speed_between` turns the crest positions at two times into a speed
 (the thesis's Sec. 3.4.2 measurement).
+
+:func:`profiles_from_snapshots` does all of that for snapshot files, and
+:func:`verify_fronts` for a run directory (read through :mod:`tibrick.rundir`).
+Everything here returns numbers; the figures are drawn by :mod:`tibrick.plot`.
 """
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-WAVES = ("p", "s")
+from .. import rundir
+from ..vocab import WAVES
+from . import fields as _fields
 
 
 # ---------------------------------------------------------------------------- speeds
@@ -293,7 +301,118 @@ def measure_speed(profiles, times, near, window: float, kind: str = "abs") -> di
     return {"positions": pos, "speed": speed_between(times[0], times[-1], pos[0], pos[-1])}
 
 
-def verify_fronts(run_dir, tol: float = 0.02) -> list[dict]:
+def profiles_from_snapshots(snapshots, lm, source_xy="center", *, field: str = "umag",
+                            excitation: str = "u2", width: float | None = None,
+                            window: float | None = None, surface: str = "wave",
+                            t0: float = 0.0, crest_delay: float = 0.0, one_sided: bool = True,
+                            kind: str = "abs") -> dict:
+    """P-P and S-S sections of snapshot files with predicted fronts and measured crests.
+
+    Args:
+      snapshots: snapshot files (two or more times) or a run directory.
+      lm: the :class:`~tibrick.theory.continuum.LatticeModel` of the packing.
+      source_xy: as :func:`tibrick.analysis.fields.source_point`.
+      field: the field along the sections.
+      excitation: "u2" (vertical pulse: P-P vertical, S-S horizontal) or "u1".
+      width: strip width (m); default 3 bodies across.
+      window: crest search half-width (m) around the predicted crest; default 15 % of
+        the predicted p distance at the first time.
+      t0: delay of the front (s); crest_delay: extra delay of the tracked crest behind
+        the front (e.g. 4 pi / (3 omega), the peak of the Eq. 3.30 wavelet).
+      one_sided: the half of each section on the positive side of the source.
+
+    Returns {"sections": [...] for :func:`tibrick.plot.profiles.render_profiles`,
+    "speeds": {"p": {"measured", "predicted", "crests", "fronts"}, "s": {...}},
+    "source": (2,)}.  Speeds are the crest displacements over the time between the
+    first and last snapshot; "predicted" is the front speed along the section (the
+    ray-surface distance per unit time).
+    """
+    if isinstance(snapshots, (str, os.PathLike)):
+        files = [f for _, f in rundir.list_snapshots(snapshots)]
+    else:
+        files = [Path(f) for f in snapshots]
+    snaps = [rundir.read_snapshot(f) for f in files]
+    shape_kind, half, radius = _fields.shape_params(lm)
+    x = np.asarray(snaps[0]["x"], float)
+    if width is None:
+        body = 2 * (min(half) if shape_kind == "box" else radius)
+        width = 3.0 * body
+    src = _fields.source_point(x, source_xy)
+    p_dir, s_dir = (90.0, 0.0) if excitation == "u2" else (0.0, 90.0)
+    out_sections, speeds = [], {}
+    for name, wave, ang in (("P-P", "p", p_dir), ("S-S", "s", s_dir)):
+        curves, pos, times, preds = [], [], [], []
+        for sn in snaps:
+            xx = np.asarray(sn["x"], float)
+            vals = _fields.field(field, xx, sn["u"], None, shape_kind=shape_kind, half=half,
+                                 radius=radius)
+            prof = section_profile(xx, vals, src, ang, width, one_sided=one_sided)
+            t = sn["t"]
+            fr = front_distance(lm, t - t0, ang, wave, surface) if t - t0 > 0 else float("nan")
+            near = front_distance(lm, t - t0 - crest_delay, ang, wave, surface) \
+                if t - t0 - crest_delay > 0 else fr
+            win = window if window is not None else 0.15 * max(
+                front_distance(lm, max(snaps[0]["t"] - t0, 1e-12), p_dir, "p", surface), 1e-9)
+            try:
+                cr = crest_position(prof.dist, prof.values, near, win, kind)
+            except ValueError:
+                cr = float("nan")
+            curves.append({"t": t, "dist": prof.dist, "values": prof.values, "front": fr,
+                           "crest": cr})
+            pos.append(cr)
+            times.append(t)
+            preds.append(fr)
+        meas = speed_between(times[0], times[-1], pos[0], pos[-1]) if len(times) > 1 else float("nan")
+        pred = speed_between(times[0], times[-1], preds[0], preds[-1]) if len(times) > 1 else float("nan")
+        speeds[wave] = {"measured": meas, "predicted": pred, "crests": pos, "fronts": preds}
+        out_sections.append({"name": f"{name} ({field}, {wave}-wave)", "curves": curves})
+    return {"sections": out_sections, "speeds": speeds, "source": src}
+
+
+def run_profiles(run_dir) -> dict | None:
+    """The P-P / S-S profiles of a pulse run (:func:`profiles_from_snapshots` of its
+    snapshots, tracking the pulsed component), with ``"dof"`` and ``"amplitude"`` of
+    the pulse added; None for a run without a u1/u2 pulse, without ``scene.toml``,
+    or with fewer than two snapshots."""
+    from ..theory.continuum import LatticeModel
+
+    run_dir = Path(run_dir)
+    if not (run_dir / rundir.SCENE_FILE).is_file():
+        return None
+    scene = rundir.read_scene(run_dir)
+    pulses = [e for e in scene.excitation if e.kind == "pulse" and e.dof in ("u1", "u2")]
+    try:
+        snaps = [f for t, f in rundir.list_snapshots(run_dir) if t is not None]
+    except FileNotFoundError:                       # a run without snapshots: no fronts
+        snaps = []
+    if not pulses or len(snaps) < 2:
+        return None
+    ex = pulses[0]
+    lm = LatticeModel.from_scene(scene)
+    src = "center"
+    if (run_dir / rundir.SUMMARY_FILE).is_file():
+        src = tuple(rundir.read_summary(run_dir).get("source_xy", (0.0, 0.0)))
+    res = profiles_from_snapshots(run_dir, lm, source_xy=src, field=ex.dof, excitation=ex.dof,
+                                  crest_delay=4 * math.pi / (3 * ex.omega),
+                                  kind="max" if ex.amplitude > 0 else "min")
+    res.update(dof=ex.dof, amplitude=ex.amplitude)
+    return res
+
+
+def front_rows(profiles: dict, tol: float = 0.02) -> list[dict]:
+    """The rows of :func:`verify_fronts` from :func:`run_profiles`'s result."""
+    rows = []
+    p_dir, s_dir = (90.0, 0.0) if profiles["dof"] == "u2" else (0.0, 90.0)
+    for wave, section, ang in (("p", "P-P", p_dir), ("s", "S-S", s_dir)):
+        sp = profiles["speeds"][wave]
+        meas, pred = float(sp["measured"]), float(sp["predicted"])
+        err = abs(meas / pred - 1) if math.isfinite(meas) and pred > 0 else float("nan")
+        rows.append({"wave": wave, "section": section, "angle_deg": ang, "measured": meas,
+                     "predicted": pred, "rel_err": err, "passed": bool(err <= tol)})
+    return rows
+
+
+def verify_fronts(run_dir, tol: float = 0.02, *, plot: bool = True) -> list[dict]:
     """Wavefront speeds of a pulse run: crests along the sections P-P and S-S.
 
     For a pulse on u2 (u1) the P-P section is vertical (horizontal) and S-S the
@@ -301,49 +420,21 @@ def verify_fronts(run_dir, tol: float = 0.02) -> list[dict]:
     the pulsed component itself (longitudinal along P-P, transverse along S-S),
     its main crest (the wavelet's peak, 4 pi / (3 omega) after the start) is
     located in the first and the last snapshot, and the speed between them is
-    compared with the analytic front speed along the section.  Writes
-    ``profiles.png``.  A run without a u1/u2 pulse or with fewer than two
-    snapshots gives [].
+    compared with the analytic front speed along the section.  A run without a
+    u1/u2 pulse or with fewer than two snapshots gives [].
+
+    Returns rows {"wave", "section", "angle_deg", "measured", "predicted",
+    "rel_err", "passed"}.  With ``plot`` (the default), the plot layer also draws
+    the sections into ``RUN_DIR/profiles.png`` (:func:`tibrick.plot.profiles.render_profiles`).
     """
-    from pathlib import Path
-
-    from ..theory.continuum import LatticeModel
-    from ..plot.render import list_snapshots, profiles_from_snapshots, render_profiles
-    from ..scene import load
-
-    run_dir = Path(run_dir)
-    scene_file = run_dir / "scene.toml"
-    if not scene_file.is_file():
+    res = run_profiles(run_dir)
+    if res is None:
         return []
-    scene = load(scene_file)
-    pulses = [e for e in scene.excitation if e.kind == "pulse" and e.dof in ("u1", "u2")]
-    try:
-        snaps = [f for t, f in list_snapshots(run_dir) if t is not None]
-    except FileNotFoundError:                       # a run without snapshots: no fronts
-        snaps = []
-    if not pulses or len(snaps) < 2:
-        return []
-    ex = pulses[0]
-    lm = LatticeModel.from_scene(scene)
-    summary = run_dir / "summary.json"
-    src = "center"
-    if summary.is_file():
-        import json
+    if plot:
+        try:
+            from ..plot.profiles import render_profiles
 
-        src = tuple(json.loads(summary.read_text()).get("source_xy", (0.0, 0.0)))
-    res = profiles_from_snapshots(run_dir, lm, source_xy=src, field=ex.dof, excitation=ex.dof,
-                                  crest_delay=4 * math.pi / (3 * ex.omega),
-                                  kind="max" if ex.amplitude > 0 else "min")
-    try:
-        render_profiles(run_dir / "profiles.png", res["sections"])
-    except Exception:  # noqa: BLE001 - the figure is a by-product; the numbers still count
-        pass
-    rows = []
-    p_dir, s_dir = (90.0, 0.0) if ex.dof == "u2" else (0.0, 90.0)
-    for wave, section, ang in (("p", "P-P", p_dir), ("s", "S-S", s_dir)):
-        sp = res["speeds"][wave]
-        meas, pred = float(sp["measured"]), float(sp["predicted"])
-        err = abs(meas / pred - 1) if math.isfinite(meas) and pred > 0 else float("nan")
-        rows.append({"wave": wave, "section": section, "angle_deg": ang, "measured": meas,
-                     "predicted": pred, "rel_err": err, "passed": bool(err <= tol)})
-    return rows
+            render_profiles(Path(run_dir) / "profiles.png", res["sections"])
+        except Exception:  # noqa: BLE001 - the figure is a by-product; the numbers still count
+            pass
+    return front_rows(res, tol)

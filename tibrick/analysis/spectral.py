@@ -32,8 +32,8 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-MODELS = ("gec", "cfste", "cfis")
-BRANCHES = ("p", "s", "r")
+from ..vocab import BRANCHES, MODELS
+
 #: which DOF each branch is read from: along-strip translation, transverse translation, rotation
 BRANCH_COMPONENT = {"p": "u_along", "s": "u_across", "r": "theta3"}
 COMPONENTS = ("u_along", "u_across", "theta3")

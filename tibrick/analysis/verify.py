@@ -3,8 +3,9 @@
 :func:`verify_run` reads a run directory, Fourier transforms the strip samples
 in time and along each strip (:mod:`tibrick.analysis.spectral`), extracts the
 p-, s- and r-ridges near the exact (CFIS) branches, measures every model's
-branches against them, writes ``dispersion_<strip>_<model>.png`` into the run
-directory and returns the contract's structure::
+branches against them, has the plot layer draw ``dispersion_<strip>_<model>.png``
+into the run directory (``plot=True``; :func:`tibrick.plot.dispersion.plot_strip`)
+and returns the contract's structure::
 
     {"dispersion": [{"model", "branch", "strip", "median_rel_err",
                      "xi_a_valid_max", "n_bins", "angle_deg", "component",
@@ -15,50 +16,27 @@ directory and returns the contract's structure::
 Strip samples: ``RUN_DIR/strips.npz``
 -------------------------------------
 Written by ``tibrick run`` when the scene has an ``[analysis]`` section
-(``strips``, ``strip_width``, ``every``).  A NumPy ``.npz`` archive with:
+(``strips``, ``strip_width``, ``every``); the format (arrays ``t``, ``names``,
+``<name>_x``, ``<name>_u`` (n_t, n_x, 3), ``<name>_angle_deg``,
+``<name>_width``) is documented, read and written in :mod:`tibrick.rundir`
+(:func:`~tibrick.rundir.read_strips`, :func:`~tibrick.rundir.write_strips`).
+:func:`load_strips` adds what the analysis needs: at least 8 samples in time and
+along each strip, both uniformly spaced.
 
-``t``
-    (n_t,) float64, s: the sample times, uniform (every ``analysis.every``
-    steps; the record starts at t = 0 or later).
-``names`` (optional)
-    (n_strips,) str: the strip names in order, e.g. ``["horizontal",
-    "vertical"]``.  Without it the strips are the prefixes of the ``*_u`` keys.
-``<name>_x``
-    (n_x,) float64, m: position of each sample along the strip, measured from
-    the excitation body, ascending, uniform spacing (the body spacing along
-    the strip: 2 a1 for a horizontal strip of bricks, one course 2 a2 for a
-    vertical one; 2 a for a row of spheres, sqrt(3) a across rows).
-``<name>_u``
-    (n_t, n_x, 3) float64: (u1, u2, theta3) in the global frame (m, m, rad)
-    at each sample time and position, the mean over the ``strip_width``
-    bodies across the strip at that position (the rows/courses or columns
-    nearest the centre line through the excitation body, chosen symmetric
-    about it; bodies tied by a half-brick offset share the weight).
-``<name>_angle_deg`` (optional)
-    () float64: the strip's direction, 0 for ``"horizontal"``, 90 for
-    ``"vertical"`` (the defaults for those names; required for any other).
-``<name>_width`` (optional)
-    () int: the number of bodies averaged across the strip.
-
-Example (the simulator side)::
-
-    np.savez(run_dir / "strips.npz", t=t, names=np.array(["horizontal", "vertical"]),
-             horizontal_x=xh, horizontal_u=uh, horizontal_angle_deg=0.0, horizontal_width=3,
-             vertical_x=xv, vertical_u=uv, vertical_angle_deg=90.0, vertical_width=3)
-
-The lattice (and so the analytic branches) comes from ``RUN_DIR/scene.toml``.
+The lattice (and so the analytic branches) comes from ``RUN_DIR/scene.toml``,
+the run's dt from ``RUN_DIR/summary.json``.
 
 Wavefront hook
 --------------
 ``"wavefronts"`` is filled by the front tracker: :func:`verify_run` takes an
 explicit list (``wavefronts=[...]``), or else calls
 ``tibrick.analysis.fronts.verify_fronts(run_dir) -> list[dict]`` when that
-module and function exist, or else leaves ``[]``.
+module and function exist (which also has ``profiles.png`` drawn), or else
+leaves ``[]``.
 """
 from __future__ import annotations
 
 import importlib
-import json
 import math
 import warnings
 from pathlib import Path
@@ -66,78 +44,49 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .. import rundir
 from ..errors import InputError
+from ..rundir import DEFAULT_ANGLES, STRIPS_FILE
 from . import spectral as sp
 
 __all__ = ["verify_run", "load_strips", "STRIPS_FILE", "DEFAULT_ANGLES"]
-
-STRIPS_FILE = "strips.npz"
-DEFAULT_ANGLES = {"horizontal": 0.0, "vertical": 90.0}
 
 
 def _fail(path, msg: str) -> InputError:
     return InputError(f"{path}: {msg}")
 
 
+def _uniform(v: np.ndarray) -> bool:
+    d = np.diff(v)
+    return bool(np.all(np.isfinite(v)) and not np.any(d <= 0) and np.ptp(d) <= 1e-3 * np.median(d))
+
+
 def load_strips(path) -> dict[str, sp.StripSamples]:
-    """Read and check a ``strips.npz`` (format in this module's docstring)."""
+    """Read ``strips.npz`` (:func:`tibrick.rundir.read_strips`) and check that the
+    analysis can use it: at least 8 samples in time and along each strip, uniformly
+    spaced."""
     path = Path(path)
-    try:
-        npz = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise _fail(path, "no such file") from None
-    except Exception as exc:                                   # corrupt, not an npz, ...
-        raise _fail(path, f"cannot read strip samples ({type(exc).__name__}: {exc})") from None
-    with npz:
-        keys = set(npz.files)
-        if "t" not in keys:
-            raise _fail(path, "no array 't' (the sample times, s)")
-        t = np.asarray(npz["t"], float).ravel()
-        if len(t) < 8:
-            raise _fail(path, f"'t' has {len(t)} samples; at least 8 are needed")
-        dt = np.diff(t)
-        if not np.all(np.isfinite(t)) or np.any(dt <= 0) or np.ptp(dt) > 1e-3 * np.median(dt):
-            raise _fail(path, "'t' must be finite, ascending and uniformly spaced")
-        if "names" in keys:
-            names = [str(n) for n in np.atleast_1d(npz["names"])]
-        else:
-            names = sorted(k[:-2] for k in keys if k.endswith("_u"))
-        if not names:
-            raise _fail(path, "no strips (expected arrays '<name>_x' and '<name>_u')")
-        out = {}
-        for name in names:
-            for suffix in ("_x", "_u"):
-                if name + suffix not in keys:
-                    raise _fail(path, f"strip {name!r}: no array '{name}{suffix}'")
-            x = np.asarray(npz[name + "_x"], float).ravel()
-            u = np.asarray(npz[name + "_u"], float)
-            if u.shape != (len(t), len(x), 3):
-                raise _fail(path, f"'{name}_u' has shape {u.shape}; expected (n_t, n_x, 3) = "
-                                  f"({len(t)}, {len(x)}, 3)")
-            if len(x) < 8:
-                raise _fail(path, f"'{name}_x' has {len(x)} positions; at least 8 are needed")
-            dx = np.diff(x)
-            if not np.all(np.isfinite(x)) or np.any(dx <= 0) or np.ptp(dx) > 1e-3 * np.median(dx):
-                raise _fail(path, f"'{name}_x' must be finite, ascending and uniformly spaced")
-            if not np.all(np.isfinite(u)):
-                raise _fail(path, f"'{name}_u' contains non-finite values")
-            if name + "_angle_deg" in keys:
-                angle = float(np.asarray(npz[name + "_angle_deg"]).ravel()[0])
-            elif name in DEFAULT_ANGLES:
-                angle = DEFAULT_ANGLES[name]
-            else:
-                raise _fail(path, f"strip {name!r}: no '{name}_angle_deg' (its direction, degrees)")
-            out[name] = sp.StripSamples(name=name, angle_deg=angle, t=t, x=x, u=u)
+    path = path / STRIPS_FILE if path.is_dir() else path
+    data = rundir.read_strips(path)
+    t = data["t"]
+    if len(t) < 8:
+        raise _fail(path, f"'t' has {len(t)} samples; at least 8 are needed")
+    if not _uniform(t):
+        raise _fail(path, "'t' must be finite, ascending and uniformly spaced")
+    out = {}
+    for name, s in data["strips"].items():
+        x = s["x"]
+        if len(x) < 8:
+            raise _fail(path, f"'{name}_x' has {len(x)} positions; at least 8 are needed")
+        if not _uniform(x):
+            raise _fail(path, f"'{name}_x' must be finite, ascending and uniformly spaced")
+        out[name] = sp.StripSamples(name=name, angle_deg=s["angle_deg"], t=t, x=x, u=s["u"])
     return out
 
 
 def _load_lattice(run_dir: Path):
     from ..theory.continuum import LatticeModel
-    from ..scene import load
-    scene_path = run_dir / "scene.toml"
-    if not scene_path.is_file():
-        raise _fail(run_dir, "no scene.toml (the scene as run): is this a run directory?")
-    return LatticeModel.from_scene(load(scene_path))
+    return LatticeModel.from_scene(rundir.read_scene(run_dir))
 
 
 def _wavefronts(run_dir: Path, given):
@@ -153,32 +102,11 @@ def _wavefronts(run_dir: Path, given):
     return list(fn(str(run_dir))) if callable(fn) else []
 
 
-def _plot_strip(run_dir: Path, res: sp.StripAnalysis, models: Sequence[str], tol: float) -> list[str]:
-    names = []
-    amp = res.combined_amp()
-    which = "a_1" if abs(math.cos(math.radians(res.angle_deg))) > 0.999 else (
-        "a_2" if abs(math.sin(math.radians(res.angle_deg))) > 0.999 else "a_i")
-    for m in models:
-        fname = f"dispersion_{res.name}_{m}.png"
-        rows = {r["branch"]: r for r in res.rows if r["model"] == m}
-        rng = ", ".join(f"{b} {rows[b]['xi_a_valid_max']:.2f}" if rows.get(b, {}).get("xi_a_valid_max")
-                        is not None else f"{b} -" for b in sp.BRANCHES if b in rows)
-        note = f", Verlet dt = {res.integrator_dt:.3g} s" if res.integrator_dt else ""
-        sp.plot_spectrum(run_dir / fname, res.xi_a, res.omega, amp,
-                         overlays=res.overlays([m]), ridges=res.ridges_raw,
-                         xlabel=rf"$\xi\,{which}$",
-                         title=f"{res.name} strip ({res.angle_deg:g} deg), {m.upper()}{note}\n"
-                               f"relative error < {100 * tol:g} % up to xi a: {rng}")
-        names.append(fname)
-    return names
-
-
 def _run_dt(run_dir: Path) -> float | None:
     """The time step of the run from ``summary.json`` (None if absent or unreadable)."""
     try:
-        summary = json.loads((run_dir / "summary.json").read_text())
-        dt = float(summary["dt"])
-    except (OSError, ValueError, KeyError, TypeError):
+        dt = float(rundir.read_summary(run_dir)["dt"])
+    except (InputError, KeyError, TypeError, ValueError):
         return None
     return dt if math.isfinite(dt) and dt > 0 else None
 
@@ -248,7 +176,9 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
                           f"{w_top:.4g} rad/s: branches above it alias and are not measured{hint}",
                           stacklevel=2)
         if plot:
-            figures.extend(_plot_strip(run_dir, res, models, tol))
+            from ..plot.dispersion import plot_strip
+
+            figures.extend(plot_strip(run_dir, res, models, tol))
     out = {"dispersion": rows, "wavefronts": _wavefronts(run_dir, wavefronts),
            "strips": info, "figures": figures, "tol": float(tol), "run_dir": str(run_dir)}
     from .bloch import verify_periodic

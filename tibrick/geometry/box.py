@@ -21,7 +21,6 @@ import math
 import numpy as np
 
 from ..operators import contact as _contact
-from .builder import slot_tables
 from ..errors import InputError
 from .lattice import Shape, unit_cell
 from .model import Model
@@ -84,7 +83,6 @@ def build_box(pattern: str, nx: int, ny: int, shape: Shape, density: float, k: f
     a = np.concatenate(a_list)
     b = np.concatenate(b_list)
     ctype = np.concatenate(t_list)
-    nbr, slot_type, slot_side = slot_tables(n, a, b, ctype)
     origin = 0.5 * (x_raw.min(0) + x_raw.max(0))
     half = np.tile(np.array(shape.half if shape.kind == "box" else (shape.radius,) * 3), (n, 1))
     mass = density * shape.volume
@@ -101,7 +99,7 @@ def build_box(pattern: str, nx: int, ny: int, shape: Shape, density: float, k: f
                  inertia=np.full(n, inertia), fixed=np.zeros(n, bool), contact_a=a, contact_b=b,
                  contact_type=ctype, type_contacts=tuple(cell.contacts), ops_n=np.array(ops_n),
                  ops_t=np.array(ops_t), k=float(k), h=float(h), density=float(density),
-                 dashpot=(d_, dbar), nbr=nbr, slot_type=slot_type, slot_side=slot_side, edges=edges,
+                 dashpot=(d_, dbar), edges=edges,
                  meta=dict(nx=nx, ny=ny, periodic=periodic, period=(W, H), box=True))
 
 
@@ -120,12 +118,3 @@ def allowed_wavevectors(model: Model) -> np.ndarray:
             out.append((2 * math.pi * m / W, 2 * math.pi * n_ / H))
     return np.array(out)
 
-
-def random_state(model: Model, amplitude: float, seed: int = 0) -> np.ndarray:
-    """(N, 3) a random displacement: u ~ amplitude N(0, 1), theta ~ (amplitude / a) N(0, 1)
-    with a the body's in-plane half-size, so that every branch is excited."""
-    rng = np.random.default_rng(seed)
-    u = rng.standard_normal((model.n_bodies, 3)) * amplitude
-    u[:, 2] /= np.hypot(model.half[:, 0], model.half[:, 1])
-    u[model.fixed] = 0.0
-    return u

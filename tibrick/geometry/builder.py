@@ -23,10 +23,9 @@ from scipy.spatial import cKDTree
 from ..operators import contact as _contact
 from ..errors import InputError
 from .lattice import Contact, Shape, box, sphere, touching
-from .model import EDGE_NAMES, MAX_SLOTS, Model
-
-WALL_PATTERNS = ("running_bond", "stack_bond")
-EDGE_KINDS = ("straight", "jagged")
+from ..vocab import EDGES as EDGE_NAMES
+from .model import Model
+from ..vocab import BRICK_PATTERNS as WALL_PATTERNS, EDGE_STYLES as EDGE_KINDS
 
 
 # ---------------------------------------------------------------------------- contacts
@@ -103,34 +102,11 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
             np.array(ops_n), np.array(ops_t))
 
 
-def slot_tables(n: int, a: np.ndarray, b: np.ndarray, ctype: np.ndarray):
-    """(nbr, slot_type, slot_side), each (n, 6), from a contact list; slots by neighbour index."""
-    body = np.concatenate([a, b])
-    other = np.concatenate([b, a])
-    typ = np.concatenate([ctype, ctype])
-    side = np.concatenate([np.zeros(len(a), np.int8), np.ones(len(b), np.int8)])
-    order = np.lexsort((other, body))
-    body, other, typ, side = body[order], other[order], typ[order], side[order]
-    count = np.bincount(body, minlength=n)
-    if len(count) and count.max() > MAX_SLOTS:
-        i = int(np.argmax(count))
-        raise InputError(f"body {i} has {count[i]} contacts; at most {MAX_SLOTS} are supported")
-    start = np.concatenate([[0], np.cumsum(count)[:-1]])
-    slot = np.arange(len(body)) - start[body]
-    nbr = np.full((n, MAX_SLOTS), -1, dtype=np.int32)
-    slot_type = np.full((n, MAX_SLOTS), -1, dtype=np.int32)
-    slot_side = np.zeros((n, MAX_SLOTS), dtype=np.int8)
-    nbr[body, slot] = other
-    slot_type[body, slot] = typ
-    slot_side[body, slot] = side
-    return nbr, slot_type, slot_side
-
-
 def build_model(pattern: str, x_raw: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray,
                 density: float, k: float, h: float, fixed_mask: np.ndarray | None = None,
                 edges: Mapping[str, np.ndarray] | None = None,
                 damping: tuple[float, float] = (0.0, 0.0), meta: dict | None = None) -> Model:
-    """The generic part of every builder: contacts, types, slots, masses, origin."""
+    """The generic part of every builder: contacts, types, masses, origin."""
     x_raw = np.asarray(x_raw, dtype=float)
     shape_id = np.asarray(shape_id, dtype=np.int32)
     n = len(x_raw)
@@ -139,7 +115,6 @@ def build_model(pattern: str, x_raw: np.ndarray, shapes: tuple[Shape, ...], shap
     origin = 0.5 * (x_raw.min(axis=0) + x_raw.max(axis=0))
     x = x_raw - origin
     a, b, ctype, tcontacts, ops_n, ops_t = find_contacts(x, shapes, shape_id)
-    nbr, slot_type, slot_side = slot_tables(n, a, b, ctype)
     half = np.array([s.half if s.kind == "box" else (s.radius,) * 3 for s in shapes])[shape_id]
     mass_s = np.array([density * s.volume for s in shapes])
     inertia_s = np.array([density * s.volume * s.inertia_unit_mass()[2] for s in shapes])
@@ -151,8 +126,8 @@ def build_model(pattern: str, x_raw: np.ndarray, shapes: tuple[Shape, ...], shap
                  half=half, mass=mass_s[shape_id], inertia=inertia_s[shape_id], fixed=fixed,
                  contact_a=a, contact_b=b, contact_type=ctype.astype(np.int32),
                  type_contacts=tcontacts, ops_n=ops_n, ops_t=ops_t, k=float(k), h=float(h),
-                 density=float(density), dashpot=(d, dbar), nbr=nbr, slot_type=slot_type,
-                 slot_side=slot_side, edges={kk: np.asarray(v, np.int64) for kk, v in (edges or {}).items()},
+                 density=float(density), dashpot=(d, dbar),
+                 edges={kk: np.asarray(v, np.int64) for kk, v in (edges or {}).items()},
                  meta=dict(meta or {}))
 
 
@@ -261,12 +236,15 @@ def build_wall(pattern: str = "running_bond", nx: int = 10, ny: int = 10,
                        damping, meta)
 
 
+def body_count(length: float, half: float) -> int:
+    """Bodies of half-size ``half`` along about ``length`` m: the nearest count, at least 1."""
+    _check_positive(length=length)
+    return max(1, int(round(length / (2.0 * half))))
+
+
 def wall_counts(width: float, height: float, a: tuple[float, float, float]) -> tuple[int, int]:
-    """(nx, ny) for a wall of about ``width`` x ``height`` m: the nearest counts, at least 1."""
-    _check_positive(width=width, height=height)
-    nx = max(1, int(round(width / (2.0 * a[0]))))
-    ny = max(1, int(round(height / (2.0 * a[1]))))
-    return nx, ny
+    """(nx, ny) for a wall of about ``width`` x ``height`` m (:func:`body_count`)."""
+    return body_count(width, a[0]), body_count(height, a[1])
 
 
 def build_wall_size(width: float, height: float, pattern: str = "running_bond",
@@ -308,5 +286,5 @@ def build_hex_circle(radius_domain: float = 72.0, a: float = 0.1, density: float
     shape_id = np.zeros(len(x_raw), np.int32)
     model = build_model("hex_spheres", x_raw, shapes, shape_id, density, k, h, None, None, damping,
                         dict(radius_domain=float(radius_domain), a=float(a)))
-    model.edges["rim"] = np.flatnonzero((model.nbr >= 0).sum(axis=1) < MAX_SLOTS)
+    model.edges["rim"] = np.flatnonzero(model.contact_counts() < 6)     # fewer than a hex site's 6
     return model

@@ -25,8 +25,9 @@ import math
 
 import numpy as np
 
+from ..vocab import PATTERNS
+
 E3 = np.array([0.0, 0.0, 1.0])
-PATTERNS = ("running_bond", "stack_bond", "hex_spheres")
 
 
 @dataclass(frozen=True)

@@ -1,44 +1,29 @@
 """The finite packing as data (numpy side, static topology): :class:`Model`.
 
-A model is built once (:mod:`tibrick.geometry.builder`) and never changes; the Taichi
-side (:mod:`tibrick.rbsm`) and the scipy.sparse reference path
-(:mod:`tibrick.operators.assemble`) both read the same arrays, so both apply the same
-contact operators.
+A model is the description of a packing, built once (:mod:`tibrick.geometry.builder`)
+and never changed: bodies (positions, shapes, masses, fixed flags, edge sets),
+their contacts, and the mortar's constants.  It carries nothing of a particular
+discretisation: the RBSM operators (:mod:`tibrick.operators.rbsm`), a PDS
+tessellation or the lattice theory are derived from it elsewhere.
 
-Contacts and their operators
-----------------------------
+Contacts
+--------
 Contact ``c`` joins bodies ``contact_a[c]`` (side A) and ``contact_b[c]``
-(side B) and has operator *type* ``contact_type[c]``.  A type is one distinct
-contact geometry; the in-plane pair operator (6, 6) over
-``(uA1, uA2, thA3, uB1, uB2, thB3)`` of a type is
-
-    P = kn * ops_n[type] + kt * ops_t[type]          (contact.pair_matrix is linear)
-
-with ``(kn, kt) = (k, h)`` for the springs and ``(d, dbar)`` for mortar
-dashpots (App. F).  A uniform material needs a handful of types, however many
-contacts there are; no per-contact 6x6 array is stored.
-
-Slots
------
-Each body has at most :data:`MAX_SLOTS` contact slots: ``nbr[i, s]`` the other
-body (-1 = empty), ``slot_type[i, s]`` the contact type and ``slot_side[i, s]``
-0 when body i is side A of that contact, 1 when it is side B.  The generalised
-force on body i is gathered as
-
-    f_i = -sum_s ( S q_i + C q_nbr ),  (S, C) = (P_AA, P_AB) on side A, (P_BB, P_BA) on side B,
-
-(:meth:`Model.slot_blocks`), with q = (u1, u2, theta3).
+(side B) and has *type* ``contact_type[c]``, one distinct contact geometry
+(``type_contacts``).  For each type the in-plane pair operators (6, 6) over
+``(uA1, uA2, thA3, uB1, uB2, thB3)`` per unit (kn, kt) are ``ops_n`` and
+``ops_t`` (Gauss quadrature of the contact energy, :mod:`tibrick.operators.contact`),
+so that a pair operator is ``kn ops_n[type] + kt ops_t[type]`` (springs: (k, h);
+dashpots: (d, dbar)).  A uniform material needs a handful of types however many
+contacts there are.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 import numpy as np
 
+from ..vocab import DOFS
 from .lattice import Contact, Shape
-
-MAX_SLOTS = 6
-DOFS = ("u1", "u2", "theta3")
-EDGE_NAMES = ("bottom", "top", "left", "right")
 
 
 def dof_index(dof) -> int:
@@ -69,7 +54,6 @@ class Model:
       k, h: spring constants (per unit area for faces, N/m for point springs).
       density: kg/m^3.
       dashpot: (d, dbar) mortar dashpots (App. F), (0, 0) for none.
-      nbr, slot_type: (N, 6) int32, -1 where empty;  slot_side: (N, 6) int8.
       edges: {"bottom"|"top"|"left"|"right": (n,) int} the bodies of each edge
         (walls), {"rim": ...} for a circular packing.
       meta: free-form description (nx, ny, a, edges, ...).
@@ -94,9 +78,6 @@ class Model:
     h: float
     density: float
     dashpot: tuple[float, float]
-    nbr: np.ndarray
-    slot_type: np.ndarray
-    slot_side: np.ndarray
     edges: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     _cache: dict = field(default_factory=dict, repr=False)
@@ -118,29 +99,26 @@ class Model:
     def n_dof(self) -> int:
         return 3 * self.n_bodies
 
-    # ------------------------------------------------------------------ operators
-    def operators(self, kn: float | None = None, kt: float | None = None) -> np.ndarray:
-        """(T, 6, 6) pair operators for (kn, kt); default the springs (k, h)."""
-        kn = self.k if kn is None else float(kn)
-        kt = self.h if kt is None else float(kt)
-        return kn * self.ops_n + kt * self.ops_t
+    # ------------------------------------------------------------------ contacts
+    def contact_counts(self) -> np.ndarray:
+        """(N,) the number of contacts of each body."""
+        return np.bincount(np.concatenate([self.contact_a, self.contact_b]), minlength=self.n_bodies)
 
-    @property
-    def stiffness_ops(self) -> np.ndarray:
-        """(T, 6, 6) spring operators."""
-        return self.operators()
-
-    def dashpot_ops(self, d: float | None = None, dbar: float | None = None) -> np.ndarray:
-        """(T, 6, 6) dashpot operators (App. F): the pair operator with (d, dbar)."""
-        d0, db0 = self.dashpot
-        return self.operators(d0 if d is None else d, db0 if dbar is None else dbar)
-
-    @staticmethod
-    def slot_blocks(ops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per (type, side) the 3x3 self and cross blocks: S, C each (T, 2, 3, 3)."""
-        s = np.stack([ops[:, :3, :3], ops[:, 3:, 3:]], axis=1)
-        c = np.stack([ops[:, :3, 3:], ops[:, 3:, :3]], axis=1)
-        return s, c
+    def neighbours(self) -> np.ndarray:
+        """(N, S) int32 the bodies each body touches, in increasing order, -1 padded
+        (S the largest contact count): the table :mod:`tibrick.analysis.fields` takes."""
+        if "neighbours" not in self._cache:
+            n = self.n_bodies
+            body = np.concatenate([self.contact_a, self.contact_b])
+            other = np.concatenate([self.contact_b, self.contact_a])
+            order = np.lexsort((other, body))
+            body, other = body[order], other[order]
+            count = np.bincount(body, minlength=n)
+            start = np.concatenate([[0], np.cumsum(count)[:-1]])
+            table = np.full((n, max(int(count.max()) if n and len(body) else 0, 1)), -1, np.int32)
+            table[body, np.arange(len(body)) - start[body]] = other
+            self._cache["neighbours"] = table
+        return self._cache["neighbours"]
 
     # ------------------------------------------------------------------ per-DOF vectors
     def mass_diag(self) -> np.ndarray:
@@ -188,28 +166,7 @@ class Model:
             raise ValueError(f"model has no edge {edge!r}; it has: {', '.join(self.edges)}")
         return self.edges[edge]
 
-    # ------------------------------------------------------------------ checks
-    def check_slots(self) -> None:
-        """Raise if the slot tables disagree with the contact list (used by tests)."""
-        n = self.n_bodies
-        cnt = np.bincount(np.concatenate([self.contact_a, self.contact_b]), minlength=n)
-        if not np.array_equal(cnt, (self.nbr >= 0).sum(axis=1)):
-            raise AssertionError("slot counts differ from contact counts")
-
+    # ------------------------------------------------------------------ summary
     def summary(self) -> str:
         return (f"{self.pattern}: {self.n_bodies} bodies, {self.n_contacts} contacts, "
                 f"{self.n_types} contact types, {int(self.fixed.sum())} fixed")
-
-    # ------------------------------------------------------------------ spin
-    def omega_spin(self) -> float:
-        """omega_spin of the packing's periodic lattice (Eq. 4.23; rad/s), via
-        :class:`tibrick.theory.continuum.LatticeModel`: the scale of the rotational damping
-        C33 = 2 zeta I33 omega_spin (App. E)."""
-        if "omega_spin" not in self._cache:
-            from ..theory.continuum import LatticeModel
-            from .lattice import unit_cell
-
-            cell = unit_cell(self.pattern, self.shapes[0])
-            self._cache["omega_spin"] = LatticeModel(cell, self.k, self.h, self.density).omega_spin
-        return self._cache["omega_spin"]
-

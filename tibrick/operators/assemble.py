@@ -19,6 +19,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import InputError, NumericalError
 from ..geometry.model import Model
+from .rbsm import omega_spin as _omega_spin, pair_operators, spin_damping
 
 
 def _assemble_blocks(model: Model, ops: np.ndarray, bodies: np.ndarray | None = None) -> sp.bsr_matrix:
@@ -73,7 +74,8 @@ def stiffness_matrix(model: Model, kn: float | None = None, kt: float | None = N
     fixed ones included: restrict to :meth:`Model.free_dofs` for the dynamics)."""
     key = ("K", kn, kt)
     if key not in model._cache:
-        model._cache[key] = _assemble(model, model.operators(kn, kt))
+        model._cache[key] = _assemble(model, pair_operators(model, model.k if kn is None else kn,
+                                                            model.h if kt is None else kt))
     return model._cache[key]
 
 
@@ -82,12 +84,10 @@ def damping_matrix(model: Model, d: float | None = None, dbar: float | None = No
     """C (3N, 3N): mortar dashpots (d, dbar) (App. F; default the model's) plus the
     rotational damping C33 = 2 zeta I33 omega_spin on every body's spin (App. E)."""
     d0, db0 = model.dashpot
-    c = _assemble(model, model.operators(d0 if d is None else d, db0 if dbar is None else dbar))
+    c = _assemble(model, pair_operators(model, d0 if d is None else d, db0 if dbar is None else dbar))
     if rotational_zeta:
-        ws = model.omega_spin() if omega_spin is None else float(omega_spin)
-        diag = np.zeros(model.n_dof)
-        diag[2::3] = 2.0 * rotational_zeta * model.inertia * ws
-        c = (c + sp.diags(diag)).tocsr()
+        ws = _omega_spin(model) if omega_spin is None else float(omega_spin)
+        c = (c + sp.diags(spin_damping(model, rotational_zeta, ws).reshape(-1))).tocsr()
     return c
 
 
@@ -172,7 +172,7 @@ def omega_max(model: Model, tol: float = 1e-8, maxiter: int = 5000) -> float:
     if len(free) == 0:
         raise InputError("every body is fixed: the model has no free DOF")
     bodies = np.flatnonzero(~model.fixed)
-    a = _assemble_blocks(model, model.stiffness_ops, bodies)
+    a = _assemble_blocks(model, pair_operators(model, model.k, model.h), bodies)
     s = (1.0 / np.sqrt(model.mass_diag()[bodies])).reshape(-1)       # = M^-1/2 on the free DOFs
     sb = s.reshape(-1, 3)
     brow = np.repeat(np.arange(len(bodies)), np.diff(a.indptr))
@@ -186,6 +186,24 @@ def omega_max(model: Model, tol: float = 1e-8, maxiter: int = 5000) -> float:
     w = math.sqrt(max(lam, 0.0))
     model._cache[key] = w
     return w
+
+
+def omega_max_of(k: sp.spmatrix, model: Model, tol: float = 1e-8, maxiter: int = 5000) -> float:
+    """Largest natural frequency (rad/s) of a stiffness matrix ``k`` (3N, 3N) with the
+    model's masses on its free DOFs: as :func:`omega_max`, for any sum of terms."""
+    free = model.free_dofs()
+    if len(free) == 0:
+        raise InputError("every body is fixed: the model has no free DOF")
+    s = 1.0 / np.sqrt(model.mass_vector()[free])
+    a = sp.csr_matrix(k)[free][:, free].tocsr()
+    rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+    a.data *= s[rows] * s[a.indices]
+    a.eliminate_zeros()
+    if a.shape[0] <= 600:
+        lam = float(np.linalg.eigvalsh(a.toarray()).max())
+    else:
+        lam = _lanczos_max(a, _start_vector(model, free, s), tol, maxiter)
+    return math.sqrt(max(lam, 0.0))
 
 
 def dt_crit(model: Model, tol: float = 1e-8) -> float:

@@ -1,0 +1,22 @@
+"""The simulator: systems of bodies and force terms, their state, and the integrator.
+
+* :mod:`~tibrick.sim.system`: :class:`System` (bodies + terms + pulses), the RBSM
+  terms, and the one scene -> system path;
+* :mod:`~tibrick.sim.terms`: force terms (block-sparse, diagonal damping);
+* :mod:`~tibrick.sim.state`, :mod:`~tibrick.sim.classes`, :mod:`~tibrick.sim.integrator`:
+  the device state, body classes and velocity Verlet;
+* :mod:`~tibrick.sim.excite`, :mod:`~tibrick.sim.sampling`: pulses and initial
+  states; strips and probes gathered on the device;
+* :mod:`~tibrick.sim.run`: a scene in, a run directory out.
+"""
+from .integrator import Integrator
+from .system import System, from_scene, rbsm_system
+
+
+def rbsm_simulation(model, dt: float, damping=None, pulses=(), **kw) -> Integrator:
+    """An :class:`Integrator` of the RBSM of ``model`` (:func:`rbsm_system`);
+    ``kw`` go to the integrator (precision, dt_crit, layout, block, serial, fast, ...)."""
+    return Integrator(rbsm_system(model, damping, pulses), dt, **kw)
+
+
+__all__ = ["Integrator", "System", "from_scene", "rbsm_simulation", "rbsm_system"]

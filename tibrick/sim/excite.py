@@ -6,14 +6,17 @@
   controlled, velocity f'(t), and after the pulse the DOF is held at zero.
 * :func:`release_state`: the equilibrium under a static load spread over an
   edge (App. E): the initial displacement of a "release" run.
+* :func:`random_state`: a random displacement exciting every branch (periodic
+  supercells).
+* :class:`PulseTable`: the pulses on the device, for the integrator.
 * Fixed edges are part of the model (:attr:`tibrick.geometry.model.Model.fixed`).
 """
-from __future__ import annotations
 
 from dataclasses import dataclass
 import math
 
 import numpy as np
+import taichi as ti
 
 from ..errors import InputError
 from ..geometry.model import Model, dof_index
@@ -107,3 +110,88 @@ def release_state(model: Model, edge: str, force) -> np.ndarray:
     from ..operators.assemble import static_solve
 
     return static_solve(model, edge_load(model, edge, force))
+
+
+def random_state(model: Model, amplitude: float, seed: int = 0) -> np.ndarray:
+    """(N, 3) a random displacement: u ~ amplitude N(0, 1), theta ~ (amplitude / a) N(0, 1)
+    with a the body's in-plane half-size, so that every branch is excited."""
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal((model.n_bodies, 3)) * amplitude
+    u[:, 2] /= np.hypot(model.half[:, 0], model.half[:, 1])
+    u[model.fixed] = 0.0
+    return u
+
+
+@ti.data_oriented
+class PulseTable:
+    """The pulses of a run on the device (allocates nothing without pulses).
+
+    Fields (P pulses): ``body``, ``dof`` (int32), ``amp``, ``omega``, ``t0`` (f64).
+    :meth:`apply` sets a body's prescribed DOFs in a vector; the integrator calls
+    it only for bodies flagged as prescribed.  ``dt`` is the step, for the
+    backward difference that gives the kick's w; ``ft`` the state's float type.
+    """
+
+    def __init__(self, pulses, dt: float, ft):
+        self.pulses = tuple(pulses)
+        self.ft = ft
+        self.n = len(self.pulses)
+        self.dt = float(dt)
+        if self.n:
+            self.body = ti.field(ti.i32, shape=self.n)
+            self.dof = ti.field(ti.i32, shape=self.n)
+            self.amp = ti.field(ti.f64, shape=self.n)
+            self.omega = ti.field(ti.f64, shape=self.n)
+            self.t0 = ti.field(ti.f64, shape=self.n)
+            ints = np.array([(p.body, p.dof) for p in self.pulses], np.int32)
+            flts = np.array([(p.amplitude, p.omega, p.t0) for p in self.pulses], np.float64)
+            self._k_upload(ints, flts)
+
+    @ti.kernel
+    def _k_upload(self, ints: ti.types.ndarray(), flts: ti.types.ndarray()):
+        for k in range(self.n):
+            self.body[k] = ints[k, 0]
+            self.dof[k] = ints[k, 1]
+            self.amp[k] = flts[k, 0]
+            self.omega[k] = flts[k, 1]
+            self.t0[k] = flts[k, 2]
+
+    @ti.func
+    def value(self, k, t):
+        """f(t) of pulse k (:func:`pulse`)."""
+        s = t - self.t0[k]
+        w = self.omega[k]
+        r = ti.cast(0.0, ti.f64)
+        if s >= 0.0 and s <= 4.0 * math.pi / w:
+            r = PULSE_SCALE * self.amp[k] * (ti.sin(0.5 * w * s) - 0.5 * ti.sin(w * s))
+        return r
+
+    @ti.func
+    def rate(self, k, t):
+        """f'(t) of pulse k (:func:`pulse_velocity`)."""
+        s = t - self.t0[k]
+        w = self.omega[k]
+        r = ti.cast(0.0, ti.f64)
+        if s >= 0.0 and s <= 4.0 * math.pi / w:
+            r = PULSE_SCALE * self.amp[k] * 0.5 * w * (ti.cos(0.5 * w * s) - ti.cos(w * s))
+        return r
+
+    @ti.func
+    def apply(self, i, vec, t, kind: ti.template()):
+        """vec with body i's prescribed DOFs set to f(t) (kind 0), f'(t) (kind 1) or the
+        backward difference (f(t) - f(t - dt)) / dt (kind 2: the step's w)."""
+        out = vec
+        if ti.static(self.n > 0):
+            for k in ti.static(range(self.n)):
+                if self.body[k] == i:
+                    val = ti.cast(0.0, ti.f64)
+                    if ti.static(kind == 0):
+                        val = self.value(k, t)
+                    elif ti.static(kind == 1):
+                        val = self.rate(k, t)
+                    else:
+                        val = (self.value(k, t) - self.value(k, t - ti.static(self.dt))) / ti.static(self.dt)
+                    for d in ti.static(range(3)):
+                        if self.dof[k] == d:
+                            out[d] = ti.cast(val, self.ft)
+        return out

@@ -4,15 +4,14 @@
 >>> res = simulate.run("scenes/thesis_ch4_small.toml", out_dir="runs/small", quiet=True)
 >>> res.summary["body_steps_per_s"], res.energy["total"][-1], res.probes["A"].shape
 
-``run`` builds the model (:mod:`tibrick.geometry.builder`), finds dt_crit by Lanczos
-(:mod:`tibrick.operators.assemble`), sets up the excitations (:mod:`tibrick.sim.excite`),
-advances the Taichi integrator (:mod:`tibrick.rbsm`) in chunks between output
+``run`` turns the scene into a system (:func:`tibrick.sim.system.from_scene`: model,
+force terms, excitations), finds dt_crit by Lanczos (:mod:`tibrick.operators.assemble`),
+advances the integrator (:mod:`tibrick.sim.integrator`) in chunks between output
 events (Python never enters the step loop itself), and writes every file of the
 contract: ``summary.json``, ``scene.toml``, ``probes.csv``, ``energy.csv``,
-``snapshots/t_<seconds>.npz``, ``strips.npz`` (for ``tibrick verify``; format in
-:mod:`tibrick.analysis.verify`), ``field.npz`` for a doubly periodic run with an
-``[analysis]`` section (arrays ``t`` (n_t,), ``x`` (N, 2), ``u`` (n_t, N, 3), ``dt``,
-``period`` (W, H): the whole field, every ``analysis.every`` steps), the PNGs of the requested fields with the
+``snapshots/t_<seconds>.npz``, ``strips.npz`` (for ``tibrick verify``), ``field.npz``
+(a doubly periodic run with an ``[analysis]`` section), all through :mod:`tibrick.rundir`
+(where their formats are documented), the PNGs of the requested fields with the
 analytic p- and s-fronts overlaid, and an animation on request.
 """
 from __future__ import annotations
@@ -21,22 +20,21 @@ from dataclasses import dataclass, field
 import json
 import math
 from pathlib import Path
-import shutil
 import time
 
 import numpy as np
 from scipy import sparse
 
-from ..operators import assemble
-from ..geometry import builder
 from .. import runtime
-from ..theory.continuum import LatticeModel
 from ..errors import InputError, NumericalError
-from .excite import Pulse, release_state
 from ..geometry.model import Model
 from ..scene import Scene, load as load_scene
+from ..theory.continuum import LatticeModel
+from ..vocab import ENERGY_COLUMNS
+from .integrator import Integrator
+from .system import from_scene
 
-ENERGY_COLUMNS = ("t", "kinetic_u", "kinetic_theta", "potential", "dissipated", "total")
+MECHANISMS = ("rotational", "dashpot")     # summary.json's "dissipated" always names these
 
 
 @dataclass
@@ -61,44 +59,6 @@ class RunResult:
     out_dir: Path | None = None
     images: list = field(default_factory=list)
     field: dict | None = None
-
-
-# ---------------------------------------------------------------------------- model
-def build_model(scene: Scene) -> Model:
-    """The packing of a scene."""
-    w, dmp = scene.wall, scene.damping
-    if scene.method != "rbsm":
-        raise InputError(f"{scene.path}: scene.method = \"{scene.method}\": only \"rbsm\" is implemented "
-                         "in this build (PDS-FEM is planned)")
-    dash = (dmp.mortar_d, dmp.mortar_dbar)
-    if scene.boundary.periodic or (w.pattern == "hex_spheres" and w.shape == "rectangle"):
-        from ..geometry.lattice import box, sphere
-        from ..geometry.box import build_box
-
-        if any(getattr(scene.boundary, e) == "fixed" for e in ("bottom", "top", "left", "right")):
-            raise InputError(f"{scene.path}: boundary: fixed edges are not supported on a lattice box "
-                             "(periodic or rectangular sphere patch) in this build")
-        if w.pattern == "hex_spheres":
-            shp, dens = sphere(scene.particle.radius), scene.particle.density
-        else:
-            b = scene.brick
-            shp, dens = box(b.a1, b.a2, b.a3), b.density
-        nx = w.nx if w.nx is not None else max(1, int(round(w.width / (2 * shp.half[0]))))
-        ny = w.ny if w.ny is not None else max(1, int(round(w.height / (2 * shp.half[1]))))
-        return build_box(w.pattern, nx, ny, shp, dens, scene.mortar.k, scene.mortar.h,
-                         periodic=scene.boundary.periodic, damping=dash)
-    if w.pattern == "hex_spheres":
-        p = scene.particle
-        return builder.build_hex_circle(w.radius, p.radius, p.density, scene.mortar.k, scene.mortar.h,
-                                        damping=dash)
-    b = scene.brick
-    fixed = [e for e in ("bottom", "top", "left", "right") if getattr(scene.boundary, e) == "fixed"]
-    a = (b.a1, b.a2, b.a3)
-    kw = dict(a=a, density=b.density, k=scene.mortar.k, h=scene.mortar.h, edges=w.edges, fixed=fixed,
-              damping=dash)
-    nx = w.nx if w.nx is not None else max(1, int(round(w.width / (2 * b.a1))))
-    ny = w.ny if w.ny is not None else max(1, int(round(w.height / (2 * b.a2))))
-    return builder.build_wall(w.pattern, nx, ny, **kw)
 
 
 # ---------------------------------------------------------------------------- strips
@@ -180,17 +140,14 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     settings = runtime.ensure(arch, prec)
     out = Path(out_dir if out_dir is not None else scene.output.dir)
     if write:
-        if out.exists() and any(out.iterdir()):
-            if not overwrite:
-                raise InputError(f"output dir = \"{out}\": exists and is not empty; pass --overwrite")
-            for sub in ("snapshots",):
-                shutil.rmtree(out / sub, ignore_errors=True)
-        (out / "snapshots").mkdir(parents=True, exist_ok=True)
+        from .. import rundir
 
-    model = build_model(scene)
-    lattice = LatticeModel.from_scene(scene)
+        rundir.prepare(out, overwrite)          # stale snapshots, strips.npz, field.npz removed
+
+    setup = from_scene(scene)
+    model, lattice, pulses, source = setup.model, setup.lattice, setup.system.pulses, setup.source
     t0 = time.perf_counter()
-    dtc = assemble.dt_crit(model)
+    dtc = setup.system.dt_crit()
     t_dtc = time.perf_counter() - t0
     if scene.time.dt == "auto":
         dt = scene.time.dt_safety * dtc
@@ -201,27 +158,8 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
                                  "(2 / omega_max of M^-1 K): velocity Verlet is unstable; use a smaller dt "
                                  "or dt = \"auto\"")
     n_steps = max(1, int(round(scene.time.t_end / dt)))
-
-    pulses, u0 = [], None
-    for ex in scene.excitation:
-        if ex.kind == "pulse":
-            pulses.append(Pulse.at(model, ex.at, ex.dof, ex.amplitude, ex.omega))
-        elif ex.kind == "random":
-            from ..geometry.box import random_state
-
-            u_r = random_state(model, ex.amplitude, ex.seed or 0)
-            u0 = u_r if u0 is None else u0 + u_r
-        else:
-            u_rel = release_state(model, ex.edge, ex.force)
-            u0 = u_rel if u0 is None else u0 + u_rel
-    from ..rbsm import RBSM
-
-    dmp = scene.damping
-    sim = RBSM(model, dt, damping=dict(rotational_zeta=dmp.rotational_zeta, mortar_d=dmp.mortar_d,
-                                       mortar_dbar=dmp.mortar_dbar, omega_spin=lattice.omega_spin),
-               pulses=pulses, dt_crit=dtc)
-    sim.set_state(u0)
-    source = pulses[0].body if pulses else model.center_body()
+    sim = Integrator(setup.system, dt, dt_crit=dtc)
+    sim.set_state(setup.u0)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
 
     # ---- output schedule
@@ -271,7 +209,7 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
             mats.append(mat)
         strip_sampler = DeviceSampler(sparse.vstack(mats).tocsr(), sum(1 for ev in events if ev % s_every == 0))
 
-    energy_rows, probe_t = [], []
+    energy_rows, probe_t, last_diss = [], [], {}
     strip_t = []
     snaps, frames = {}, []
     anim_field = out_cfg.fields[0] if out_cfg.fields else "umag"
@@ -293,18 +231,17 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
             if not e["finite"]:
                 raise NumericalError(f"{scene.path}: non-finite state at t = {sim.t:.6g} s: "
                                      f"dt = {dt:.6g} s, dt_crit = {dtc:.6g} s")
-            energy_rows.append((e["t"], e["kinetic_u"], e["kinetic_theta"], e["potential"],
-                                e["dissipated"], e["total"], e["dissipated_rotational"],
-                                e["dissipated_dashpot"]))
+            energy_rows.append(tuple(e[c] for c in ENERGY_COLUMNS))
+            last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
-            probe_sampler.sample(sim)
+            probe_sampler.sample(sim.state)
         if strip_sampler is not None and ev % s_every == 0:
             strip_t.append(sim.t)
-            strip_sampler.sample(sim)
+            strip_sampler.sample(sim.state)
         if ev in snap_steps or ev in anim_steps or (full_field and ev % s_every == 0):
             if ev in snap_steps:
-                u, v = sim.state()
+                u, v = sim.snapshot()
             else:
                 u, v = sim.displacements(), None
             if full_field and ev % s_every == 0:
@@ -336,7 +273,7 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         "body_steps_per_s": sim.body_steps_per_s,
         "energy_initial": float(energy["total"][0]), "energy_final": float(energy["total"][-1]),
         "energy_max_rel_drift": drift, "energy_reference_t": float(energy["t"][after][0]) if after.any() else None,
-        "dissipated": {"rotational": float(E[-1, 6]), "dashpot": float(E[-1, 7])},
+        "dissipated": {**{m: 0.0 for m in MECHANISMS}, **{k: float(v) for k, v in last_diss.items()}},
         "momentum_final": list(sim.energy()["momentum"]),
         "omega_spin": lattice.omega_spin, "source_body": int(source),
         "source_xy": [float(v) for v in model.x[source]],
@@ -360,40 +297,35 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         _write(res, scene, out, frames, anim_field, pulses, render)
     summary["wall_s"] = time.perf_counter() - t_wall0
     if write:
-        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+        rundir.write_summary(out, summary)
     return res
 
 
 def _field(name, model, u):
     from ..analysis.fields import field as fld
 
-    return fld(name, model.x, u, model.nbr if name in ("hydrostatic", "max_shear") else None)
+    return fld(name, model.x, u, model.neighbours() if name in ("hydrostatic", "max_shear") else None)
 
 
 def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool):
-    (out / "scene.toml").write_text(scene.to_toml())
-    e = res.energy
-    np.savetxt(out / "energy.csv", np.column_stack([e[c] for c in ENERGY_COLUMNS]), delimiter=",",
-               header=",".join(ENERGY_COLUMNS), comments="", fmt="%.10g")
-    cols = ["t"] + [f"{n}.{d}" for n in res.probes for d in ("u1", "u2", "theta3")]
-    if res.probes:
-        data = np.column_stack([res.probe_t] + [res.probes[n] for n in res.probes])
-    else:
-        data = np.zeros((0, 1))
-    np.savetxt(out / "probes.csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    """Every data file of the run directory, through :mod:`tibrick.rundir` (formats there)."""
+    from .. import rundir
+
+    rundir.write_scene(out, scene)
+    rundir.write_energy(out, res.energy)
+    rundir.write_probes(out, res.probe_t, res.probes)
     for t, s in res.snapshots.items():
-        np.savez(out / "snapshots" / f"t_{t:.6g}.npz", x=s["x"], u=s["u"], v=s["v"],
-                 nbr=res.model.nbr, half=res.model.half)
+        rundir.write_snapshot(out, t, s["x"], s["u"], s["v"], nbr=res.model.neighbours(), half=res.model.half)
     if res.strips:
-        arrs = {"t": res.strip_t, "names": np.array(list(res.strips))}
-        for name, s in res.strips.items():
-            arrs[f"{name}_x"] = s["x"]
-            arrs[f"{name}_u"] = s["u"]
-            arrs[f"{name}_angle_deg"] = 0.0 if name == "horizontal" else 90.0
-            arrs[f"{name}_width"] = scene.analysis.strip_width
-        np.savez(out / "strips.npz", **arrs)
+        rundir.write_strips(out, res.strip_t, {name: {"x": s["x"], "u": s["u"],
+                                                      "width": scene.analysis.strip_width}
+                                               for name, s in res.strips.items()})
     if res.field is not None:
-        np.savez(out / "field.npz", **res.field)
+        from ..geometry.box import allowed_wavevectors
+
+        m = res.model           # what the Bloch check needs, so that it never rebuilds the model
+        rundir.write_field(out, {**res.field, "nx": int(m.meta["nx"]), "ny": int(m.meta["ny"]),
+                                 "mass_diag": m.mass_diag(), "xis": allowed_wavevectors(m)})
     if not render or not res.snapshots:
         return
     from ..plot import render as rnd
@@ -401,7 +333,7 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
     src = tuple(res.model.x[pulses[0].body]) if pulses else "center"
     overlay = bool(pulses) and scene.output.overlay_fronts
     res.images = rnd.render_snapshot(out, scene.output.fields, res.lattice, source_xy=src,
-                                     overlay=overlay, nbr=res.model.nbr)
+                                     overlay=overlay, nbr=res.model.neighbours())
     if frames:
         kind = res.lattice.cell.shape.kind
         over = None

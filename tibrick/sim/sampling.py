@@ -3,7 +3,7 @@
 Strips (averages across the strip width at each position along it) and probes
 (one body each) are rows of one sparse matrix W (n_rows, N).  At a sample step
 :meth:`DeviceSampler.sample` runs one gather kernel, ``buf[k, r] = sum_e
-w[e] u[col[e]]`` over the row's few entries, reading the integrator's current
+w[e] u[col[e]]`` over the row's few entries, reading the state's current
 displacement field in place, so the step loop never copies the state to the
 host; :meth:`DeviceSampler.to_numpy` fetches the whole record once at the end.
 """
@@ -17,7 +17,7 @@ from .. import runtime
 
 @ti.data_oriented
 class DeviceSampler:
-    """Samples ``W @ u`` of an :class:`~tibrick.rbsm.RBSM` at up to ``n_samples`` times.
+    """Samples ``W @ u`` of a :class:`~tibrick.sim.state.State` at up to ``n_samples`` times.
 
     Args:
       weights: (n_rows, N) scipy.sparse matrix (CSR after conversion).
@@ -48,12 +48,12 @@ class DeviceSampler:
                 acc += self.w[e] * U[self.col[e], p]
             self.buf[k, r] = acc
 
-    def sample(self, sim) -> None:
-        """Record W @ u of the integrator's current step (no host copy)."""
+    def sample(self, state) -> None:
+        """Record W @ u of the state's current step (no host copy)."""
         if self.count >= self.n_samples:
             raise IndexError(f"sampler full ({self.n_samples} samples)")
         if self.n_rows:
-            self._gather(self.count, sim.U, sim._cur)
+            self._gather(self.count, state.u_field(), state.parity)
         self.count += 1
 
     def to_numpy(self) -> np.ndarray:

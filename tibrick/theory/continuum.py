@@ -39,9 +39,7 @@ import numpy as np
 
 from ..operators import contact as _contact
 from ..geometry.lattice import UnitCell, box, sphere, unit_cell
-
-MODELS = ("gec", "cfste", "cfis")
-BRANCHES = ("p", "s", "r")
+from ..vocab import BRANCHES, MODELS
 
 
 def _split(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -332,52 +330,3 @@ class LatticeModel:
         f = (np.arange(n) + 0.5) / n - 0.5
         g = np.stack(np.meshgrid(f, f, indexing="ij"), -1).reshape(-1, 2) @ recip
         return float(self.omega(g).max())
-
-
-def plot_dispersion(lm: LatticeModel, angle_deg: float, path, xi_max: float | None = None,
-                    n: int = 300, title: str | None = None):
-    """omega against xi * a_i for GEC, CFSTE and CFIS along one direction (PNG).
-
-    Curves coloured per branch like the analytical lines of Figs 4.10 to 4.12
-    (p red, s green, r gold), one line style per model.
-    """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    a = lm.xi_scale(angle_deg)
-    # default: xi a_i up to pi/2, the shortest wave a strip of bodies resolves (lambda = 4 a_i)
-    xmax = xi_max if xi_max is not None else 0.5 * math.pi / a
-    xi = np.linspace(xmax / n, xmax, n)
-    colors = {"p": "tab:red", "s": "tab:green", "r": "goldenrod"}
-    styles = {"gec": (":", 1.6), "cfste": ("--", 1.6), "cfis": ("-", 2.2)}
-    fig, ax = plt.subplots(figsize=(7.0, 4.8), dpi=120)
-    top = 0.0
-    for model in MODELS:
-        br = lm.branches(xi, angle_deg, model)
-        ls, lw = styles[model]
-        for b in BRANCHES:
-            w = np.where(br[b] >= 0, br[b], np.nan)
-            ax.plot(xi * a, w, ls, color=colors[b], lw=lw,
-                    label=f"{b}-wave" if model == "cfis" else None)
-            if model == "cfis":
-                top = max(top, float(np.nanmax(w)))
-    for model in MODELS:
-        ls, lw = styles[model]
-        ax.plot([], [], ls, color="k", lw=lw, label=model.upper())
-    ax.set_ylim(0, 1.15 * top)
-    ax.set_xlim(0, xmax * a)
-    which = "a_1" if abs(math.cos(math.radians(angle_deg))) > 0.999 else (
-        "a_2" if abs(math.sin(math.radians(angle_deg))) > 0.999 else "a_i")
-    if lm.cell.shape.kind == "sphere":
-        which = "a"
-    ax.set_xlabel(rf"$\xi\,{which}$")
-    ax.set_ylabel(r"$\omega$ (rad/s)")
-    ax.set_title(title or f"{lm.cell.pattern}: dispersion at {angle_deg:g} deg "
-                 f"(omega_spin = {lm.omega_spin:.4g} rad/s)")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path

@@ -17,8 +17,7 @@ from scipy import optimize, stats
 
 from .continuum import LatticeModel
 from ..errors import InputError
-
-WAVES = ("p", "s")
+from ..vocab import WAVES
 
 
 @dataclass(frozen=True)

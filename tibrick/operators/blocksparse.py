@@ -1,0 +1,125 @@
+"""Block-sparse linear operators over bodies (numpy data): :class:`BlockSparse`.
+
+An operator A acts on the per-body generalised coordinates q (N, 3) as
+
+    (A q)_i = D[diag_id[i]] q_i + sum_s X[cross_id[i, s]] q_{col[i, s]},     s < ns,
+
+with 3x3 blocks.  Row i has ``ns`` neighbour *slots*; an empty slot has
+``col = cross_id = -1``.  Blocks are stored once per distinct value: ``X``
+(n_cross, 3, 3) and ``D`` (n_diag, 3, 3) are tables and the per-slot / per-body
+ids index them, so a regular lattice needs a handful of blocks however many
+bodies it has.  Any number of slots is allowed (RBSM contacts: up to 6 on a
+lattice; a PDS stencil is wider).
+
+The Taichi force terms (:mod:`tibrick.sim.terms`) gather rows of these tables
+(compressed further into body classes, :mod:`tibrick.sim.classes`); the
+reference path is :meth:`BlockSparse.to_scipy`, the same operator as a
+scipy.sparse matrix.  DOF order ``3 i + (u1, u2, theta3)``.
+
+:func:`from_pairs` builds an operator from a list of pair operators (6, 6)
+over ``(q_a, q_b)``, which is how contact springs and dashpots arise from the
+contact energy: each pair (a, b) of type t adds P_aa to row a's diagonal, P_ab
+to row a's slot for b, and symmetrically for b.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True, eq=False)
+class BlockSparse:
+    """A (3N, 3N) operator of 3x3 blocks (see the module docstring).
+
+    Attributes:
+      col: (N, ns) int64 neighbour body of each slot, -1 empty.
+      cross_id: (N, ns) int32 index into ``cross``, -1 empty.
+      cross: (n_cross, 3, 3) distinct off-diagonal blocks.
+      diag_id: (N,) int32 index into ``diag``.
+      diag: (n_diag, 3, 3) distinct diagonal blocks.
+    """
+
+    col: np.ndarray
+    cross_id: np.ndarray
+    cross: np.ndarray
+    diag_id: np.ndarray
+    diag: np.ndarray
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n(self) -> int:
+        return int(self.col.shape[0])
+
+    @property
+    def ns(self) -> int:
+        """Slots per row (the widest row)."""
+        return int(self.col.shape[1])
+
+    def matvec(self, q: np.ndarray) -> np.ndarray:
+        """A q for q (N, 3) -> (N, 3) (numpy, slot by slot)."""
+        q = np.asarray(q, dtype=float).reshape(self.n, 3)
+        out = np.einsum("nij,nj->ni", self.diag[self.diag_id], q)
+        for s in range(self.ns):
+            on = self.cross_id[:, s] >= 0
+            out[on] += np.einsum("nij,nj->ni", self.cross[self.cross_id[on, s]], q[self.col[on, s]])
+        return out
+
+    def to_scipy(self) -> sp.csr_matrix:
+        """A as a (3N, 3N) CSR matrix (the reference path); slots to the same body add."""
+        if "csr" not in self._cache:
+            n, ns = self.n, self.ns
+            on = self.cross_id >= 0
+            rows = np.concatenate([np.arange(n), np.repeat(np.arange(n), ns)[on.reshape(-1)]])
+            cols = np.concatenate([np.arange(n), self.col[on]])
+            blocks = np.concatenate([self.diag[self.diag_id], self.cross[self.cross_id[on]]])
+            r = (3 * rows[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
+            c = (3 * cols[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
+            m = sp.coo_matrix((blocks.reshape(-1), (r.reshape(-1), c.reshape(-1))), shape=(3 * n, 3 * n))
+            csr = m.tocsr()
+            csr.sum_duplicates()
+            csr.eliminate_zeros()
+            self._cache["csr"] = csr
+        return self._cache["csr"]
+
+
+def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.ndarray) -> BlockSparse:
+    """The sum of pair operators as a :class:`BlockSparse`.
+
+    Args:
+      n: number of bodies.
+      a, b: (C,) the two bodies of each pair (side A, side B).
+      ptype: (C,) the pair's operator type.
+      ops: (T, 6, 6) pair operators over (q_a, q_b).
+
+    Row i's slots are its pairs ordered by the other body's index (ties by pair
+    order); slot s of a pair where i is side A holds P_AB (cross id 2 t), side B
+    P_BA (2 t + 1).  Diagonal blocks are the sums of P_AA / P_BB over the row's
+    slots, in slot order, one per distinct slot signature.
+    """
+    a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
+    ptype = np.asarray(ptype, np.int64)
+    ops = np.asarray(ops, float).reshape(-1, 6, 6)
+    body = np.concatenate([a, b])
+    other = np.concatenate([b, a])
+    cid = np.concatenate([2 * ptype, 2 * ptype + 1])
+    order = np.lexsort((other, body))
+    body, other, cid = body[order], other[order], cid[order]
+    count = np.bincount(body, minlength=n)
+    ns = max(int(count.max()) if len(count) and len(body) else 0, 1)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    slot = np.arange(len(body)) - start[body]
+    col = np.full((n, ns), -1, np.int64)
+    cross_id = np.full((n, ns), -1, np.int32)
+    col[body, slot] = other
+    cross_id[body, slot] = cid
+    cross = np.stack([ops[:, :3, 3:], ops[:, 3:, :3]], axis=1).reshape(-1, 3, 3)      # P_AB, P_BA
+    selfb = np.stack([ops[:, :3, :3], ops[:, 3:, 3:]], axis=1).reshape(-1, 3, 3)      # P_AA, P_BB
+    sig, diag_id = np.unique(cross_id, axis=0, return_inverse=True)
+    diag = np.zeros((len(sig), 3, 3))
+    for s in range(ns):                       # in slot order: the same sums as a gather would make
+        o = sig[:, s]
+        on = o >= 0
+        diag[on] += selfb[o[on]]
+    return BlockSparse(col, cross_id, cross, diag_id.reshape(-1).astype(np.int32), diag)

@@ -1,0 +1,63 @@
+"""RBSM operators of a :class:`~tibrick.geometry.model.Model` as block-sparse data.
+
+* :func:`springs`: the contact springs, K with V = 1/2 u.K.u and forces -K u;
+  per contact type the pair operator ``k ops_n + h ops_t`` (Gauss quadrature of
+  the contact energy, :mod:`tibrick.operators.contact`).
+* :func:`dashpots`: the mortar dashpots (App. F), the same pair operator with
+  (d, dbar): forces -C v.
+* :func:`spin_damping`: the artificial rotational damping C33 = 2 zeta I33
+  omega_spin on each body's spin (App. E), a diagonal (N, 3) coefficient.
+
+Each is cached on the model; the Taichi force terms, the scipy.sparse
+reference path (:mod:`tibrick.operators.assemble`) and the dt_crit estimate
+all read these.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry.model import Model
+from .blocksparse import BlockSparse, from_pairs
+
+
+def pair_operators(model: Model, kn: float, kt: float) -> np.ndarray:
+    """(T, 6, 6) the in-plane pair operator of each contact type for (kn, kt)."""
+    return float(kn) * model.ops_n + float(kt) * model.ops_t
+
+
+def contact_operator(model: Model, kn: float, kt: float) -> BlockSparse:
+    """The sum over contacts of the pair operators for (kn, kt) (cached)."""
+    key = ("contact_operator", float(kn), float(kt))
+    if key not in model._cache:
+        model._cache[key] = from_pairs(model.n_bodies, model.contact_a, model.contact_b,
+                                       model.contact_type, pair_operators(model, kn, kt))
+    return model._cache[key]
+
+
+def springs(model: Model) -> BlockSparse:
+    """K: the contact springs (k, h) of the model."""
+    return contact_operator(model, model.k, model.h)
+
+
+def dashpots(model: Model, d: float, dbar: float) -> BlockSparse:
+    """C: mortar dashpots (d, dbar) on every contact (App. F)."""
+    return contact_operator(model, d, dbar)
+
+
+def omega_spin(model: Model) -> float:
+    """omega_spin of the model's periodic lattice (Eq. 4.23; rad/s), the scale of the
+    rotational damping (App. E), from :class:`tibrick.theory.continuum.LatticeModel`."""
+    if "omega_spin" not in model._cache:
+        from ..geometry.lattice import unit_cell
+        from ..theory.continuum import LatticeModel
+
+        cell = unit_cell(model.pattern, model.shapes[0])
+        model._cache["omega_spin"] = LatticeModel(cell, model.k, model.h, model.density).omega_spin
+    return model._cache["omega_spin"]
+
+
+def spin_damping(model: Model, zeta: float, omega_spin: float) -> np.ndarray:
+    """(N, 3) diagonal damping coefficients: 2 zeta I33 omega_spin on theta3 (App. E)."""
+    c = np.zeros((model.n_bodies, 3))
+    c[:, 2] = 2.0 * float(zeta) * model.inertia * float(omega_spin)
+    return c

@@ -1,0 +1,465 @@
+"""Field maps: offscreen PNGs of per-body fields (matplotlib Agg).
+
+* :func:`render_field`: one field over the bodies, normalised u / u_max as in
+  the thesis (Figs 3.8, 4.6), colour bar, axes in metres, equal aspect, with
+  analytic p- and s-wavefronts overlaid in black (solid p, dashed s;
+  :func:`default_overlays`).
+* :func:`render_snapshot`: the same for ``snapshots/t_<seconds>.npz`` files of
+  a run directory (read through :mod:`tibrick.rundir`), writing
+  ``<field>_t<seconds>.png`` per field.
+
+Animations are in :mod:`tibrick.plot.animation`, profiles in
+:mod:`tibrick.plot.profiles`, dispersion curves in :mod:`tibrick.plot.dispersion`.
+
+Rasterising
+-----------
+Each pixel shows the body that contains it.  Boxes: a k-d tree over centres
+scaled by the block's half sizes, queried in the max-norm, gives the
+containing rectangle of a tessellating wall; pixels that the nearest centre
+does not contain (next to the shorter half bricks, outside the wall) try the
+next candidates and are left blank when none contains them.  Spheres: the
+nearest centre within the radius (discs, blank gaps), or within the
+hexagonal cell's circumradius 2r/sqrt(3) (``fill=True``, filled cells; the
+default once a pixel is wider than r/2, where discs would alias into moire).
+The index raster is computed once per geometry and reused across fields and
+frames (:func:`raster_index`).
+
+Nothing here uses pyplot or a display: figures are
+:class:`matplotlib.figure.Figure` with an Agg canvas.
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from pathlib import Path
+from typing import Iterable, NamedTuple, Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .. import rundir
+from ..analysis import fields as _fields
+from ..analysis import fronts as _fronts
+
+# figure margins in pixels: left, right (colour bar), top (title), bottom (axis label)
+_MARGINS = (78, 120, 44, 54)
+
+
+def _mpl():
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    return matplotlib, Figure, FigureCanvasAgg
+
+
+def _pe():
+    from matplotlib import patheffects
+    return patheffects
+
+
+# ---------------------------------------------------------------------------- raster
+class Raster(NamedTuple):
+    """Which body (-1: none) each pixel shows; row 0 is the *bottom* row."""
+
+    index: np.ndarray            # (H, W) int64
+    extent: tuple[float, float, float, float]   # xmin, xmax, ymin, ymax (m)
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.index < 0
+
+
+def body_extent(x, shape_kind: str, half=None, radius=None, pad: float = 0.0):
+    """(xmin, xmax, ymin, ymax) of the bodies themselves (not only their centres)."""
+    x = np.asarray(x, float)
+    if shape_kind == "box":
+        hb = _fields.box_half_sizes(x, half)
+        lo, hi = (x - hb).min(0), (x + hb).max(0)
+    else:
+        r = _fields.infer_radius(x) if radius is None else float(radius)
+        lo, hi = x.min(0) - r, x.max(0) + r
+    w = hi - lo
+    lo, hi = lo - pad * w, hi + pad * w
+    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
+
+def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius=None,
+                 extent=None, fill: bool | None = None, workers: int = -1) -> Raster:
+    """The body index of each pixel of a (W, H) = ``size`` raster over ``extent``.
+
+    Args:
+      x: (N, 2) centres; shape_kind "box" | "sphere".
+      half: boxes: (a1, a2[, a3]) of the full block or per-body (N, 2|3); None infers.
+      radius: spheres; None infers.
+      extent: (xmin, xmax, ymin, ymax); default :func:`body_extent`.
+      fill: spheres: fill the hexagonal cells (see module docstring); None = auto.
+    """
+    x = np.asarray(x, float)
+    wpx, hpx = int(size[0]), int(size[1])
+    if extent is None:
+        extent = body_extent(x, shape_kind, half, radius)
+    xmin, xmax, ymin, ymax = extent
+    px = xmin + (np.arange(wpx) + 0.5) * (xmax - xmin) / wpx
+    py = ymin + (np.arange(hpx) + 0.5) * (ymax - ymin) / hpx
+    gx, gy = np.meshgrid(px, py)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    n = len(x)
+    if shape_kind == "box":
+        hb = _fields.box_half_sizes(x, half)
+        scale = hb.max(0)
+        tree = cKDTree(x / scale)
+        q = pts / scale
+        eps = 1e-4     # relative: f32 snapshots put borders off by ~1e-6 m
+        _, idx = tree.query(q, k=1, p=np.inf, distance_upper_bound=1.0 + 1e-6, workers=workers)
+        out = np.full(len(pts), -1, np.int64)
+        found = idx < n
+        cand = np.where(found, idx, 0)
+        inside = found & np.all(np.abs(pts - x[cand]) <= hb[cand] * (1 + eps), axis=1)
+        out[inside] = idx[inside]
+        # nearest centre does not contain the pixel: next candidates (half bricks, rims)
+        retry = np.flatnonzero(found & ~inside)
+        if len(retry):
+            k = min(4, n)
+            _, idk = tree.query(q[retry], k=k, p=np.inf, distance_upper_bound=1.0 + 1e-6,
+                                workers=workers)
+            idk = np.atleast_2d(idk).reshape(len(retry), k)
+            for col in range(k):
+                c = idk[:, col]
+                ok = c < n
+                cc = np.where(ok, c, 0)
+                hit = ok & (out[retry] < 0) & np.all(
+                    np.abs(pts[retry] - x[cc]) <= hb[cc] * (1 + eps), axis=1)
+                out[retry[hit]] = c[hit]
+    elif shape_kind == "sphere":
+        r = _fields.infer_radius(x) if radius is None else float(radius)
+        if fill is None:
+            fill = (xmax - xmin) / wpx > 0.5 * r
+        reach = r * (2.0 / math.sqrt(3.0) if fill else 1.0) * (1 + 1e-9)
+        _, idx = cKDTree(x).query(pts, k=1, distance_upper_bound=reach, workers=workers)
+        out = np.where(idx < n, idx, -1).astype(np.int64)
+    else:
+        raise ValueError(f"shape_kind {shape_kind!r}; allowed: box, sphere")
+    return Raster(out.reshape(hpx, wpx), tuple(float(e) for e in extent))
+
+
+def _layout(extent, width_px: int, height_px: int | None, colorbar: bool = True):
+    """Figure (W, H) px and axes / colour-bar rectangles (px, from bottom-left)."""
+    left, right, top, bottom = _MARGINS
+    if not colorbar:
+        right = 24
+    ew = extent[1] - extent[0]
+    eh = extent[3] - extent[2]
+    width_px = int(width_px)
+    aw = max(width_px - left - right, 16)
+    ah = aw * eh / ew
+    if height_px is None:
+        cap = 1.35 * width_px
+        if ah + top + bottom > cap:
+            ah = cap - top - bottom
+            aw = ah * ew / eh
+        height_px = int(round(ah + top + bottom))
+    else:
+        height_px = int(height_px)
+        avail = max(height_px - top - bottom, 16)
+        if ah > avail:
+            ah = avail
+            aw = ah * ew / eh
+    aw, ah = int(round(aw)), int(round(ah))
+    ax_rect = (left + (width_px - left - right - aw) // 2, bottom + (height_px - top - bottom - ah) // 2, aw, ah)
+    return width_px, height_px, ax_rect
+
+
+def _frac(rect, w, h):
+    return (rect[0] / w, rect[1] / h, rect[2] / w, rect[3] / h)
+
+
+def _style(style) -> dict:
+    """Line properties from None, a dict, or a format string such as "k-", "k--", "r:"."""
+    d = {"color": "k", "linestyle": "-", "linewidth": 1.4}
+    if style is None:
+        return d
+    if isinstance(style, dict):
+        d.update(style)
+        return d
+    s = str(style)
+    for ls in ("--", "-.", ":", "-"):
+        if ls in s:
+            d["linestyle"] = ls
+            s = s.replace(ls, "", 1)
+            break
+    if s:
+        d["color"] = s
+    return d
+
+
+def default_overlays(speeds, t: float, center=(0.0, 0.0), *, surface: str = "wave",
+                     t0: float = 0.0, n: int = 1441, waves=("p", "s")) -> list:
+    """Black p (solid) and s (dashed) fronts at time t - t0 around ``center``.
+
+    surface: "wave" (the envelope / ray surface, cusps included) or "phase"
+    (c(phi) (t - t0) along phi, the thesis's simpler curves)."""
+    fn = _fronts.wave_surface if surface == "wave" else _fronts.phase_front
+    styles = {"p": "k-", "s": "k--"}
+    tt = t - t0
+    if tt <= 0:
+        return []
+    return [(fn(speeds, tt, w, n, center), f"{w}-wavefront", styles[w]) for w in waves]
+
+
+def _scale(values, normalise, signed, vmax):
+    v = np.asarray(values, float)
+    if signed is None:
+        finite = v[np.isfinite(v)]
+        big = float(np.abs(finite).max()) if finite.size else 0.0
+        signed = bool(finite.size and finite.min() < -1e-12 * max(big, 1e-300))
+    if vmax is None:
+        finite = v[np.isfinite(v)]
+        vmax = float(np.abs(finite).max()) if finite.size else 1.0
+    vmax = float(vmax) if vmax and np.isfinite(vmax) and vmax > 0 else 1.0
+    if normalise:
+        data = v / vmax
+        lo, hi = (-1.0, 1.0) if signed else (0.0, 1.0)
+    else:
+        data = v
+        lo, hi = (-vmax, vmax) if signed else (0.0, vmax)
+    return data, lo, hi, signed, vmax
+
+
+class _FieldFigure:
+    """A reusable figure: raster image, colour bar, overlays; for stills and frames."""
+
+    def __init__(self, raster: Raster, *, width_px, height_px, dpi, cmap, lo, hi, cbar_label,
+                 background, xlabel="x (m)", ylabel="y (m)"):
+        matplotlib, Figure, Canvas = _mpl()
+        self.raster = raster
+        w, h, rect = _layout(raster.extent, width_px, height_px)
+        self.size = (w, h)
+        # the axes in image pixels: left, top, width, height (rows counted from the top)
+        self.axes_px = (rect[0], h - rect[1] - rect[3], rect[2], rect[3])
+        self.fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi)
+        self.canvas = Canvas(self.fig)
+        self.dpi = dpi
+        self.ax = self.fig.add_axes(_frac(rect, w, h))
+        cb_rect = (rect[0] + rect[2] + 16, rect[1], 16, rect[3])
+        self.cax = self.fig.add_axes(_frac(cb_rect, w, h))
+        base = matplotlib.colormaps[cmap] if isinstance(cmap, str) else cmap
+        cm = base.with_extremes(bad=background)
+        self.ax.set_facecolor(background)
+        empty = np.ma.masked_all(raster.index.shape)
+        self.im = self.ax.imshow(empty, origin="lower", extent=raster.extent, cmap=cm,
+                                 vmin=lo, vmax=hi, interpolation="nearest", aspect="equal")
+        self.cb = self.fig.colorbar(self.im, cax=self.cax)
+        self.cb.set_label(cbar_label)
+        self.ax.set_xlim(raster.extent[0], raster.extent[1])
+        self.ax.set_ylim(raster.extent[2], raster.extent[3])
+        self.ax.set_xlabel(xlabel)
+        self.ax.set_ylabel(ylabel)
+        self.lines = []
+        self.legend = None
+        self.title = self.ax.set_title("")
+
+    def set_values(self, data):
+        idx = self.raster.index
+        d = np.asarray(data, float)
+        img = np.where(idx >= 0, d[np.maximum(idx, 0)], np.nan)
+        self.im.set_data(np.ma.masked_invalid(img))
+
+    def set_overlays(self, overlays):
+        for ln in self.lines:
+            ln.remove()
+        self.lines = []
+        if self.legend is not None:
+            self.legend.remove()
+            self.legend = None
+        for ov in overlays or ():
+            pts, label, style = (tuple(ov) + (None, None))[:3]
+            pts = np.asarray(pts, float)
+            st = _style(style)
+            halo = st.pop("halo", True)
+            (ln,) = self.ax.plot(pts[:, 0], pts[:, 1], label=label, **st)
+            if halo:   # a thin white outline keeps black curves visible on dark colours
+                ln.set_path_effects([_pe().Stroke(linewidth=st["linewidth"] + 1.6,
+                                                  foreground="white", alpha=0.8), _pe().Normal()])
+            self.lines.append(ln)
+        self.ax.set_xlim(self.raster.extent[0], self.raster.extent[1])
+        self.ax.set_ylim(self.raster.extent[2], self.raster.extent[3])
+        if any(ln.get_label() and not ln.get_label().startswith("_") for ln in self.lines):
+            self.legend = self.ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+
+    def set_title(self, text):
+        self.title.set_text(text)
+
+    def save(self, path):
+        self.fig.savefig(path, dpi=self.dpi)
+
+    def rgb(self) -> np.ndarray:
+        self.canvas.draw()
+        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+
+
+def _title(title, t):
+    parts = [title] if title else []
+    if t is not None:
+        parts.append(f"t = {t * 1e3:.4g} ms")
+    return "  |  ".join(parts)
+
+
+def _cbar_label(label, normalise):
+    name = label or "u"
+    return f"{name} / max|{name}|" if normalise else name
+
+
+def _default_background(signed):
+    # outside the bodies: white beside "turbo"; grey beside "RdBu_r", whose zero is white
+    return "#c8c8c8" if signed else "white"
+
+
+def _default_cmap(signed):
+    return "RdBu_r" if signed else "turbo"
+
+
+def _field_figure(x, shape_kind, half, radius, extent, fill, raster, width_px, height_px, dpi,
+                  cmap, signed, lo, hi, label, normalise, background, source) -> "_FieldFigure":
+    """The figure of a field map (pixel map built unless ``raster`` is given), with the
+    source marked: shared by :func:`render_field` and :func:`render_animation`."""
+    if raster is None:
+        ext = extent if extent is not None else body_extent(x, shape_kind, half, radius)
+        _, _, rect = _layout(ext, width_px, height_px)
+        raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
+                              extent=ext, fill=fill)
+    ff = _FieldFigure(raster, width_px=width_px, height_px=height_px, dpi=dpi,
+                      cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
+                      cbar_label=_cbar_label(label, normalise),
+                      background=background or _default_background(signed))
+    if source is not None:
+        ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
+    return ff
+
+
+def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None,
+                 title: str | None = None, t: float | None = None, normalise: bool = True,
+                 signed: bool | None = None, vmax: float | None = None, cmap: str | None = None,
+                 overlays: Sequence = (), dpi: int = 100, width_px: int = 1400,
+                 height_px: int | None = None, extent=None, label: str | None = None,
+                 source=None, background: str | None = None, fill: bool | None = None,
+                 raster: Raster | None = None) -> dict:
+    """Write a PNG of one per-body field.
+
+    Args:
+      path_png: output file.
+      x: (N, 2) centres (m); values: (N,) the field (NaN: drawn blank).
+      shape_kind, half, radius: the bodies (see :func:`raster_index`).
+      title, t: the title; the time (s) is appended as "t = ... ms".
+      normalise: divide by max |values| (or ``vmax``): u / u_max as in the thesis.
+      signed: symmetric colour scale [-1, 1] (u1, u2, theta3, hydrostatic); False:
+        [0, 1] (umag, max_shear); None: signed when the values take both signs.
+      vmax: the scale (default max |values|); fix it to compare several images.
+      cmap: default "turbo" (unsigned) / "RdBu_r" (signed).
+      overlays: [(points (n, 2), label, style), ...], style a matplotlib format
+        ("k-", "k--") or a dict of line properties; see :func:`default_overlays`.
+      dpi, width_px, height_px: the PNG is exactly (width_px, height_px) pixels
+        (height from the aspect when None).
+      label: the field's name for the colour bar ("umag", ...).
+      source: (2,) a point to mark (the excited body).
+      raster: a precomputed :func:`raster_index` (same geometry and size) to reuse.
+
+    Returns {"path", "size": (W, H), "axes_px": (left, top, width, height) of the
+    map in image pixels, "extent": (xmin, xmax, ymin, ymax) it shows, "vmax",
+    "signed", "seconds"}.
+    """
+    t_start = _time.perf_counter()
+    x = np.asarray(x, float)
+    data, lo, hi, signed, vmax = _scale(values, normalise, signed, vmax)
+    ff = _field_figure(x, shape_kind, half, radius, extent, fill, raster, width_px, height_px, dpi,
+                       cmap, signed, lo, hi, label, normalise, background, source)
+    raster = ff.raster
+    ff.set_values(data)
+    ff.set_overlays(overlays)
+    ff.set_title(_title(title, t))
+    path = Path(path_png)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ff.save(path)
+    return {"path": str(path), "size": ff.size, "axes_px": ff.axes_px, "extent": raster.extent,
+            "vmax": vmax, "signed": signed, "seconds": _time.perf_counter() - t_start}
+
+
+# ---------------------------------------------------------------------------- snapshots
+def _tstr(t, path):
+    """The ``<seconds>`` of a ``t_<seconds>.npz`` name, else ``f"{t:g}"``."""
+    name = Path(path).name if path is not None else ""
+    if name.startswith("t_") and name.endswith(".npz") and len(name) > 6:
+        return name[2:-4]
+    return f"{t:g}"
+
+
+def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
+                    source_xy="center", t: float | None = None, out_dir=None, *,
+                    shape_kind: str | None = None, half=None, radius=None,
+                    surface: str = "wave", t0: float = 0.0, overlay: bool = True,
+                    nbr=None, vmax: dict | None = None, **render_kw) -> list[str]:
+    """PNGs ``<field>_t<seconds>.png`` for the snapshots of a run (or one .npz).
+
+    Args:
+      run_dir_or_npz: a run directory (its ``snapshots/t_*.npz``) or one file.
+      fields: names from "umag", "u1", "u2", "theta3", "hydrostatic", "max_shear".
+      lm: a :class:`~tibrick.theory.continuum.LatticeModel`: the body shape and, with
+        ``overlay``, the analytic fronts (None: give shape_kind / half / radius).
+      source_xy: "center" or (x, y) relative to the bounding-box centre; snapped to
+        the nearest body (the pulse's body; :func:`tibrick.analysis.fields.source_point`).
+      t: only the snapshot nearest to this time (default: all).
+      out_dir: default the run directory (the parent of ``snapshots/``).
+      surface: "wave" (envelope) or "phase" fronts; t0: a delay subtracted from t.
+      nbr: a neighbour table for the strain fields (default: found from the centres).
+      vmax: {field: scale} to fix colour scales across snapshots.
+      render_kw: passed to :func:`render_field` (dpi, width_px, cmap, ...).
+    """
+    snaps = rundir.list_snapshots(run_dir_or_npz)
+    if t is not None:
+        timed = [s for s in snaps if s[0] is not None]
+        if timed:
+            snaps = [min(timed, key=lambda s: abs(s[0] - t))]
+    p = Path(run_dir_or_npz)
+    if out_dir is None:
+        base = p.parent if p.is_file() else p
+        out_dir = base.parent if base.name == "snapshots" else base
+    out_dir = Path(out_dir)
+    shape_kind, half, radius = _fields.shape_params(lm, shape_kind, half, radius)
+    fields = list(fields)
+    title = render_kw.pop("title", None)
+    written = []
+    raster = None
+    tab = None
+    geom = None
+    strains = any(fn in ("hydrostatic", "max_shear") for fn in fields)
+    for ts, f in snaps:
+        snap = rundir.read_snapshot(f)
+        x, u = np.asarray(snap["x"], float), np.asarray(snap["u"], float)
+        tt = snap["t"] if snap["t"] is not None else (t if t is not None else None)
+        key = (x.shape, float(x[:, 0].sum()), float(x[:, 1].sum()))
+        if geom != key:
+            geom = key
+            ext = body_extent(x, shape_kind, half, radius)
+            _, _, rect = _layout(ext, render_kw.get("width_px", 1400), render_kw.get("height_px"))
+            raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
+                                  extent=ext, fill=render_kw.get("fill"))
+            tab = None
+            if strains:
+                tab = nbr if nbr is not None else snap.get("nbr")
+                if tab is None:
+                    tab = _fields.neighbour_table(x, shape_kind, half, radius)
+        vals = _fields.fields(fields, x, u, tab)
+        src = _fields.source_point(x, source_xy)
+        ovl = []
+        if overlay and lm is not None and tt is not None:
+            ovl = default_overlays(lm, tt, src, surface=surface, t0=t0)
+        tname = _tstr(tt, f) if tt is not None else f.stem
+        for fn in fields:
+            out = out_dir / f"{fn}_t{tname}.png"
+            info = render_field(out, x, vals[fn], shape_kind=shape_kind, half=half, radius=radius,
+                                title=title or fn, t=tt, label=fn,
+                                signed=_fields.is_signed(fn), overlays=ovl, source=src,
+                                vmax=(vmax or {}).get(fn), raster=raster,
+                                **{k: v for k, v in render_kw.items() if k != "fill"})
+            written.append(info["path"])
+    return written

@@ -1,0 +1,454 @@
+"""The run directory: the one module that reads and writes its files.
+
+``tibrick run`` writes, and ``tibrick verify`` and the plot layer read, these
+files (the public contract, ``interface.md``).  Every writer writes to a
+temporary name in the same directory and :func:`os.replace`\\ s it into place,
+so a reader never sees half a file.  N is the number of bodies.
+
+``summary.json``
+    One JSON object (``indent=1``, a trailing newline): scene, method,
+    precision, arch, n_bodies, n_contacts, n_steps, dt, dt_crit, wall_s,
+    body_steps_per_s, energy_initial, energy_final, energy_max_rel_drift,
+    dissipated (object: per mechanism, J), and more keys as the simulator adds
+    them (t_end, omega_spin, source_body, source_xy, pulse_end, ...).
+    :func:`write_summary`, :func:`read_summary`.
+
+``scene.toml``
+    The scene as run, overrides applied (``Scene.to_toml()``).
+    :func:`write_scene`, :func:`read_scene`.
+
+``energy.csv``
+    Header ``t,kinetic_u,kinetic_theta,potential,dissipated,total``
+    (:data:`tibrick.vocab.ENERGY_COLUMNS`), one row per energy sample,
+    comma separated, ``%.10g``.  ``total`` is the mechanical energy (kinetic +
+    potential); ``total + dissipated`` is the balance.
+    :func:`write_energy`, :func:`read_energy`.
+
+``probes.csv``
+    Header ``t,A.u1,A.u2,A.theta3,B.u1,...`` (three columns per probe, in
+    the order of ``[[output.probe]]``), one row per saved step, ``%.10g``;
+    only ``t`` (and no rows) without probes.
+    :func:`write_probes`, :func:`read_probes`.
+
+``snapshots/t_<seconds>.npz``
+    One per snapshot time, ``<seconds>`` as ``f"{t:.6g}"``.  Arrays ``x``
+    (N, 2) body centres (m, relative to the centre of their bounding box),
+    ``u`` (N, 3) (u1, u2, theta3), ``v`` (N, 3) their rates, and, from the
+    simulator, ``nbr`` (N, S) int the neighbour table (-1: empty slot) and
+    ``half`` (N, 3) the body half sizes (spheres: (r, r, r)).
+    :func:`write_snapshot`, :func:`list_snapshots`, :func:`read_snapshot`,
+    :func:`snapshot_time`.
+
+``strips.npz``
+    Strip samples for ``tibrick verify``, written when the scene has an
+    ``[analysis]`` section (``strips``, ``strip_width``, ``every``):
+
+    ``t``
+        (n_t,) float64, s: the sample times, uniform (every ``analysis.every``
+        steps; the record starts at t = 0 or later).
+    ``names`` (optional)
+        (n_strips,) str: the strip names in order, e.g. ``["horizontal",
+        "vertical"]``.  Without it the strips are the prefixes of the ``*_u`` keys.
+    ``<name>_x``
+        (n_x,) float64, m: position of each sample along the strip, measured from
+        the excitation body, ascending, uniform spacing (the body spacing along
+        the strip: 2 a1 for a horizontal strip of bricks, one course 2 a2 for a
+        vertical one; 2 a for a row of spheres, sqrt(3) a across rows).
+    ``<name>_u``
+        (n_t, n_x, 3) float64: (u1, u2, theta3) in the global frame (m, m, rad)
+        at each sample time and position, the mean over the ``strip_width``
+        bodies across the strip at that position (the rows/courses or columns
+        nearest the centre line through the excitation body, chosen symmetric
+        about it; bodies tied by a half-brick offset share the weight).
+    ``<name>_angle_deg`` (optional)
+        () float64: the strip's direction, 0 for ``"horizontal"``, 90 for
+        ``"vertical"`` (the defaults for those names, :data:`DEFAULT_ANGLES`;
+        required for any other).
+    ``<name>_width`` (optional)
+        () int: the number of bodies averaged across the strip.
+
+    :func:`write_strips`, :func:`read_strips`.
+
+``field.npz``
+    The whole field of a doubly periodic run with an ``[analysis]`` section,
+    every ``analysis.every`` steps, and what the Bloch check needs to go with
+    it (so that post-processing never rebuilds the model): ``t`` (n_t,) s,
+    ``x`` (N, 2), ``u`` (n_t, N, 3) (float32 in an f32 run), ``dt`` () the
+    integrator's step, ``period`` (2,) (W, H) m, ``nx``, ``ny`` () int the
+    bodies per row and rows, ``mass_diag`` (N, 3) (m, m, I33) per body and
+    ``xis`` (M, 2) rad/m the allowed Bloch wave vectors
+    (:func:`tibrick.geometry.box.allowed_wavevectors`).  Files from before
+    ``nx`` .. ``xis`` were added lack those four.
+    :func:`write_field`, :func:`read_field`.
+
+Readers raise :class:`~tibrick.errors.InputError` (one line naming the file)
+for a missing or malformed file.  This module imports neither the simulator nor
+the plot layer.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import uuid
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from .errors import InputError
+from .vocab import DOFS, ENERGY_COLUMNS
+
+__all__ = [
+    "SUMMARY_FILE", "SCENE_FILE", "PROBES_FILE", "ENERGY_FILE", "SNAPSHOT_DIR", "STRIPS_FILE",
+    "FIELD_FILE", "DEFAULT_ANGLES", "CSV_FMT",
+    "prepare", "write_summary", "read_summary", "write_scene", "read_scene",
+    "write_energy", "read_energy", "write_probes", "read_probes",
+    "snapshot_name", "snapshot_time", "write_snapshot", "list_snapshots", "read_snapshot",
+    "write_strips", "read_strips", "write_field", "read_field",
+]
+
+SUMMARY_FILE = "summary.json"
+SCENE_FILE = "scene.toml"
+PROBES_FILE = "probes.csv"
+ENERGY_FILE = "energy.csv"
+SNAPSHOT_DIR = "snapshots"
+STRIPS_FILE = "strips.npz"
+FIELD_FILE = "field.npz"
+CSV_FMT = "%.10g"
+DEFAULT_ANGLES = {"horizontal": 0.0, "vertical": 90.0}
+_SNAP_RE = re.compile(r"^t_(.+)\.npz$")
+
+
+def _fail(path, msg: str) -> InputError:
+    return InputError(f"{path}: {msg}")
+
+
+# ---------------------------------------------------------------------------- atomic writes
+def _atomic(path, write: Callable[[Any], None], binary: bool) -> Path:
+    """Write through ``write(file)`` to a temporary file next to ``path``, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)   # the umask applies
+    try:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="")) as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+def _write_text(path, text: str) -> Path:
+    return _atomic(path, lambda f: f.write(text), binary=False)
+
+
+def _write_npz(path, arrays: Mapping[str, Any]) -> Path:
+    return _atomic(path, lambda f: np.savez(f, **arrays), binary=True)
+
+
+def _write_csv(path, data: np.ndarray, columns) -> Path:
+    def w(f):
+        np.savetxt(f, data, delimiter=",", header=",".join(columns), comments="", fmt=CSV_FMT)
+    return _atomic(path, w, binary=False)
+
+
+def _read_csv(path) -> tuple[list[str], np.ndarray]:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise _fail(path, "no such file") from None
+    lines = text.splitlines()
+    if not lines or not lines[0].strip():
+        raise _fail(path, "empty file (expected a header line)")
+    cols = lines[0].strip().split(",")
+    body = "\n".join(ln for ln in lines[1:] if ln.strip())
+    if not body:
+        return cols, np.zeros((0, len(cols)))
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2)
+    except ValueError as exc:
+        raise _fail(path, f"cannot read numbers ({exc})") from None
+    if data.shape[1] != len(cols):
+        raise _fail(path, f"{data.shape[1]} columns, header has {len(cols)}")
+    return cols, data
+
+
+def _np_load(path, what: str):
+    path = Path(path)
+    try:
+        return np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise _fail(path, "no such file") from None
+    except Exception as exc:                                   # corrupt, not an npz, ...
+        raise _fail(path, f"cannot read {what} ({type(exc).__name__}: {exc})") from None
+
+
+def _file(run_dir_or_file, name: str) -> Path:
+    """The file ``name`` of a run directory, or the file itself when given one."""
+    p = Path(run_dir_or_file)
+    return p if p.is_file() or p.name == name else p / name
+
+
+# ---------------------------------------------------------------------------- the directory
+def prepare(run_dir, overwrite: bool = True) -> Path:
+    """Make ``run_dir`` ready for a run: created, with an empty ``snapshots/``.
+
+    An existing non-empty directory needs ``overwrite``; then the snapshots and the
+    files a run writes only for some scenes (``strips.npz``, ``field.npz``) are removed,
+    so that none is left over from an earlier run.  Other files are left alone.
+    """
+    out = Path(run_dir)
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise InputError(f"output dir = \"{out}\": exists and is not empty; pass --overwrite")
+        import shutil
+
+        shutil.rmtree(out / SNAPSHOT_DIR, ignore_errors=True)
+        for name in (STRIPS_FILE, FIELD_FILE):
+            try:
+                (out / name).unlink()
+            except FileNotFoundError:
+                pass
+    (out / SNAPSHOT_DIR).mkdir(parents=True, exist_ok=True)
+    return out
+
+
+# ---------------------------------------------------------------------------- summary.json
+def write_summary(run_dir, summary: Mapping) -> Path:
+    """``summary.json``: ``json.dumps(summary, indent=1)`` and a newline."""
+    return _write_text(Path(run_dir) / SUMMARY_FILE, json.dumps(summary, indent=1) + "\n")
+
+
+def read_summary(run_dir) -> dict:
+    """The dict of ``summary.json`` (a run directory or the file itself)."""
+    path = _file(run_dir, SUMMARY_FILE)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise _fail(path, "no such file") from None
+    except (OSError, ValueError) as exc:
+        raise _fail(path, f"cannot read the run summary ({type(exc).__name__}: {exc})") from None
+    if not isinstance(d, dict):
+        raise _fail(path, "not a JSON object")
+    return d
+
+
+# ---------------------------------------------------------------------------- scene.toml
+def write_scene(run_dir, scene) -> Path:
+    """``scene.toml``: a :class:`~tibrick.scene.Scene` (``to_toml()``) or TOML text."""
+    text = scene if isinstance(scene, str) else scene.to_toml()
+    return _write_text(Path(run_dir) / SCENE_FILE, text)
+
+
+def read_scene(run_dir):
+    """The :class:`~tibrick.scene.Scene` of ``scene.toml`` (the scene as run)."""
+    from .scene import load
+
+    p = Path(run_dir)
+    path = p / SCENE_FILE if not p.is_file() else p
+    if not path.is_file():
+        raise _fail(p, f"no {SCENE_FILE} (the scene as run): is this a run directory?")
+    return load(path)
+
+
+# ---------------------------------------------------------------------------- energy.csv
+def write_energy(run_dir, energy: Mapping[str, np.ndarray]) -> Path:
+    """``energy.csv`` from ``{column: (n_e,)}`` with the columns of ``ENERGY_COLUMNS``."""
+    data = np.column_stack([np.asarray(energy[c], float) for c in ENERGY_COLUMNS])
+    return _write_csv(Path(run_dir) / ENERGY_FILE, data, ENERGY_COLUMNS)
+
+
+def read_energy(run_dir) -> dict[str, np.ndarray]:
+    """``{column: (n_e,)}`` of ``energy.csv``, one entry per header column."""
+    path = _file(run_dir, ENERGY_FILE)
+    cols, data = _read_csv(path)
+    missing = [c for c in ENERGY_COLUMNS if c not in cols]
+    if missing:
+        raise _fail(path, f"no column {missing[0]!r}; expected {','.join(ENERGY_COLUMNS)}")
+    return {c: data[:, i].copy() for i, c in enumerate(cols)}
+
+
+# ---------------------------------------------------------------------------- probes.csv
+def write_probes(run_dir, t, probes: Mapping[str, np.ndarray]) -> Path:
+    """``probes.csv`` from the times ``t`` (n_p,) and ``{name: (n_p, 3)}`` (u1, u2, theta3)."""
+    cols = ["t"] + [f"{n}.{d}" for n in probes for d in DOFS]
+    if probes:
+        data = np.column_stack([np.asarray(t, float)] + [np.asarray(probes[n], float) for n in probes])
+    else:
+        data = np.zeros((0, 1))
+    return _write_csv(Path(run_dir) / PROBES_FILE, data, cols)
+
+
+def read_probes(run_dir) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``(t (n_p,), {name: (n_p, 3)})`` of ``probes.csv``, probes in file order."""
+    path = _file(run_dir, PROBES_FILE)
+    cols, data = _read_csv(path)
+    if cols[0] != "t" or (len(cols) - 1) % len(DOFS):
+        raise _fail(path, "header must be t followed by <name>.u1,<name>.u2,<name>.theta3 per probe")
+    probes = {}
+    for k in range(1, len(cols), len(DOFS)):
+        names = [c.rsplit(".", 1) for c in cols[k:k + len(DOFS)]]
+        if any(len(nd) != 2 or nd[0] != names[0][0] or nd[1] != d for nd, d in zip(names, DOFS)):
+            raise _fail(path, f"columns {','.join(cols[k:k + len(DOFS)])}: expected "
+                              f"<name>.u1,<name>.u2,<name>.theta3")
+        probes[names[0][0]] = data[:, k:k + len(DOFS)].copy()
+    return data[:, 0].copy(), probes
+
+
+# ---------------------------------------------------------------------------- snapshots
+def snapshot_name(t: float) -> str:
+    """``t_<seconds>.npz`` with ``<seconds>`` as ``f"{t:.6g}"``."""
+    return f"t_{t:.6g}.npz"
+
+
+def snapshot_time(path) -> float | None:
+    """Seconds from a ``t_<seconds>.npz`` name (None when the name does not say)."""
+    m = _SNAP_RE.match(Path(path).name)
+    if not m:
+        return None
+    try:
+        return float(m.group(1))
+    except ValueError:
+        return None
+
+
+def write_snapshot(run_dir, t: float, x, u, v, *, nbr=None, half=None, **extra) -> Path:
+    """``snapshots/t_<seconds>.npz`` with ``x`` (N, 2), ``u`` (N, 3), ``v`` (N, 3) and,
+    when given, ``nbr`` (N, S), ``half`` (N, 3) and any ``extra`` arrays."""
+    arrays = {"x": x, "u": u, "v": v}
+    if nbr is not None:
+        arrays["nbr"] = nbr
+    if half is not None:
+        arrays["half"] = half
+    arrays.update(extra)
+    return _write_npz(Path(run_dir) / SNAPSHOT_DIR / snapshot_name(t), arrays)
+
+
+def list_snapshots(run_dir_or_npz) -> list[tuple[float | None, Path]]:
+    """[(t, path)] of the snapshot files of a run directory (sorted by t), of a
+    ``snapshots/`` folder, or of one file.
+
+    Raises FileNotFoundError when a directory holds no ``t_<seconds>.npz``."""
+    p = Path(run_dir_or_npz)
+    if p.is_file():
+        return [(snapshot_time(p), p)]
+    d = p / SNAPSHOT_DIR if (p / SNAPSHOT_DIR).is_dir() else p
+    files = sorted(d.glob("t_*.npz"))
+    out = [(snapshot_time(f), f) for f in files]
+    if not out:
+        raise FileNotFoundError(f"{p}: no {SNAPSHOT_DIR}/t_<seconds>.npz files")
+    return sorted(out, key=lambda tf: (tf[0] is None, tf[0] or 0.0))
+
+
+def read_snapshot(path) -> dict:
+    """{"x", "u", "v", "t", ...} of one snapshot file (extra arrays kept; ``t`` in s
+    from an array ``t`` if present, else from the name, else None)."""
+    with _np_load(path, "the snapshot") as z:
+        d = {k: z[k] for k in z.files}
+    if "t" in d:
+        d["t"] = float(np.asarray(d["t"]).reshape(-1)[0])
+    else:
+        d["t"] = snapshot_time(path)
+    return d
+
+
+# ---------------------------------------------------------------------------- strips.npz
+def write_strips(run_dir, t, strips: Mapping[str, Mapping[str, Any]]) -> Path:
+    """``strips.npz`` from the times ``t`` (n_t,) and ``{name: {"x": (n_x,), "u": (n_t, n_x, 3),
+    "angle_deg": optional, "width": optional}}``; the angle defaults to
+    :data:`DEFAULT_ANGLES` (0 horizontal, 90 otherwise)."""
+    arrs: dict[str, Any] = {"t": np.asarray(t), "names": np.array(list(strips))}
+    for name, s in strips.items():
+        arrs[f"{name}_x"] = s["x"]
+        arrs[f"{name}_u"] = s["u"]
+        angle = s.get("angle_deg")
+        arrs[f"{name}_angle_deg"] = float(angle if angle is not None else DEFAULT_ANGLES.get(name, 90.0))
+        if s.get("width") is not None:
+            arrs[f"{name}_width"] = int(s["width"])
+    return _write_npz(Path(run_dir) / STRIPS_FILE, arrs)
+
+
+def read_strips(run_dir_or_file) -> dict:
+    """Read and check the format of ``strips.npz`` (a run directory or the file).
+
+    Returns ``{"t": (n_t,), "strips": {name: {"x": (n_x,), "u": (n_t, n_x, 3),
+    "angle_deg": float, "width": int | None}}}``, strips in file order (float64).
+    Raises InputError (one line) for a missing, unreadable or malformed file:
+    no ``t``, no strips, a missing ``<name>_x`` / ``<name>_u``, shapes that do
+    not agree, non-finite values, or no angle for a strip without a default.
+    """
+    path = _file(run_dir_or_file, STRIPS_FILE)
+    with _np_load(path, "strip samples") as npz:
+        keys = set(npz.files)
+        if "t" not in keys:
+            raise _fail(path, "no array 't' (the sample times, s)")
+        t = np.asarray(npz["t"], float).ravel()
+        if "names" in keys:
+            names = [str(n) for n in np.atleast_1d(npz["names"])]
+        else:
+            names = sorted(k[:-2] for k in keys if k.endswith("_u"))
+        if not names:
+            raise _fail(path, "no strips (expected arrays '<name>_x' and '<name>_u')")
+        out = {}
+        for name in names:
+            for suffix in ("_x", "_u"):
+                if name + suffix not in keys:
+                    raise _fail(path, f"strip {name!r}: no array '{name}{suffix}'")
+            x = np.asarray(npz[name + "_x"], float).ravel()
+            u = np.asarray(npz[name + "_u"], float)
+            if u.shape != (len(t), len(x), 3):
+                raise _fail(path, f"'{name}_u' has shape {u.shape}; expected (n_t, n_x, 3) = "
+                                  f"({len(t)}, {len(x)}, 3)")
+            if not np.all(np.isfinite(u)):
+                raise _fail(path, f"'{name}_u' contains non-finite values")
+            if name + "_angle_deg" in keys:
+                angle = float(np.asarray(npz[name + "_angle_deg"]).ravel()[0])
+            elif name in DEFAULT_ANGLES:
+                angle = DEFAULT_ANGLES[name]
+            else:
+                raise _fail(path, f"strip {name!r}: no '{name}_angle_deg' (its direction, degrees)")
+            width = int(np.asarray(npz[name + "_width"]).ravel()[0]) if name + "_width" in keys else None
+            out[name] = {"x": x, "u": u, "angle_deg": angle, "width": width}
+    return {"t": t, "strips": out}
+
+
+# ---------------------------------------------------------------------------- field.npz
+_FIELD_REQUIRED = ("t", "x", "u", "dt", "period")
+
+
+def write_field(run_dir, field: Mapping[str, Any]) -> Path:
+    """``field.npz`` from ``{"t", "x", "u", "dt", "period", "nx", "ny", "mass_diag", "xis"}``
+    (shapes in the module docstring; more arrays are kept)."""
+    missing = [k for k in _FIELD_REQUIRED if k not in field]
+    if missing:
+        raise ValueError(f"field.npz needs {', '.join(missing)}")
+    return _write_npz(Path(run_dir) / FIELD_FILE, dict(field))
+
+
+def read_field(run_dir_or_file) -> dict:
+    """The arrays of ``field.npz`` (a run directory or the file): ``dt`` as float,
+    ``nx`` / ``ny`` as int; ``nx``, ``ny``, ``mass_diag``, ``xis`` absent in old files."""
+    path = _file(run_dir_or_file, FIELD_FILE)
+    with _np_load(path, "the periodic field") as z:
+        d = {k: z[k] for k in z.files}
+    missing = [k for k in _FIELD_REQUIRED if k not in d]
+    if missing:
+        raise _fail(path, f"no array {missing[0]!r}")
+    d["dt"] = float(np.asarray(d["dt"]).reshape(-1)[0])
+    for k in ("nx", "ny"):
+        if k in d:
+            d[k] = int(np.asarray(d[k]).reshape(-1)[0])
+    if d["u"].ndim != 3 or d["u"].shape[0] != len(d["t"]) or d["u"].shape[1:] != (len(d["x"]), 3):
+        raise _fail(path, f"'u' has shape {d['u'].shape}; expected (n_t, N, 3) = "
+                          f"({len(d['t'])}, {len(d['x'])}, 3)")
+    return d

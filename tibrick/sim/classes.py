@@ -1,0 +1,75 @@
+"""Body classes: bodies that gather alike share one row of the device tables.
+
+A regular wall has a few dozen distinct rows (interior bricks, each edge, each
+corner, half bricks) among its N bodies, so per body the integrator reads one
+int32 class besides its state, and the operator tables are tiny.  A class is a
+distinct row of
+
+    key_i = (flags_i, mass id_i, signature_i of every class-based term),
+
+where a term's signature holds its block ids and neighbour offsets
+(:meth:`tibrick.sim.terms.BlockSparseTerm.signature`).
+
+:func:`dominant` picks the block signature (ignoring offsets) that covers most
+free bodies; the integrator compiles its blocks in as constants (the fast
+path).  If a single class covers at least ``min_share`` of the bodies, its
+neighbour offsets become constants too.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+FIXED = 1          # class flags
+PRESCRIBED = 2
+FAST = 4           # a free class of the dominant signature (blocks compiled in)
+
+
+def body_classes(flags: np.ndarray, mass_diag: np.ndarray, signatures) -> dict:
+    """Compress bodies into classes.
+
+    Args:
+      flags: (N,) int FIXED | PRESCRIBED bits.
+      mass_diag: (N, 3) (m, m, I33).
+      signatures: per class-based term a (N, k) int array.
+
+    Returns dict(cls (N,) int32, flags (Cl,) int32, rep (Cl,) a body of each class,
+    mass_id (N,)).
+    """
+    n = len(flags)
+    _, mass_id = np.unique(np.asarray(mass_diag, float), axis=0, return_inverse=True)
+    mass_id = mass_id.reshape(-1)
+    key = np.column_stack([np.asarray(flags, np.int64), mass_id.astype(np.int64)]
+                          + [np.asarray(s, np.int64).reshape(n, -1) for s in signatures])
+    _, rep, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    return dict(cls=inv.astype(np.int32), flags=np.asarray(flags, np.int32)[rep].copy(), rep=rep,
+                mass_id=mass_id)
+
+
+def dominant(tab: dict, op_signatures, n_bodies: int, min_share: float = 0.5):
+    """The fast path: (classes, rep body, static offsets) or None.
+
+    Among free, unprescribed classes, the (mass, blocks) signature that covers most
+    bodies; None if it covers less than ``min_share`` of them.  ``classes`` are the
+    classes to flag FAST; when one class alone covers ``min_share`` it is the only
+    one, and its offsets are static.
+    """
+    cls, flags, rep = tab["cls"], tab["flags"], tab["rep"]
+    cnt = np.bincount(cls, minlength=len(flags))
+    free = np.flatnonzero(flags == 0)
+    if len(free) == 0:
+        return None
+    cols = [tab["mass_id"][rep[free]][:, None]] + [np.asarray(s)[rep[free]].reshape(len(free), -1)
+                                                   for s in op_signatures]
+    sig = np.column_stack(cols)
+    _, inv = np.unique(sig, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    share = np.bincount(inv, weights=cnt[free])
+    best = int(np.argmax(share))
+    if share[best] < min_share * n_bodies:
+        return None
+    classes = free[inv == best]
+    big = classes[np.argmax(cnt[classes])]
+    if cnt[big] >= min_share * n_bodies:
+        return np.array([big]), int(rep[big]), True
+    return classes, int(rep[classes[0]]), False

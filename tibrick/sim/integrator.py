@@ -1,0 +1,508 @@
+"""Velocity Verlet on Taichi over the force terms of a :class:`~tibrick.sim.system.System`.
+
+Time stepping
+-------------
+Velocity Verlet (kick, drift, force, kick) runs in its leapfrog form, which
+produces the same u_n exactly:
+
+    w_{n+1} = w_n + dt M^-1 f(u_n, w_n),    u_{n+1} = u_n + dt w_{n+1},
+
+where w_n = v_{n-1/2}; the full-step velocity is v_n = w_n + dt/2 M^-1 f(u_n)
+(computed only when asked: :meth:`Integrator.snapshot`, :meth:`Integrator.energy`).
+One parallel loop per step reads u_n (ping-pong buffers of the
+:class:`~tibrick.sim.state.State`, so neighbours are read while the next u is
+written, race free) and needs no force array.
+
+The force is the sum of the system's terms (:mod:`tibrick.sim.terms`), composed
+at compile time:
+
+    f_i = sum_stiffness f_t(u)_i + sum_damping f_t(w_n)_i,
+
+each gathered per body without atomics.  "diagonal" damping terms (the
+rotational damping of App. E) enter the kick by the trapezoidal rule,
+
+    w_{n+1,k} = (w_{n,k} (1 - b_k) + dt a_k) / (1 + b_k),    b_k = rate_k dt / 2,
+
+unconditionally stable for that term.  The dissipated energy of each
+dissipative term is the work of its force over each kick, accumulated per body
+in f64 (a per-step reduction into one scalar would be an atomic per
+body-step).
+
+Bodies are compressed into classes (:mod:`tibrick.sim.classes`); the dominant
+class's blocks are compiled in as constants.  Prescribed DOFs
+(:class:`tibrick.sim.excite.PulseTable`) are set to f(t) every step; fixed
+bodies are never updated and stay at zero.
+"""
+
+import math
+import time
+
+import numpy as np
+import taichi as ti
+
+from .. import runtime
+from ..errors import InputError, NumericalError
+from .classes import FAST, FIXED, PRESCRIBED, body_classes, dominant
+from .excite import PulseTable
+from .state import State
+from .terms import Context
+
+DEFAULT_LAYOUT = "aos"
+DEFAULT_BLOCK = 4          # steps per launch of the parallel kernel
+SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
+
+
+@ti.data_oriented
+class Integrator:
+    """One simulation of a system: its state, and velocity Verlet over its terms.
+
+    Args:
+      system: bodies, force terms and pulses (:class:`~tibrick.sim.system.System`).
+      dt: time step (s).
+      precision, arch, threads: passed to :func:`tibrick.runtime.ensure` (None:
+        keep the current settings, default cpu / f64).
+      dt_crit: the critical step if known; a dt above it raises NumericalError
+        unless ``allow_unstable``.
+      layout: "aos" | "soa" | "vec" storage of the per-body state.
+      block: steps per launch of the parallel kernel (even).
+      serial: run the steps in one serial kernel (default: below SERIAL_BELOW bodies).
+      fast: compile the dominant class's blocks in as constants.
+      block_dim: Taichi block_dim of the step loop (0: Taichi's default).
+    """
+
+    def __init__(self, system, dt: float, precision: str | None = None, arch: str | None = None,
+                 dt_crit: float | None = None, allow_unstable: bool = False, layout: str = DEFAULT_LAYOUT,
+                 block: int = DEFAULT_BLOCK, serial: bool | None = None, threads: int | None = None,
+                 fast: bool = True, block_dim: int = 0):
+        if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
+            raise InputError(f"dt must be a positive number, got {dt!r}")
+        if block < 2 or block % 2:
+            raise InputError(f"block must be an even number >= 2, got {block!r}")
+        self.settings = runtime.ensure(arch, precision, threads)
+        self._gen = runtime.generation()
+        self.system = system
+        self.model = model = system.model
+        self.dt = float(dt)
+        self.dt_crit = None if dt_crit is None else float(dt_crit)
+        if self.dt_crit is not None and self.dt > self.dt_crit and not allow_unstable:
+            raise NumericalError(f"dt = {self.dt:.6g} s is above dt_crit = {self.dt_crit:.6g} s: "
+                                 "velocity Verlet would be unstable")
+        self.block = int(block)
+        self.block_dim = int(block_dim)
+        self.N = n = model.n_bodies
+        on_cpu = self.settings["arch"] == "cpu"
+        self.serial = (on_cpu and n < SERIAL_BELOW) if serial is None else bool(serial)
+        self.ft = runtime.float_type()
+        self.npf = runtime.np_float()
+
+        terms = tuple(system.terms)
+        self.stiff = [t for t in terms if t.kind == "stiffness"]
+        self.damp = [t for t in terms if t.kind == "damping"]
+        self.diag = [t for t in terms if t.kind == "diagonal"]
+        self.dissipative = self.damp + self.diag
+        names = [t.name for t in self.dissipative]
+        if len(set(names)) != len(names):
+            raise InputError(f"dissipative terms need distinct names, got {names}")
+        self.diag_beta = [tuple(0.5 * r * self.dt for r in t.rate) for t in self.diag]
+        self.beta = tuple(sum(b[k] for b in self.diag_beta) for k in range(3))
+
+        flags = model.fixed.astype(np.int32) * FIXED
+        for p in system.pulses:
+            flags[p.body] |= PRESCRIBED
+        classed = [t for t in terms if hasattr(t, "signature")]
+        tab = body_classes(flags, model.mass_diag(), [t.signature() for t in classed])
+        dom = dominant(tab, [t.op_signature() for t in classed], n) if fast else None
+        self.has_fast = dom is not None
+        fast_rep, static_off = None, False
+        if self.has_fast:
+            fast_classes, fast_rep, static_off = dom
+            tab["flags"][fast_classes] |= FAST
+            self.fast_invm = [float(1.0 / v) for v in model.mass_diag()[fast_rep]]
+        self.n_classes = len(tab["flags"])
+        self._tab = tab
+
+        self.state = State(n, self.dt, self.ft, self.npf, two_w=bool(self.damp), layout=layout)
+        self.pulses = PulseTable(system.pulses, self.dt, self.ft)
+        ctx = Context(n=n, ft=self.ft, npf=self.npf, cls=tab["cls"], rep=tab["rep"], fast_rep=fast_rep,
+                      static_off=static_off)
+        for t in terms:
+            t.setup(ctx)
+        self.Q = None                                    # forces(u) input, made on first use
+        self.X = ti.Vector.field(2, self.ft, shape=n)
+        self.cflag = ti.field(ti.i32, shape=self.n_classes)
+        self.cinvm = ti.Vector.field(3, self.ft, shape=self.n_classes)
+        self.cmass = ti.Vector.field(3, self.ft, shape=self.n_classes)
+        self.acc = ti.field(ti.f64, shape=8)
+        self.D = [ti.field(ti.f64, shape=n) for _ in self.dissipative]
+        self.diss = ti.field(ti.f64, shape=max(len(self.dissipative), 1))
+        mass = model.mass_diag()[tab["rep"]]
+        invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
+        self._k_upload(tab["cls"], np.ascontiguousarray(model.x, dtype=self.npf), tab["flags"],
+                       np.column_stack([invm, mass]).astype(self.npf))
+        self.wall_s = 0.0
+        self.body_steps = 0
+
+    # ------------------------------------------------------------------ setup
+    @ti.kernel
+    def _k_upload(self, cls: ti.types.ndarray(), x: ti.types.ndarray(), flags: ti.types.ndarray(),
+                  cf: ti.types.ndarray()):
+        for i in range(self.N):
+            self.state.tag[i] = cls[i]
+            self.X[i] = ti.Vector([x[i, 0], x[i, 1]])
+        for c in range(self.n_classes):
+            self.cflag[c] = flags[c]
+            for k in ti.static(range(3)):
+                self.cinvm[c][k] = cf[c, k]
+                self.cmass[c][k] = cf[c, 3 + k]
+        self._zero_diss()
+
+    def _check_live(self):
+        if runtime.generation() != self._gen:
+            raise RuntimeError("Taichi was re-initialised (tibrick.runtime.init with other settings) "
+                               "after this simulation was made: its fields are gone; make a new one")
+
+    # ------------------------------------------------------------------ Taichi functions
+    @ti.func
+    def _term_force(self, term: ti.template(), i, c, src: ti.template(), p, fast: ti.template()):
+        """One term's force on body i; ``fast``: its compiled-in blocks for FAST classes
+        (the step kernels; the others keep to the tables, which compiles faster)."""
+        f = ti.Vector.zero(self.ft, 3)
+        if ti.static(fast and self.has_fast and hasattr(term, "force_fast")):
+            if self.cflag[c] == FAST:
+                f = term.force_fast(i, c, src, p)
+            else:
+                f = term.force(i, c, src, p)
+        else:
+            f = term.force(i, c, src, p)
+        return f
+
+    @ti.func
+    def _inv_mass(self, c, fast: ti.template()):
+        r = self.cinvm[c]
+        if ti.static(fast and self.has_fast):
+            if self.cflag[c] == FAST:
+                r = ti.Vector(ti.static(self.fast_invm), self.ft)
+        return r
+
+    @ti.func
+    def _prescribe(self, i, fl, vec, t, kind: ti.template()):
+        out = vec
+        if ti.static(self.pulses.n > 0):
+            if fl & PRESCRIBED:
+                out = self.pulses.apply(i, vec, t, kind)
+        return out
+
+    @ti.func
+    def _velocity(self, i, c, p, t, a):
+        """v_n = w_n + dt/2 a_n given a_n (all explicit terms); the diagonal terms'
+        share -rate w_n; zero on fixed bodies, f'(t) on prescribed DOFs."""
+        fl = self.cflag[c]
+        v = ti.Vector.zero(self.ft, 3)
+        if fl & FIXED == 0:
+            w = self.state.w(i, p)
+            acc = a
+            for k in ti.static(range(3)):
+                if ti.static(self.beta[k] != 0.0):
+                    acc[k] -= 2.0 * ti.static(self.beta[k] / self.dt) * w[k]
+            v = self._prescribe(i, fl, w + 0.5 * ti.static(self.dt) * acc, t, 1)
+        return v
+
+    @ti.func
+    def _step_body(self, i, p, t_new):
+        """One leapfrog step of body i: reads buffer p, writes buffer 1 - p."""
+        c = self.state.tag[i]
+        fl = self.cflag[c]
+        if fl & FIXED == 0:
+            q = 1 - p
+            fs = [self._term_force(t, i, c, self.state.U, p, True) for t in ti.static(self.stiff)]
+            fd = [self._term_force(t, i, c, self.state.W, p, True) for t in ti.static(self.damp)]
+            f = ti.Vector.zero(self.ft, 3)
+            for k in ti.static(range(len(fs))):
+                f += fs[k]
+            for k in ti.static(range(len(fd))):
+                f += fd[k]
+            a = f * self._inv_mass(c, True)
+            dt = ti.static(self.dt)
+            wi = self.state.w(i, p)
+            wn = wi + dt * a
+            for k in ti.static(range(3)):
+                if ti.static(self.beta[k] != 0.0):
+                    b = ti.static(self.beta[k])
+                    wn[k] = (wi[k] * (1.0 - b) + dt * a[k]) / (1.0 + b)
+            for m in ti.static(range(len(self.damp))):
+                self.D[m][i] += -dt * ti.cast(fd[m].dot(0.5 * (wi + wn)), ti.f64)
+            for m in ti.static(range(len(self.diag))):
+                for k in ti.static(range(3)):
+                    if ti.static(self.diag_beta[m][k] != 0.0):
+                        om = ti.cast(0.5 * (wi[k] + wn[k]), ti.f64)
+                        self.D[ti.static(len(self.damp) + m)][i] += 2.0 * ti.static(self.diag_beta[m][k]) \
+                            * ti.cast(self.cmass[c][k], ti.f64) * om * om
+            un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
+            self.state.set_w(i, q, self._prescribe(i, fl, wn, t_new, 2))
+            self.state.U[i, q] = un
+
+    @ti.func
+    def _accel_tables(self, i, c, p):
+        """a_n from every explicit term by the tables, and the stiffness force alone."""
+        fk = ti.Vector.zero(self.ft, 3)
+        for t in ti.static(self.stiff):
+            fk += t.force(i, c, self.state.U, p)
+        f = fk
+        for t in ti.static(self.damp):
+            f += t.force(i, c, self.state.W, p)
+        return f * self.cinvm[c], fk
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
+        """nsub steps, one top-level parallel loop each."""
+        for s in ti.static(range(nsub)):
+            if ti.static(self.block_dim > 0):
+                ti.loop_config(block_dim=self.block_dim)
+            for i in range(self.N):
+                self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt)
+
+    @ti.kernel
+    def _k_ser(self, nsteps: ti.i32, t0: ti.f64, p0: ti.i32):
+        """nsteps steps in one serial loop (small models: no launch or thread overhead)."""
+        ti.loop_config(serialize=True)
+        for s in range(nsteps):
+            p = (p0 + s) % 2
+            t1 = t0 + (s + 1) * self.dt
+            for i in range(self.N):
+                self._step_body(i, p, t1)
+
+    @ti.kernel
+    def _k_energy(self, t: ti.f64, p: ti.i32):
+        for k in range(7):
+            self.acc[k] = 0.0
+        for i in range(self.N):
+            c = self.state.tag[i]
+            u = self.state.U[i, p]
+            a, fk = self._accel_tables(i, c, p)
+            v = self._velocity(i, c, p, t, a)
+            m = self.cmass[c]
+            x = self.X[i]
+            m0 = ti.cast(m[0], ti.f64)
+            v0, v1, v2 = ti.cast(v[0], ti.f64), ti.cast(v[1], ti.f64), ti.cast(v[2], ti.f64)
+            self.acc[0] += 0.5 * m0 * (v0 * v0 + v1 * v1)
+            self.acc[1] += 0.5 * ti.cast(m[2], ti.f64) * v2 * v2
+            self.acc[2] += -0.5 * ti.cast(u.dot(fk), ti.f64)
+            self.acc[3] += m0 * v0
+            self.acc[4] += m0 * v1
+            self.acc[5] += m0 * (ti.cast(x[0], ti.f64) * v1 - ti.cast(x[1], ti.f64) * v0) \
+                + ti.cast(m[2], ti.f64) * v2
+            self.acc[6] += ti.cast(u.norm_sqr() + self.state.w(i, p).norm_sqr(), ti.f64)
+
+    @ti.func
+    def _zero_diss(self):
+        for i in range(self.N):
+            for m in ti.static(range(len(self.D))):
+                self.D[m][i] = 0.0
+
+    @ti.kernel
+    def _k_zero_diss(self):
+        self._zero_diss()
+
+    @ti.kernel
+    def _k_sum_diss(self):
+        for m in ti.static(range(len(self.D))):
+            self.diss[m] = 0.0
+        for i in range(self.N):
+            for m in ti.static(range(len(self.D))):
+                self.diss[m] += self.D[m][i]
+
+    @ti.kernel
+    def _k_norm(self, p: ti.i32):
+        self.acc[7] = 0.0
+        for i in range(self.N):
+            self.acc[7] += ti.cast(self.state.U[i, p].norm_sqr() + self.state.w(i, p).norm_sqr(), ti.f64)
+
+    @ti.kernel
+    def _k_vel(self, t: ti.f64, p: ti.i32, out: ti.types.ndarray()):
+        for i in range(self.N):
+            c = self.state.tag[i]
+            a, fk = self._accel_tables(i, c, p)
+            v = self._velocity(i, c, p, t, a)
+            for k in ti.static(range(3)):
+                out[i, k] = v[k]
+
+    @ti.kernel
+    def _k_load(self, t: ti.f64, u: ti.types.ndarray(), v: ti.types.ndarray()):
+        """u -> u[., 0] (prescribed DOFs: f(t)), v -> w[., 0]; buffers 1 zeroed."""
+        for i in range(self.N):
+            ui = ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft)
+            self.state.U[i, 0] = self._prescribe(i, self.cflag[self.state.tag[i]], ui, t, 0)
+            self.state.U[i, 1] = ti.Vector.zero(self.ft, 3)
+            self.state.set_w(i, 0, ti.Vector([v[i, 0], v[i, 1], v[i, 2]], self.ft))
+            if ti.static(self.state.two_w):
+                self.state.W[i, 1] = ti.Vector.zero(self.ft, 3)
+
+    @ti.kernel
+    def _k_init_w(self, t: ti.f64, out: ti.types.ndarray()):
+        """w[., 0] holds v_n: out gets w_n = v_n - dt/2 a_n (prescribed DOFs: the
+        backward difference of f)."""
+        for i in range(self.N):
+            c = self.state.tag[i]
+            fl = self.cflag[c]
+            w = ti.Vector.zero(self.ft, 3)
+            if fl & FIXED == 0:
+                a, fk = self._accel_tables(i, c, 0)
+                v = self.state.w(i, 0)
+                for k in ti.static(range(3)):
+                    if ti.static(self.beta[k] != 0.0):
+                        a[k] -= 2.0 * ti.static(self.beta[k] / self.dt) * v[k]
+                w = self._prescribe(i, fl, v - 0.5 * ti.static(self.dt) * a, t, 2)
+            for k in ti.static(range(3)):
+                out[i, k] = w[k]
+
+    @ti.kernel
+    def _k_store_w(self, w: ti.types.ndarray()):
+        for i in range(self.N):
+            self.state.set_w(i, 0, ti.Vector([w[i, 0], w[i, 1], w[i, 2]], self.ft))
+
+    @ti.kernel
+    def _k_forces(self, out: ti.types.ndarray()):
+        for i in range(self.N):
+            c = self.state.tag[i]
+            f = ti.Vector.zero(self.ft, 3)
+            for t in ti.static(self.stiff):
+                f += t.force(i, c, self.Q, 0)
+            for k in ti.static(range(3)):
+                out[i, k] = f[k]
+
+    @ti.kernel
+    def _k_put_q(self, u: ti.types.ndarray()):
+        for i in range(self.N):
+            self.Q[i, 0] = ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft)
+
+    # ------------------------------------------------------------------ Python API
+    @property
+    def t(self) -> float:
+        """Current time (s)."""
+        return self.state.t
+
+    @property
+    def step_count(self) -> int:
+        return self.state.step
+
+    def set_state(self, u=None, v=None, t: float = 0.0) -> None:
+        """Set displacements u and velocities v (N, 3) at time t (default zeros, t = 0).
+
+        Fixed bodies are set to zero; prescribed DOFs follow their f(t), f'(t).
+        Resets the dissipated energies.
+        """
+        self._check_live()
+        n = self.N
+        u = np.zeros((n, 3)) if u is None else np.array(u, dtype=float).reshape(n, 3)
+        v = np.zeros((n, 3)) if v is None else np.array(v, dtype=float).reshape(n, 3)
+        u[self.model.fixed] = 0.0
+        v[self.model.fixed] = 0.0
+        self.state.reset(t)
+        self._k_load(self.t, u.astype(self.npf), v.astype(self.npf))
+        w = np.empty((n, 3), self.npf)
+        self._k_init_w(self.t, w)
+        self._k_store_w(w)
+        self._k_zero_diss()
+
+    def advance(self, n_steps: int, check: bool = True) -> None:
+        """Advance ``n_steps`` steps; then (``check``) raise NumericalError if any
+        displacement or velocity is not finite (one reduction)."""
+        self._check_live()
+        n_steps = int(n_steps)
+        if n_steps < 0:
+            raise InputError(f"n_steps must be >= 0, got {n_steps}")
+        st = self.state
+        t0 = time.perf_counter()
+        if self.serial:
+            if n_steps:
+                self._k_ser(n_steps, self.t, st.parity)
+        else:
+            b = self.block
+            done = 0
+            while n_steps - done >= b:
+                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b)
+                done += b
+            while done < n_steps:
+                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1)
+                done += 1
+        st.advanced(n_steps)
+        ti.sync()
+        self.wall_s += time.perf_counter() - t0
+        self.body_steps += n_steps * self.N
+        if check:
+            self.check_finite()
+
+    def check_finite(self) -> None:
+        """Raise NumericalError if the state has a non-finite value."""
+        self._check_live()
+        self._k_norm(self.state.parity)
+        if not math.isfinite(self.acc[7]):
+            raise NumericalError(self._failure_message())
+
+    def _failure_message(self) -> str:
+        dtc = self.dt_crit
+        if dtc is None:
+            try:
+                dtc = self.system.dt_crit()
+            except Exception:  # noqa: BLE001 - the message must come out anyway
+                dtc = float("nan")
+        return (f"non-finite displacements or velocities at t = {self.t:.6g} s (step {self.step_count}): "
+                f"dt = {self.dt:.6g} s, dt_crit = {dtc:.6g} s")
+
+    def displacements(self) -> np.ndarray:
+        """(N, 3) u_n as float64."""
+        self._check_live()
+        return self.state.displacements().astype(np.float64)
+
+    def velocities(self) -> np.ndarray:
+        """(N, 3) the full-step velocity v_n as float64."""
+        self._check_live()
+        out = np.empty((self.N, 3), self.npf)
+        self._k_vel(self.t, self.state.parity, out)
+        return out.astype(np.float64)
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u_n, v_n), each (N, 3) float64."""
+        return self.displacements(), self.velocities()
+
+    def forces(self, u) -> np.ndarray:
+        """Generalised forces of the stiffness terms (N, 3) at displacements u (every
+        body as given): -K u for linear terms."""
+        self._check_live()
+        if self.Q is None:
+            self.Q = ti.Vector.field(3, self.ft, shape=(self.N, 1))
+        self._k_put_q(np.ascontiguousarray(np.asarray(u, dtype=float).reshape(self.N, 3), dtype=self.npf))
+        out = np.empty((self.N, 3), self.npf)
+        self._k_forces(out)
+        return out.astype(np.float64)
+
+    def energy(self) -> dict:
+        """Energies (J) and momenta at the current step.
+
+        Keys: kinetic_u, kinetic_theta, potential (of every stiffness term), total
+        (the three summed), dissipated (all dissipative terms), dissipated_<name>
+        per dissipative term, balance (total + dissipated), momentum (P1, P2),
+        angular_momentum (L3 about the origin, incl. spins), finite, t.
+        """
+        self._check_live()
+        self._k_energy(self.t, self.state.parity)
+        acc = self.acc.to_numpy()
+        if self.D:
+            self._k_sum_diss()
+        diss = self.diss.to_numpy()[:len(self.D)]
+        ku, kth, pot = float(acc[0]), float(acc[1]), float(acc[2])
+        total = ku + kth + pot
+        dis = float(diss.sum())
+        out = dict(t=self.t, kinetic_u=ku, kinetic_theta=kth, potential=pot, total=total,
+                   dissipated=dis, balance=total + dis,
+                   momentum=(float(acc[3]), float(acc[4])), angular_momentum=float(acc[5]),
+                   finite=bool(math.isfinite(acc[6])))
+        for term, d in zip(self.dissipative, diss):
+            out[f"dissipated_{term.name}"] = float(d)
+        return out
+
+    @property
+    def body_steps_per_s(self) -> float:
+        """Throughput of :meth:`advance` so far (bodies x steps / wall seconds)."""
+        return self.body_steps / self.wall_s if self.wall_s > 0 else float("nan")

@@ -1,0 +1,142 @@
+"""The state of a simulation on the device: :class:`State`.
+
+Velocity Verlet runs in its leapfrog form (:mod:`tibrick.sim.integrator`), so the
+state is u_n and w_n = v_{n - 1/2}:
+
+* ``U``: (N, 2) vec3 fields, u of body i in buffer ``U[i, p]``; the integrator
+  reads buffer ``parity`` and writes ``1 - parity`` (ping-pong, race free).
+* ``W``: (N, 2) vec3 with explicit damping terms (they read the lagged w of the
+  neighbours), else (N,) updated in place.
+* ``tag``: (N,) int32, each body's class in the integrator's tables; placed with
+  the state so that one cache line holds a body's state and class (AoS).
+* ``t``, ``step``: the time and the number of steps since ``t0``.
+
+Layouts: "aos" (per body: u, w, tag together), "vec" (one array of vec3 per
+buffer) and "soa" (one array per component).
+
+Readers (samplers, energy, checkpoints) use :meth:`State.u_field` and
+:attr:`State.parity` on the device, and :meth:`to_numpy` / :meth:`from_numpy`
+on the host (raw u_n and w_n, t0 and the step count).
+"""
+
+import numpy as np
+import taichi as ti
+
+from ..errors import InputError
+from ..vocab import LAYOUTS
+
+
+@ti.data_oriented
+class State:
+    """u, w, t and the step count of N bodies (see the module docstring).
+
+    Args:
+      n: number of bodies.
+      dt: time step (s): ``t = t0 + step * dt``.
+      ft, npf: Taichi and numpy float types.
+      two_w: keep two w buffers (explicit damping terms).
+      layout: one of :data:`tibrick.vocab.LAYOUTS`.
+    """
+
+    def __init__(self, n: int, dt: float, ft, npf, two_w: bool, layout: str = "aos"):
+        if layout not in LAYOUTS:
+            raise InputError(f"layout {layout!r}; allowed: {', '.join(LAYOUTS)}")
+        self.n, self.dt, self.ft, self.npf = int(n), float(dt), ft, npf
+        self.two_w, self.layout = bool(two_w), layout
+        self.U = ti.Vector.field(3, ft)
+        self.W = ti.Vector.field(3, ft)
+        self.tag = ti.field(ti.i32)
+        if layout == "aos":
+            body = ti.root.dense(ti.i, n)
+            body.dense(ti.j, 2).place(self.U)
+            (body.dense(ti.j, 2) if two_w else body).place(self.W)
+            body.place(self.tag)
+        else:
+            parts = (lambda f: [f]) if layout == "vec" else \
+                (lambda f: [f.get_scalar_field(k) for k in range(3)])
+            for f in parts(self.U):
+                ti.root.dense(ti.j, 2).dense(ti.i, n).place(f)
+            for f in parts(self.W):
+                (ti.root.dense(ti.j, 2).dense(ti.i, n) if two_w else ti.root.dense(ti.i, n)).place(f)
+            ti.root.dense(ti.i, n).place(self.tag)
+        self.t0 = 0.0
+        self.step = 0
+        self.parity = 0
+
+    @property
+    def t(self) -> float:
+        """Current time (s)."""
+        return self.t0 + self.step * self.dt
+
+    def u_field(self):
+        """The (N, 2) u field; ``u_field()[i, parity]`` is u_n of body i."""
+        return self.U
+
+    def advanced(self, n_steps: int) -> None:
+        """Record that ``n_steps`` steps were taken (the buffers flip each step)."""
+        self.step += int(n_steps)
+        self.parity = (self.parity + int(n_steps)) % 2
+
+    def reset(self, t0: float) -> None:
+        self.t0, self.step, self.parity = float(t0), 0, 0
+
+    # ---------------------------------------------------------------- Taichi side
+    @ti.func
+    def w(self, i, p):
+        """w_n of body i (buffer p with two buffers)."""
+        r = ti.Vector.zero(self.ft, 3)
+        if ti.static(self.two_w):
+            r = self.W[i, p]
+        else:
+            r = self.W[i]
+        return r
+
+    @ti.func
+    def set_w(self, i, p, value):
+        if ti.static(self.two_w):
+            self.W[i, p] = value
+        else:
+            self.W[i] = value
+
+    @ti.kernel
+    def _k_get(self, p: ti.i32, u: ti.types.ndarray(), w: ti.types.ndarray()):
+        for i in range(self.n):
+            wi = self.w(i, p)
+            for k in ti.static(range(3)):
+                u[i, k] = self.U[i, p][k]
+                w[i, k] = wi[k]
+
+    @ti.kernel
+    def _k_get_u(self, p: ti.i32, out: ti.types.ndarray()):
+        for i in range(self.n):
+            for k in ti.static(range(3)):
+                out[i, k] = self.U[i, p][k]
+
+    @ti.kernel
+    def _k_put(self, u: ti.types.ndarray(), w: ti.types.ndarray()):
+        """u -> U[., 0], w -> W[., 0]; the second buffers zeroed."""
+        for i in range(self.n):
+            self.U[i, 0] = ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft)
+            self.U[i, 1] = ti.Vector.zero(self.ft, 3)
+            self.set_w(i, 0, ti.Vector([w[i, 0], w[i, 1], w[i, 2]], self.ft))
+            if ti.static(self.two_w):
+                self.W[i, 1] = ti.Vector.zero(self.ft, 3)
+
+    # ---------------------------------------------------------------- host side
+    def displacements(self) -> np.ndarray:
+        """(N, 3) u_n in the state's precision."""
+        out = np.empty((self.n, 3), self.npf)
+        self._k_get_u(self.parity, out)
+        return out
+
+    def to_numpy(self) -> dict:
+        """dict(u (N, 3), w (N, 3), t0, step, dt): everything needed to continue."""
+        u = np.empty((self.n, 3), self.npf)
+        w = np.empty((self.n, 3), self.npf)
+        self._k_get(self.parity, u, w)
+        return dict(u=u, w=w, t0=self.t0, step=self.step, dt=self.dt)
+
+    def from_numpy(self, d: dict) -> None:
+        """Load :meth:`to_numpy`'s dict (raw u_n, w_n: no prescription applied)."""
+        self._k_put(np.ascontiguousarray(d["u"], dtype=self.npf), np.ascontiguousarray(d["w"], dtype=self.npf))
+        self.t0, self.step, self.parity = float(d["t0"]), int(d["step"]), 0

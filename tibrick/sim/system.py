@@ -1,0 +1,183 @@
+"""What an integrator advances: bodies, force terms and prescribed DOFs (:class:`System`).
+
+* :func:`rbsm_terms` / :func:`rbsm_system`: the RBSM of a model: contact
+  springs, and only when asked mortar dashpots (App. F) and rotational damping
+  C33 = 2 zeta I33 omega_spin (App. E).
+* :func:`build_model` and :func:`from_scene`: the one path from a scene to a
+  model, its system, its lattice theory and its initial state.
+
+A new discretisation adds its operators and terms here (:mod:`tibrick.sim.terms`);
+the integrator, sampling, energy accounting and outputs stay as they are.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError
+from ..geometry import builder
+from ..geometry.model import Model
+from ..operators import assemble, rbsm
+from ..theory.continuum import LatticeModel
+from ..vocab import EDGES
+from .excite import Pulse, random_state, release_state
+from .terms import BlockSparseTerm, spin_damping
+
+
+@dataclass(frozen=True, eq=False)
+class System:
+    """A model's bodies, the force terms acting on them, and the pulses that drive them.
+
+    Attributes:
+      model: the bodies (positions, masses, fixed flags, edges) and their contacts.
+      terms: force terms (:mod:`tibrick.sim.terms`), summed by the integrator.
+      pulses: prescribed DOFs (:class:`tibrick.sim.excite.Pulse`).
+    """
+
+    model: Model
+    terms: tuple
+    pulses: tuple = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "terms", tuple(self.terms))
+        object.__setattr__(self, "pulses", tuple(self.pulses))
+        n = self.model.n_bodies
+        for p in self.pulses:
+            if not isinstance(p, Pulse):
+                raise InputError(f"pulses must be tibrick.sim.excite.Pulse, got {type(p).__name__}")
+            if not 0 <= p.body < n:
+                raise InputError(f"pulse body {p.body} out of range (0..{n - 1})")
+            if self.model.fixed[p.body]:
+                raise InputError(f"pulse body {p.body} is fixed")
+
+    def term(self, name: str):
+        """The term called ``name``."""
+        for t in self.terms:
+            if t.name == name:
+                return t
+        raise KeyError(f"no term {name!r}; the system has {', '.join(t.name for t in self.terms)}")
+
+    def stiffness_matrix(self) -> sp.csr_matrix:
+        """K (3N, 3N): the sum of the stiffness terms' matrices (each term's ``matrix()``)."""
+        mats = [t.matrix() for t in self.terms if t.kind == "stiffness"]
+        if not mats:
+            return sp.csr_matrix((self.model.n_dof, self.model.n_dof))
+        return sum(mats[1:], mats[0]).tocsr()
+
+    def dt_crit(self, tol: float = 1e-8) -> float:
+        """2 / omega_max of the stiffness terms on the free DOFs (s) (undamped Verlet).
+
+        The model's own springs alone take the cached estimate of
+        :func:`tibrick.operators.assemble.dt_crit`."""
+        stiff = [t for t in self.terms if t.kind == "stiffness"]
+        if len(stiff) == 1 and getattr(stiff[0], "op", None) is rbsm.springs(self.model):
+            return assemble.dt_crit(self.model, tol)
+        w = assemble.omega_max_of(self.stiffness_matrix(), self.model, tol)
+        return math.inf if w == 0.0 else 2.0 / w
+
+
+def rbsm_terms(model: Model, rotational_zeta: float = 0.0, mortar_d: float = 0.0, mortar_dbar: float = 0.0,
+               omega_spin_value: float | None = None) -> tuple:
+    """The RBSM force terms: springs; dashpots if (d, dbar) != 0; spin damping if zeta > 0."""
+    for name, v in (("rotational_zeta", rotational_zeta), ("mortar_d", mortar_d), ("mortar_dbar", mortar_dbar)):
+        if not (math.isfinite(v) and v >= 0):
+            raise InputError(f"damping {name} must be a finite number >= 0, got {v!r}")
+    terms = [BlockSparseTerm(rbsm.springs(model), "stiffness", "springs")]
+    if mortar_d > 0 or mortar_dbar > 0:
+        terms.append(BlockSparseTerm(rbsm.dashpots(model, mortar_d, mortar_dbar), "damping", "dashpot"))
+    if rotational_zeta > 0:
+        ws = rbsm.omega_spin(model) if omega_spin_value is None else float(omega_spin_value)
+        terms.append(spin_damping(rotational_zeta, ws))
+    return tuple(terms)
+
+
+def rbsm_system(model: Model, damping=None, pulses=()) -> System:
+    """The RBSM of a model.
+
+    ``damping``: None (the model's dashpots, no rotational damping), or a dict /
+    object with ``rotational_zeta``, ``mortar_d``, ``mortar_dbar`` (the scene's
+    [damping]) and optionally ``omega_spin`` (default: the lattice's).
+    """
+    d, dbar = model.dashpot
+    zeta, ws = 0.0, None
+    if damping is not None:
+        get = damping.get if isinstance(damping, dict) else (lambda k, dflt=None: getattr(damping, k, dflt))
+        zeta = float(get("rotational_zeta", 0.0) or 0.0)
+        d = float(get("mortar_d", d) or 0.0)
+        dbar = float(get("mortar_dbar", dbar) or 0.0)
+        ws = get("omega_spin", None)
+    return System(model, rbsm_terms(model, zeta, d, dbar, ws), pulses)
+
+
+# ---------------------------------------------------------------------------- scenes
+def build_model(scene) -> Model:
+    """The packing of a scene (:class:`tibrick.scene.Scene`)."""
+    w, dmp = scene.wall, scene.damping
+    if scene.method != "rbsm":
+        raise InputError(f"{scene.path}: scene.method = \"{scene.method}\": only \"rbsm\" is implemented "
+                         "in this build (PDS-FEM is planned)")
+    dash = (dmp.mortar_d, dmp.mortar_dbar)
+    box_patch = bool(scene.boundary.periodic) or (w.pattern == "hex_spheres" and w.shape == "rectangle")
+    if w.pattern == "hex_spheres" and not box_patch:
+        p = scene.particle
+        return builder.build_hex_circle(w.radius, p.radius, p.density, scene.mortar.k, scene.mortar.h,
+                                        damping=dash)
+    from ..geometry.lattice import box, sphere
+
+    if w.pattern == "hex_spheres":
+        shp, dens = sphere(scene.particle.radius), scene.particle.density
+    else:
+        b = scene.brick
+        shp, dens = box(b.a1, b.a2, b.a3), b.density
+    nx = w.nx if w.nx is not None else builder.body_count(w.width, shp.half[0])
+    ny = w.ny if w.ny is not None else builder.body_count(w.height, shp.half[1])
+    if box_patch:
+        from ..geometry.box import build_box
+
+        if any(getattr(scene.boundary, e) == "fixed" for e in EDGES):
+            raise InputError(f"{scene.path}: boundary: fixed edges are not supported on a lattice box "
+                             "(periodic or rectangular sphere patch) in this build")
+        return build_box(w.pattern, nx, ny, shp, dens, scene.mortar.k, scene.mortar.h,
+                         periodic=scene.boundary.periodic, damping=dash)
+    fixed = [e for e in EDGES if getattr(scene.boundary, e) == "fixed"]
+    return builder.build_wall(w.pattern, nx, ny, a=tuple(shp.half), density=dens, k=scene.mortar.k,
+                              h=scene.mortar.h, edges=w.edges, fixed=fixed, damping=dash)
+
+
+@dataclass(frozen=True, eq=False)
+class SceneSetup:
+    """A scene turned into what a run needs: the system, its lattice theory, the
+    initial displacement (None: at rest) and the source body."""
+
+    system: System
+    lattice: LatticeModel
+    u0: np.ndarray | None
+    source: int
+
+    @property
+    def model(self) -> Model:
+        return self.system.model
+
+
+def from_scene(scene) -> SceneSetup:
+    """The one scene -> system path: model, terms (only those the scene asks for),
+    pulses, initial state (release / random excitations) and the lattice."""
+    model = build_model(scene)
+    lattice = LatticeModel.from_scene(scene)
+    pulses, u0 = [], None
+    for ex in scene.excitation:
+        if ex.kind == "pulse":
+            pulses.append(Pulse.at(model, ex.at, ex.dof, ex.amplitude, ex.omega))
+            continue
+        if ex.kind == "random":
+            u = random_state(model, ex.amplitude, ex.seed or 0)
+        else:
+            u = release_state(model, ex.edge, ex.force)
+        u0 = u if u0 is None else u0 + u
+    dmp = scene.damping
+    terms = rbsm_terms(model, dmp.rotational_zeta, dmp.mortar_d, dmp.mortar_dbar, lattice.omega_spin)
+    source = pulses[0].body if pulses else model.center_body()
+    return SceneSetup(System(model, terms, pulses), lattice, u0, source)
