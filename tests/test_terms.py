@@ -1,0 +1,204 @@
+"""The door for a new discretisation: force terms the integrator has never seen.
+
+Test-only terms defined here, a linear spring and a dashpot from every body to the
+ground, are added to the RBSM system without editing the integrator, the energy
+accounting or the sampling, and checked against analytic solutions, the
+scipy.sparse reference path and the energy balance.
+"""
+import math
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import taichi as ti
+
+from tibrick import runtime
+from tibrick.geometry.builder import build_wall
+from tibrick.operators import assemble
+from tibrick.operators.blocksparse import from_pairs
+from tibrick.sim import Integrator, System
+from tibrick.sim.excite import Pulse
+from tibrick.sim.sampling import DeviceSampler
+from tibrick.sim.system import rbsm_terms
+from tibrick.sim.terms import BlockSparseTerm
+
+BRICK = dict(a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
+TOL = {"f64": 1e-12, "f32": 2e-5}
+
+
+@ti.data_oriented
+class GroundSpring:
+    """f_i = -kg (u1, u2, 0)_i per unit mass of body i: kg m_i on the translations."""
+
+    kind = "stiffness"
+
+    def __init__(self, model, rate2: float, name: str = "ground"):
+        self.model, self.rate2, self.name = model, float(rate2), name
+
+    def setup(self, ctx):
+        self.kg = ti.field(ctx.ft, shape=ctx.n)
+        self.kg.from_numpy((self.rate2 * self.model.mass).astype(ctx.npf))
+
+    def matrix(self):
+        d = np.zeros((self.model.n_bodies, 3))
+        d[:, :2] = (self.rate2 * self.model.mass)[:, None]
+        return sp.diags(d.reshape(-1)).tocsr()
+
+    @ti.func
+    def force(self, i, c, src: ti.template(), p):
+        u = src[i, p]
+        return -self.kg[i] * ti.Vector([u[0], u[1], 0.0])
+
+
+@ti.data_oriented
+class GroundDashpot(GroundSpring):
+    """f_i = -cg m_i w_i on the translations (explicit, on the lagged velocity)."""
+
+    kind = "damping"
+
+
+@pytest.fixture(params=["f64", "f32"])
+def precision(request):
+    runtime.init("cpu", request.param)
+    return request.param
+
+
+@pytest.fixture(scope="module")
+def wall():
+    return build_wall("running_bond", 9, 8, fixed=dict(bottom=True), **BRICK)
+
+
+def test_extra_term_forces_equal_the_scipy_sum(wall, precision):
+    ground = GroundSpring(wall, 4.0e8)
+    system = System(wall, rbsm_terms(wall) + (ground,))
+    sim = Integrator(system, 1e-7)
+    rng = np.random.default_rng(1)
+    u = 1e-5 * rng.standard_normal((wall.n_bodies, 3))
+    u[:, 2] /= 0.03
+    ref = -(system.stiffness_matrix() @ u.reshape(-1)).reshape(-1, 3)
+    ref_springs = -(assemble.stiffness_matrix(wall) @ u.reshape(-1)).reshape(-1, 3)
+    np.testing.assert_allclose(ref, ref_springs - ground.matrix().diagonal().reshape(-1, 3) * u, rtol=1e-12)
+    got = sim.forces(u)
+    assert np.abs(got - ref).max() <= TOL[precision] * np.abs(ref).max()
+
+
+def test_rigid_translation_oscillates_at_the_ground_frequency(precision):
+    """Springs see no rigid translation, so a uniformly displaced free wall on ground
+    springs oscillates as one mass: u(t) = u0 cos(w_num t), w_num = 2/dt asin(w dt/2)."""
+    m = build_wall("running_bond", 8, 6, **BRICK)
+    w = 2.0e4
+    dt = 2.0e-6
+    sim = Integrator(System(m, rbsm_terms(m) + (GroundSpring(m, w * w),)), dt)
+    u0 = np.tile([1e-4, -5e-5, 0.0], (m.n_bodies, 1))
+    sim.set_state(u0)
+    n = 400
+    sim.advance(n)
+    wn = 2.0 / dt * math.asin(w * dt / 2.0)
+    want = u0 * math.cos(wn * n * dt)
+    # Verlet's start: v0 = 0 at t = 0 gives exactly cos(wn t) for the leapfrog pair
+    tol = TOL[precision] * 100 if precision == "f32" else 1e-9
+    assert np.abs(sim.displacements() - want).max() <= tol * 1e-4
+    e = sim.energy()
+    e_pot = 0.5 * w * w * m.mass.sum() * float((want[0, :2] ** 2).sum())
+    assert e["potential"] == pytest.approx(e_pot, rel=1e-3 if precision == "f32" else 1e-9)
+
+
+def test_extra_terms_energy_and_dissipation_are_accounted(wall, precision):
+    """Springs + a ground spring + a ground dashpot: the balance total + dissipated stays
+    at the initial energy; the dashpot's share is reported under its own name."""
+    dt = 2.0e-7
+    terms = rbsm_terms(wall) + (GroundSpring(wall, 1e9), GroundDashpot(wall, 2e3, name="ground_dashpot"))
+    sim = Integrator(System(wall, terms), dt)
+    rng = np.random.default_rng(2)
+    u = 1e-6 * rng.standard_normal((wall.n_bodies, 3))
+    u[:, 2] /= 0.03
+    sim.set_state(u)
+    e0 = sim.energy()
+    assert e0["dissipated"] == 0.0 and "dissipated_ground_dashpot" in e0
+    for _ in range(5):
+        sim.advance(200)
+    e = sim.energy()
+    assert e["dissipated_ground_dashpot"] > 0.1 * e0["total"]
+    assert e["dissipated"] == e["dissipated_ground_dashpot"]
+    assert e["balance"] == pytest.approx(e0["total"], rel=2e-3)
+
+
+def test_extra_term_matches_a_scipy_leapfrog(wall):
+    """The integrator's scheme with the scipy matrices of the same terms, step by step."""
+    runtime.init("cpu", "f64")
+    ground = GroundSpring(wall, 3e9)
+    pulse = Pulse(body=int(np.flatnonzero(~wall.fixed)[-1]), dof=1, amplitude=1e-5, omega=2e5)
+    system = System(wall, rbsm_terms(wall) + (ground,), pulses=[pulse])
+    dt = 0.5 * system.dt_crit()
+    sim = Integrator(system, dt)
+    sim.set_state()
+    k = system.stiffness_matrix()
+    minv = 1.0 / wall.mass_vector()
+    free = np.repeat(~wall.fixed, 3)
+    pd = 3 * pulse.body + pulse.dof
+    u = np.zeros(wall.n_dof)
+    w = np.zeros(wall.n_dof)
+    w[pd] = (pulse.value(0.0) - pulse.value(-dt)) / dt
+    n = 300
+    for s in range(n):
+        t1 = (s + 1) * dt
+        w = np.where(free, w + dt * minv * -(k @ u), 0.0)
+        w[pd] = (pulse.value(t1) - pulse.value(t1 - dt)) / dt
+        u = np.where(free, u + dt * w, 0.0)
+        u[pd] = pulse.value(t1)
+    sim.advance(n)
+    got = sim.displacements().reshape(-1)
+    assert np.abs(got - u).max() <= 1e-10 * np.abs(u).max()
+
+
+def test_dt_crit_of_a_system_includes_its_extra_terms(wall):
+    runtime.init("cpu", "f64")
+    base = System(wall, rbsm_terms(wall))
+    stiff = System(wall, rbsm_terms(wall) + (GroundSpring(wall, 1e12),))
+    free = wall.free_dofs()
+    for system in (base, stiff):
+        k = system.stiffness_matrix().toarray()[np.ix_(free, free)]
+        s = 1.0 / np.sqrt(wall.mass_vector()[free])
+        lam = np.linalg.eigvalsh(s[:, None] * k * s[None, :]).max()
+        assert system.dt_crit() == pytest.approx(2.0 / math.sqrt(lam), rel=1e-9)
+    assert stiff.dt_crit() < base.dt_crit()
+
+
+def test_sampling_reads_any_system_state(wall):
+    runtime.init("cpu", "f64")
+    sim = Integrator(System(wall, rbsm_terms(wall) + (GroundSpring(wall, 1e9),)), 1e-7)
+    rng = np.random.default_rng(3)
+    sim.set_state(1e-6 * rng.standard_normal((wall.n_bodies, 3)))
+    wts = sp.random(5, wall.n_bodies, density=0.3, random_state=4, format="csr")
+    smp = DeviceSampler(wts, 2)
+    want = []
+    for _ in range(2):
+        sim.advance(7)
+        smp.sample(sim.state)
+        want.append(wts @ sim.displacements())
+    np.testing.assert_allclose(smp.to_numpy(), np.array(want), rtol=1e-12, atol=1e-24)
+
+
+def test_block_sparse_operator_equals_its_scipy_form(wall):
+    """from_pairs of the contact springs = the reference assembly contact by contact;
+    matvec = the CSR product."""
+    from tibrick.operators.rbsm import pair_operators, springs
+
+    op = springs(wall)
+    ref = assemble.stiffness_matrix(wall)
+    assert abs(op.to_scipy() - ref).max() <= 1e-12 * abs(ref).max()
+    q = np.random.default_rng(5).standard_normal((wall.n_bodies, 3))
+    np.testing.assert_allclose(op.matvec(q).reshape(-1), ref @ q.reshape(-1), rtol=1e-10,
+                               atol=1e-12 * abs(ref).max())
+    # any number of slots: a body joined to many others
+    n = 9
+    a = np.zeros(n - 1, np.int64)
+    b = np.arange(1, n)
+    many = from_pairs(n, a, b, np.zeros(n - 1, np.int64), pair_operators(wall, wall.k, wall.h)[:1])
+    assert many.ns == n - 1 and many.to_scipy().shape == (3 * n, 3 * n)
+    term = BlockSparseTerm(many)
+    runtime.init("cpu", "f64")
+    sim = Integrator(System(build_wall("stack_bond", 3, 3, **BRICK), (term,)), 1e-7)
+    q = np.random.default_rng(6).standard_normal((n, 3))
+    np.testing.assert_allclose(sim.forces(q).reshape(-1), -(many.to_scipy() @ q.reshape(-1)),
+                               rtol=1e-11, atol=1e-12 * abs(many.to_scipy()).max())
