@@ -202,3 +202,22 @@ def test_block_sparse_operator_equals_its_scipy_form(wall):
     q = np.random.default_rng(6).standard_normal((n, 3))
     np.testing.assert_allclose(sim.forces(q).reshape(-1), -(many.to_scipy() @ q.reshape(-1)),
                                rtol=1e-11, atol=1e-12 * abs(many.to_scipy()).max())
+
+
+def test_state_round_trip_continues_bit_identically(wall):
+    """State.to_numpy / from_numpy (what checkpoints read and write): a second integrator
+    loaded mid-run continues exactly as the first, pulses and dashpots included."""
+    runtime.init("cpu", "f64")
+    pulse = Pulse(body=int(np.flatnonzero(~wall.fixed)[-1]), dof=0, amplitude=1e-5, omega=1e5)
+    make = lambda: Integrator(System(wall, rbsm_terms(wall, 0.05, 1e6, 5e5), [pulse]), 2e-7)  # noqa: E731
+    a = make()
+    a.set_state()
+    a.advance(37)
+    saved = a.state.to_numpy()
+    a.advance(41)
+    b = make()
+    b.state.from_numpy(saved)
+    assert b.t == pytest.approx(37 * 2e-7, rel=1e-15)
+    b.advance(41)
+    assert np.array_equal(a.displacements(), b.displacements())
+    assert np.array_equal(a.velocities(), b.velocities())
