@@ -87,7 +87,7 @@ def test_operator_table_does_not_grow():
     small = build_wall("running_bond", 8, 8, a=A)
     big = build_wall("running_bond", 120, 90, a=A)
     assert big.n_types == small.n_types
-    assert big.ops_n.shape == (big.n_types, 6, 6)
+    assert pair_operators(big, 1.0, 0.0).shape == (big.n_types, 6, 6)
     assert big.neighbours().shape == (big.n_bodies, 6)
 
 

@@ -20,7 +20,6 @@ import math
 
 import numpy as np
 
-from ..operators import contact as _contact
 from ..errors import InputError
 from .lattice import Shape, unit_cell
 from .model import Model
@@ -57,10 +56,7 @@ def build_box(pattern: str, nx: int, ny: int, shape: Shape, density: float, k: f
     n = nx * ny
     W, H = nx * l1[0], ny * l2[1]
     a_list, b_list, t_list = [], [], []
-    ops_n, ops_t = [], []
     for g, c in enumerate(cell.contacts):
-        ops_n.append(_contact.pair_matrix(c, 1.0, 0.0, plane=True))
-        ops_t.append(_contact.pair_matrix(c, 0.0, 1.0, plane=True))
         d = c.offset[:2]
         dj = int(round(d[1] / l2[1])) if l2[1] else 0
         j = np.arange(n) // nx
@@ -97,8 +93,8 @@ def build_box(pattern: str, nx: int, ny: int, shape: Shape, density: float, k: f
     return Model(pattern=pattern, x=x_raw - origin, origin=origin, shapes=(shape,),
                  shape_id=np.zeros(n, np.int32), half=half, mass=np.full(n, mass),
                  inertia=np.full(n, inertia), fixed=np.zeros(n, bool), contact_a=a, contact_b=b,
-                 contact_type=ctype, type_contacts=tuple(cell.contacts), ops_n=np.array(ops_n),
-                 ops_t=np.array(ops_t), k=float(k), h=float(h), density=float(density),
+                 contact_type=ctype, type_contacts=tuple(cell.contacts), k=float(k), h=float(h),
+                 density=float(density),
                  dashpot=(d_, dbar), edges=edges,
                  meta=dict(nx=nx, ny=ny, periodic=periodic, period=(W, H), box=True))
 

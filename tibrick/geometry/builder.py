@@ -114,7 +114,7 @@ def build_model(pattern: str, x_raw: np.ndarray, shapes: tuple[Shape, ...], shap
         raise InputError("the packing has no bodies")
     origin = 0.5 * (x_raw.min(axis=0) + x_raw.max(axis=0))
     x = x_raw - origin
-    a, b, ctype, tcontacts, ops_n, ops_t = find_contacts(x, shapes, shape_id)
+    a, b, ctype, tcontacts, _, _ = find_contacts(x, shapes, shape_id)
     half = np.array([s.half if s.kind == "box" else (s.radius,) * 3 for s in shapes])[shape_id]
     mass_s = np.array([density * s.volume for s in shapes])
     inertia_s = np.array([density * s.volume * s.inertia_unit_mass()[2] for s in shapes])
@@ -125,7 +125,7 @@ def build_model(pattern: str, x_raw: np.ndarray, shapes: tuple[Shape, ...], shap
     return Model(pattern=pattern, x=x, origin=origin, shapes=tuple(shapes), shape_id=shape_id,
                  half=half, mass=mass_s[shape_id], inertia=inertia_s[shape_id], fixed=fixed,
                  contact_a=a, contact_b=b, contact_type=ctype.astype(np.int32),
-                 type_contacts=tcontacts, ops_n=ops_n, ops_t=ops_t, k=float(k), h=float(h),
+                 type_contacts=tcontacts, k=float(k), h=float(h),
                  density=float(density), dashpot=(d, dbar),
                  edges={kk: np.asarray(v, np.int64) for kk, v in (edges or {}).items()},
                  meta=dict(meta or {}))

@@ -10,12 +10,9 @@ Contacts
 --------
 Contact ``c`` joins bodies ``contact_a[c]`` (side A) and ``contact_b[c]``
 (side B) and has *type* ``contact_type[c]``, one distinct contact geometry
-(``type_contacts``).  For each type the in-plane pair operators (6, 6) over
-``(uA1, uA2, thA3, uB1, uB2, thB3)`` per unit (kn, kt) are ``ops_n`` and
-``ops_t`` (Gauss quadrature of the contact energy, :mod:`tibrick.operators.contact`),
-so that a pair operator is ``kn ops_n[type] + kt ops_t[type]`` (springs: (k, h);
-dashpots: (d, dbar)).  A uniform material needs a handful of types however many
-contacts there are.
+(``type_contacts``: arms, normal, face size).  A regular packing has a handful
+of types however many contacts there are; the RBSM pair operator of each type
+comes from its geometry (:func:`tibrick.operators.rbsm.pair_operators`).
 """
 from __future__ import annotations
 
@@ -50,7 +47,6 @@ class Model:
       fixed: (N,) bool, the body is held (all DOFs zero).
       contact_a, contact_b, contact_type: (C,) int.
       type_contacts: (T,) representative geometry (:class:`~tibrick.geometry.lattice.Contact`) of each type.
-      ops_n, ops_t: (T, 6, 6) pair operators for (kn, kt) = (1, 0) and (0, 1).
       k, h: spring constants (per unit area for faces, N/m for point springs).
       density: kg/m^3.
       dashpot: (d, dbar) mortar dashpots (App. F), (0, 0) for none.
@@ -72,8 +68,6 @@ class Model:
     contact_b: np.ndarray
     contact_type: np.ndarray
     type_contacts: tuple[Contact, ...]
-    ops_n: np.ndarray
-    ops_t: np.ndarray
     k: float
     h: float
     density: float
@@ -93,7 +87,7 @@ class Model:
 
     @property
     def n_types(self) -> int:
-        return int(self.ops_n.shape[0])
+        return len(self.type_contacts)
 
     @property
     def n_dof(self) -> int:

@@ -1,8 +1,8 @@
 """RBSM operators of a :class:`~tibrick.geometry.model.Model` as block-sparse data.
 
 * :func:`springs`: the contact springs, K with V = 1/2 u.K.u and forces -K u;
-  per contact type the pair operator ``k ops_n + h ops_t`` (Gauss quadrature of
-  the contact energy, :mod:`tibrick.operators.contact`).
+  per contact type the pair operator ``k ops_n + h ops_t`` (:func:`pair_basis`:
+  Gauss quadrature of the contact energy, :mod:`tibrick.operators.contact`).
 * :func:`dashpots`: the mortar dashpots (App. F), the same pair operator with
   (d, dbar): forces -C v.
 * :func:`spin_damping`: the artificial rotational damping C33 = 2 zeta I33
@@ -18,11 +18,24 @@ import numpy as np
 
 from ..geometry.model import Model
 from .blocksparse import BlockSparse, from_pairs
+from .contact import pair_matrix
+
+
+def pair_basis(model: Model) -> tuple[np.ndarray, np.ndarray]:
+    """(ops_n, ops_t), each (T, 6, 6): per contact type the in-plane pair operator over
+    (uA1, uA2, thA3, uB1, uB2, thB3) for (kn, kt) = (1, 0) and (0, 1) (cached)."""
+    if "pair_basis" not in model._cache:
+        ops_n = np.array([pair_matrix(c, 1.0, 0.0, plane=True) for c in model.type_contacts]).reshape(-1, 6, 6)
+        ops_t = np.array([pair_matrix(c, 0.0, 1.0, plane=True) for c in model.type_contacts]).reshape(-1, 6, 6)
+        model._cache["pair_basis"] = (ops_n, ops_t)
+    return model._cache["pair_basis"]
 
 
 def pair_operators(model: Model, kn: float, kt: float) -> np.ndarray:
-    """(T, 6, 6) the in-plane pair operator of each contact type for (kn, kt)."""
-    return float(kn) * model.ops_n + float(kt) * model.ops_t
+    """(T, 6, 6) the in-plane pair operator of each contact type for (kn, kt):
+    kn ops_n + kt ops_t (the pair operator is linear in (kn, kt))."""
+    ops_n, ops_t = pair_basis(model)
+    return float(kn) * ops_n + float(kt) * ops_t
 
 
 def contact_operator(model: Model, kn: float, kt: float) -> BlockSparse:
