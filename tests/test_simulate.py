@@ -187,11 +187,11 @@ def test_device_sampler_equals_host_product():
     want = []
     for _ in range(3):
         sim.advance(3)
-        smp.sample(sim)
+        smp.sample(sim.state)
         want.append(w @ sim.displacements())
     np.testing.assert_allclose(smp.to_numpy(), np.array(want), rtol=1e-12, atol=1e-22)
     with pytest.raises(IndexError):
-        smp.sample(sim)
+        smp.sample(sim.state)
 
 
 def test_release_conserves_the_static_energy(tmp_path):

@@ -1,6 +1,6 @@
 """The run loop: a scene in, a run directory (and numpy arrays) out.
 
->>> from tibrick import simulate
+>>> from tibrick.sim import run as simulate
 >>> res = simulate.run("scenes/thesis_ch4_small.toml", out_dir="runs/small", quiet=True)
 >>> res.summary["body_steps_per_s"], res.energy["total"][-1], res.probes["A"].shape
 
@@ -17,7 +17,6 @@ analytic p- and s-fronts overlaid, and an animation on request.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import json
 import math
 from pathlib import Path
 import time
