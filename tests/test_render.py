@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from tibrick.plot import render as R
+from tibrick import plot as R
 from tibrick.plot import profiles as P
 from tibrick.analysis import fields as F
 from tibrick.analysis import fronts as W

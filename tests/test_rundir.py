@@ -225,7 +225,7 @@ def test_theory_draws_nothing():
     assert not hasattr(C, "plot_dispersion")
 
 
-@pytest.mark.parametrize("module", ["tibrick.plot.render", "tibrick.plot.maps", "tibrick.plot.animation",
+@pytest.mark.parametrize("module", ["tibrick.plot", "tibrick.plot.maps", "tibrick.plot.animation",
                                     "tibrick.plot.profiles", "tibrick.plot.dispersion"])
 def test_plot_modules_import_alone(module):
     mods = _imports(f"import {module}")

@@ -327,7 +327,7 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
                                  "mass_diag": m.mass_diag(), "xis": allowed_wavevectors(m)})
     if not render or not res.snapshots:
         return
-    from ..plot import render as rnd
+    from .. import plot as rnd
 
     src = tuple(res.model.x[pulses[0].body]) if pulses else "center"
     overlay = bool(pulses) and scene.output.overlay_fronts
