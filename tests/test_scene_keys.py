@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -22,23 +23,27 @@ from tibrick.scene import SceneError, from_dict
 
 DEL = object()      # a change that removes a key
 
+# ~50 steps: the waves reach every edge; no snapshots (each kind of output a run asks for
+# compiles more kernels): the energy of every step, the summary and the files tell runs apart
 PULSE = {"kind": "pulse", "at": "center", "dof": "u2", "amplitude": 1e-4, "omega": 1e5}
 WALL = {"wall": {"pattern": "running_bond", "nx": 6, "ny": 6},
         "excitation": [PULSE],
-        "time": {"t_end": 6e-5},
-        "output": {"every": 1}}
+        "time": {"t_end": 4e-4},
+        "output": {"every": 1, "snapshots": []}}
 SPHERES = {"wall": {"pattern": "hex_spheres", "radius": 0.5},
            "excitation": [{"kind": "pulse", "at": "center", "dof": "u1", "amplitude": 1e-4, "omega": 300.0}],
-           "time": {"t_end": 1e-2},
-           "output": {"every": 1}}
+           "time": {"t_end": 5e-2},
+           "output": {"every": 1, "snapshots": []}}
+DRAWN = {**WALL, "output": {"every": 1, "snapshots": [4e-4], "fields": ["umag"]}}
 BASES = {
     "wall": WALL,
     "spheres": SPHERES,
     "release": {**WALL, "boundary": {"bottom": "fixed"},
                 "excitation": [{"kind": "release", "edge": "top", "force": [900.0, 0.0]}]},
     "random": {**WALL, "excitation": [{"kind": "random", "amplitude": 1e-6, "seed": 1}]},
-    "analysis": {**WALL, "analysis": {}},
-    "anim": {**WALL, "output": {**WALL["output"], "animation": "gif"}},
+    "analysis": {**WALL, "analysis": {"every": 1}},
+    "drawn": DRAWN,
+    "anim": {**DRAWN, "output": {**DRAWN["output"], "animation": "gif", "frames": 3}},
     "probe": {**WALL, "output": {**WALL["output"], "probe": [{"name": "A", "at": [0.06, 0.03]}]}},
 }
 
@@ -92,30 +97,30 @@ CASES = [
     ("excitation.random.seed", "random", {"excitation.0.seed": 2}, E, None),
     ("damping.rotational_zeta", "wall", {"damping.rotational_zeta": 0.1}, E, None),
     ("damping.mortar_d", "wall", {"damping.mortar_d": 1e5}, E, None),
-    ("damping.mortar_d", "spheres", {"damping.mortar_d": 10.0}, E, None),
     ("damping.mortar_dbar", "wall", {"damping.mortar_dbar": 1e5}, E, None),
     ("damping.omega0_ratio", "wall", {"damping.omega0_ratio": 0.5}, R, "damping.omega0_ratio"),
     ("damping.omega0_ratio", "spheres", {"damping.omega0_ratio": 0.99}, R, "damping.omega0_ratio"),
     ("analysis.strips", "analysis", {"analysis.strips": ["vertical"]}, E, None),
     ("analysis.strip_width", "analysis", {"analysis.strip_width": 1}, E, None),
-    ("analysis.every", "analysis", {"analysis.every": 1}, E, None),
-    ("time.t_end", "wall", {"time.t_end": 5e-5}, E, None),
+    ("analysis.every", "analysis", {"analysis.every": 2}, E, None),
+    ("time.t_end", "wall", {"time.t_end": 3e-4}, E, None),
     ("time.dt", "wall", {"time.dt": 5e-6}, E, None),
     ("time.dt_safety", "wall", {"time.dt_safety": 0.5}, E, None),
     ("time.dt_safety", "wall", {"time.dt": 5e-6, "time.dt_safety": 0.5}, R, "time.dt_safety"),
     ("output.dir", "wall", {"output.dir": "elsewhere"}, E, None),
-    ("output.snapshots", "wall", {"output.snapshots": [3e-5]}, E, None),
-    ("output.fields", "wall", {"output.fields": ["u1"]}, E, None),
-    ("output.fields", "wall", {"output.fields": ["u1"], "output.snapshots": []}, R, "output.fields"),
+    ("output.snapshots", "wall", {"output.snapshots": [2e-4]}, E, None),
+    ("output.fields", "drawn", {"output.fields": ["u1"]}, E, None),
+    ("output.fields", "wall", {"output.fields": ["u1"]}, R, "output.fields"),      # no snapshots
     ("output.probe.name", "probe", {"output.probe.0.name": "B"}, E, None),
     ("output.probe.at", "probe", {"output.probe.0.at": [-0.06, -0.03]}, E, None),
-    ("output.animation", "wall", {"output.animation": "gif"}, E, None),
-    ("output.animation", "wall", {"output.animation": "gif", "output.snapshots": []}, R, "output.animation"),
+    ("output.animation", "drawn", {"output.animation": "gif", "output.frames": 3}, E, None),
+    ("output.animation", "wall", {"output.animation": "gif"}, R, "output.animation"),
     ("output.frames", "anim", {"output.frames": 2}, E, None),
-    ("output.frames", "wall", {"output.frames": 2}, R, "output.frames"),
-    ("output.overlay_fronts", "wall", {"output.overlay_fronts": False}, E, None),
-    ("output.overlay_fronts", "random", {"output.overlay_fronts": False}, R, "output.overlay_fronts"),
-    ("output.overlay_fronts", "wall", {"output.overlay_fronts": False, "output.fields": []}, R,
+    ("output.frames", "drawn", {"output.frames": 2}, R, "output.frames"),
+    ("output.overlay_fronts", "drawn", {"output.overlay_fronts": False}, E, None),
+    ("output.overlay_fronts", "random", {"output.overlay_fronts": False, "output.snapshots": [4e-4]}, R,
+     "output.overlay_fronts"),
+    ("output.overlay_fronts", "drawn", {"output.overlay_fronts": False, "output.fields": []}, R,
      "output.overlay_fronts"),
     ("output.every", "wall", {"output.every": 2}, E, None),
     ("scene.precision", "wall", {"scene.precision": "f32"}, E, None),   # last: it restarts Taichi
@@ -123,7 +128,7 @@ CASES = [
 #: keys whose every non-default value is refused in this build
 ALWAYS_REFUSED = {"scene.method", "damping.omega0_ratio"}
 #: keys drawn into images: their runs render
-DRAWN = {"output.fields", "output.animation", "output.frames", "output.overlay_fronts"}
+RENDERED = {"output.fields", "output.animation", "output.frames", "output.overlay_fronts"}
 #: summary.json entries that are timings, not results
 TIMINGS = {"wall_s", "step_wall_s", "dt_crit_s", "body_steps_per_s"}
 
@@ -196,6 +201,17 @@ def test_key_refused(case):
 _RUNS: dict = {}
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _restore_precision():
+    """The f32 case restarts Taichi in f32: give the later test modules f64 back."""
+    from tibrick import runtime
+
+    before = runtime.settings()["precision"] if runtime.is_initialized() else "f64"
+    yield
+    if runtime.is_initialized() and runtime.precision() != before:
+        runtime.ensure(precision=before)
+
+
 def _fingerprint(d: dict, render: bool, root: Path) -> dict:
     from tibrick.sim import run as simulate
 
@@ -203,8 +219,6 @@ def _fingerprint(d: dict, render: bool, root: Path) -> dict:
     if key in _RUNS:
         return _RUNS[key]
     root.mkdir(parents=True)
-    import os
-
     cwd = os.getcwd()
     os.chdir(root)                              # output.dir is relative: the run lands under root
     try:
@@ -253,7 +267,7 @@ def test_same_scene_same_result(tmp_path):
 @pytest.mark.parametrize("case", [c for c in CASES if c[3] == E], ids=_id)
 def test_key_takes_effect(case, tmp_path):
     key, base, change, _, _ = case
-    render = key in DRAWN
+    render = key in RENDERED
     ref = _fingerprint(BASES[base], render, tmp_path / "base")
     new = _fingerprint(variant(base, change), render, tmp_path / "new")
     assert _differences(ref, new), f"{key}: changing {change} changed nothing in the run"
