@@ -20,12 +20,11 @@ from typing import Iterable, Mapping
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..operators import contact as _contact
 from ..errors import InputError
+from ..operators import contact as _contact
+from ..vocab import BRICK_PATTERNS as WALL_PATTERNS, EDGE_STYLES as EDGE_KINDS, EDGES as EDGE_NAMES
 from .lattice import Contact, Shape, box, sphere, touching
-from ..vocab import EDGES as EDGE_NAMES
 from .model import Model
-from ..vocab import BRICK_PATTERNS as WALL_PATTERNS, EDGE_STYLES as EDGE_KINDS
 
 
 # ---------------------------------------------------------------------------- contacts
