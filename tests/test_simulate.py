@@ -171,29 +171,6 @@ def test_dt_above_dt_crit_exits_3(tmp_path):
     assert "Traceback" not in r.stderr
 
 
-def test_device_sampler_equals_host_product():
-    from scipy import sparse
-
-    from tibrick.geometry import builder
-    from tibrick.sim import rbsm_simulation as RBSM
-    from tibrick.sim.sampling import DeviceSampler
-
-    model = builder.build_wall(nx=9, ny=7)
-    rng = np.random.default_rng(5)
-    w = sparse.random(11, model.n_bodies, density=0.2, random_state=3, format="csr")
-    sim = RBSM(model, 1e-6)
-    sim.set_state(1e-6 * rng.standard_normal((model.n_bodies, 3)))
-    smp = DeviceSampler(w, 3)
-    want = []
-    for _ in range(3):
-        sim.advance(3)
-        smp.sample(sim.state)
-        want.append(w @ sim.displacements())
-    np.testing.assert_allclose(smp.to_numpy(), np.array(want), rtol=1e-12, atol=1e-22)
-    with pytest.raises(IndexError):
-        smp.sample(sim.state)
-
-
 def test_release_conserves_the_static_energy(tmp_path):
     """A cantilever wall (bottom fixed) released from a static top load: the run starts
     with potential energy 1/2 F.u of the static solution and keeps it (undamped)."""

@@ -165,6 +165,7 @@ def test_dt_crit_of_a_system_includes_its_extra_terms(wall):
 
 
 def test_sampling_reads_any_system_state(wall):
+    """The device sampler = the host product W @ u, on a system with an extra term."""
     runtime.init("cpu", "f64")
     sim = Integrator(System(wall, rbsm_terms(wall) + (GroundSpring(wall, 1e9),)), 1e-7)
     rng = np.random.default_rng(3)
@@ -177,6 +178,8 @@ def test_sampling_reads_any_system_state(wall):
         smp.sample(sim.state)
         want.append(wts @ sim.displacements())
     np.testing.assert_allclose(smp.to_numpy(), np.array(want), rtol=1e-12, atol=1e-24)
+    with pytest.raises(IndexError):
+        smp.sample(sim.state)
 
 
 def test_block_sparse_operator_equals_its_scipy_form(wall):

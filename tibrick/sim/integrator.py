@@ -164,25 +164,24 @@ class Integrator:
     # ------------------------------------------------------------------ Taichi functions
     @ti.func
     def _term_force(self, term: ti.template(), i, c, src: ti.template(), p, fast: ti.template()):
-        """One term's force on body i; ``fast``: its compiled-in blocks for FAST classes
-        (the step kernels; the others keep to the tables, which compiles faster)."""
+        """One term's force on body i: with ``fast``, the compiled-in blocks of the
+        dominant class (the caller has checked that c is FAST)."""
         f = ti.Vector.zero(self.ft, 3)
-        if ti.static(fast and self.has_fast and hasattr(term, "force_fast")):
-            if self.cflag[c] == FAST:
-                f = term.force_fast(i, c, src, p)
-            else:
-                f = term.force(i, c, src, p)
+        if ti.static(fast and hasattr(term, "force_fast")):
+            f = term.force_fast(i, c, src, p)
         else:
             f = term.force(i, c, src, p)
         return f
 
     @ti.func
-    def _inv_mass(self, c, fast: ti.template()):
-        r = self.cinvm[c]
-        if ti.static(fast and self.has_fast):
-            if self.cflag[c] == FAST:
-                r = ti.Vector(ti.static(self.fast_invm), self.ft)
-        return r
+    def _sum(self, forces: ti.template()):
+        """The sum of a (compile-time) list of force vectors, zero for none."""
+        f = ti.Vector.zero(self.ft, 3)
+        if ti.static(len(forces) > 0):
+            f = forces[0]
+            for k in ti.static(range(1, len(forces))):
+                f += forces[k]
+        return f
 
     @ti.func
     def _prescribe(self, i, fl, vec, t, kind: ti.template()):
@@ -209,47 +208,56 @@ class Integrator:
 
     @ti.func
     def _step_body(self, i, p, t_new):
-        """One leapfrog step of body i: reads buffer p, writes buffer 1 - p."""
+        """One leapfrog step of body i: reads buffer p, writes buffer 1 - p.  One branch
+        picks the compiled-in blocks (FAST classes) or the tables (the others)."""
         c = self.state.tag[i]
         fl = self.cflag[c]
         if fl & FIXED == 0:
-            q = 1 - p
-            fs = [self._term_force(t, i, c, self.state.U, p, True) for t in ti.static(self.stiff)]
-            fd = [self._term_force(t, i, c, self.state.W, p, True) for t in ti.static(self.damp)]
-            f = ti.Vector.zero(self.ft, 3)
-            for k in ti.static(range(len(fs))):
-                f += fs[k]
-            for k in ti.static(range(len(fd))):
-                f += fd[k]
-            a = f * self._inv_mass(c, True)
-            dt = ti.static(self.dt)
-            wi = self.state.w(i, p)
-            wn = wi + dt * a
+            if ti.static(self.has_fast):
+                if fl == FAST:
+                    self._kick_drift(i, c, fl, p, t_new, True)
+                else:
+                    self._kick_drift(i, c, fl, p, t_new, False)
+            else:
+                self._kick_drift(i, c, fl, p, t_new, False)
+
+    @ti.func
+    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template()):
+        """Kick and drift of a free body of class c (``fast``: a FAST class)."""
+        q = 1 - p
+        fs = [self._term_force(t, i, c, self.state.U, p, fast) for t in ti.static(self.stiff)]
+        fd = [self._term_force(t, i, c, self.state.W, p, fast) for t in ti.static(self.damp)]
+        f = self._sum(fs + fd)
+        a = ti.Vector.zero(self.ft, 3)
+        if ti.static(fast):
             for k in ti.static(range(3)):
-                if ti.static(self.beta[k] != 0.0):
-                    b = ti.static(self.beta[k])
-                    wn[k] = (wi[k] * (1.0 - b) + dt * a[k]) / (1.0 + b)
-            for m in ti.static(range(len(self.damp))):
-                self.D[m][i] += -dt * ti.cast(fd[m].dot(0.5 * (wi + wn)), ti.f64)
-            for m in ti.static(range(len(self.diag))):
-                for k in ti.static(range(3)):
-                    if ti.static(self.diag_beta[m][k] != 0.0):
-                        om = ti.cast(0.5 * (wi[k] + wn[k]), ti.f64)
-                        self.D[ti.static(len(self.damp) + m)][i] += 2.0 * ti.static(self.diag_beta[m][k]) \
-                            * ti.cast(self.cmass[c][k], ti.f64) * om * om
-            un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
-            self.state.set_w(i, q, self._prescribe(i, fl, wn, t_new, 2))
-            self.state.U[i, q] = un
+                a[k] = f[k] * ti.static(self.fast_invm[k])
+        else:
+            a = f * self.cinvm[c]
+        dt = ti.static(self.dt)
+        wi = self.state.w(i, p)
+        wn = wi + dt * a
+        for k in ti.static(range(3)):
+            if ti.static(self.beta[k] != 0.0):
+                b = ti.static(self.beta[k])
+                wn[k] = (wi[k] * (1.0 - b) + dt * a[k]) / (1.0 + b)
+        for m in ti.static(range(len(self.damp))):
+            self.D[m][i] += -dt * ti.cast(fd[m].dot(0.5 * (wi + wn)), ti.f64)
+        for m in ti.static(range(len(self.diag))):
+            for k in ti.static(range(3)):
+                if ti.static(self.diag_beta[m][k] != 0.0):
+                    om = ti.cast(0.5 * (wi[k] + wn[k]), ti.f64)
+                    self.D[ti.static(len(self.damp) + m)][i] += 2.0 * ti.static(self.diag_beta[m][k]) \
+                        * ti.cast(self.cmass[c][k], ti.f64) * om * om
+        un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
+        self.state.set_w(i, q, self._prescribe(i, fl, wn, t_new, 2))
+        self.state.U[i, q] = un
 
     @ti.func
     def _accel_tables(self, i, c, p):
         """a_n from every explicit term by the tables, and the stiffness force alone."""
-        fk = ti.Vector.zero(self.ft, 3)
-        for t in ti.static(self.stiff):
-            fk += t.force(i, c, self.state.U, p)
-        f = fk
-        for t in ti.static(self.damp):
-            f += t.force(i, c, self.state.W, p)
+        fk = self._sum([t.force(i, c, self.state.U, p) for t in ti.static(self.stiff)])
+        f = fk + self._sum([t.force(i, c, self.state.W, p) for t in ti.static(self.damp)])
         return f * self.cinvm[c], fk
 
     # ------------------------------------------------------------------ kernels
@@ -365,9 +373,7 @@ class Integrator:
     def _k_forces(self, out: ti.types.ndarray()):
         for i in range(self.N):
             c = self.state.tag[i]
-            f = ti.Vector.zero(self.ft, 3)
-            for t in ti.static(self.stiff):
-                f += t.force(i, c, self.Q, 0)
+            f = self._sum([t.force(i, c, self.Q, 0) for t in ti.static(self.stiff)])
             for k in ti.static(range(3)):
                 out[i, k] = f[k]
 

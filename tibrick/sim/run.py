@@ -24,13 +24,14 @@ import time
 import numpy as np
 from scipy import sparse
 
-from .. import runtime
+from .. import rundir, runtime
 from ..errors import InputError, NumericalError
 from ..geometry.model import Model
 from ..scene import Scene, load as load_scene
 from ..theory.continuum import LatticeModel
 from ..vocab import ENERGY_COLUMNS
 from .integrator import Integrator
+from .sampling import DeviceSampler
 from .system import from_scene
 
 MECHANISMS = ("rotational", "dashpot")     # summary.json's "dissipated" always names these
@@ -121,8 +122,7 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
 
 # ---------------------------------------------------------------------------- the run
 def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision: str | None = None,
-        overwrite: bool = True, quiet: bool = True, write: bool = True, render: bool = True,
-        keep_snapshots: bool = True) -> RunResult:
+        overwrite: bool = True, quiet: bool = True, write: bool = True, render: bool = True) -> RunResult:
     """Run a scene (a :class:`~tibrick.scene.Scene` or a TOML path) and return arrays.
 
     Args:
@@ -139,8 +139,6 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     settings = runtime.ensure(arch, prec)
     out = Path(out_dir if out_dir is not None else scene.output.dir)
     if write:
-        from .. import rundir
-
         rundir.prepare(out, overwrite)          # stale snapshots, strips.npz, field.npz removed
 
     setup = from_scene(scene)
@@ -191,8 +189,6 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     events = sorted(events)
 
     # strips and probes are gathered on the device (tibrick.sim.sampling): no host copy per sample
-    from .sampling import DeviceSampler
-
     probe_ids = list(probe_body.values())
     probe_sampler = None
     if probe_ids:
@@ -308,8 +304,6 @@ def _field(name, model, u):
 
 def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool):
     """Every data file of the run directory, through :mod:`tibrick.rundir` (formats there)."""
-    from .. import rundir
-
     rundir.write_scene(out, scene)
     rundir.write_energy(out, res.energy)
     rundir.write_probes(out, res.probe_t, res.probes)
