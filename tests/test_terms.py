@@ -224,3 +224,19 @@ def test_state_round_trip_continues_bit_identically(wall):
     b.advance(41)
     assert np.array_equal(a.displacements(), b.displacements())
     assert np.array_equal(a.velocities(), b.velocities())
+
+
+def test_one_system_serves_several_integrators(wall):
+    """Each integrator sets up its own copy of the terms: a fast and a tables integrator
+    of the same system, alive together, agree."""
+    runtime.init("cpu", "f64")
+    system = System(wall, rbsm_terms(wall, 0.05, 1e6, 0.0) + (GroundSpring(wall, 1e9),))
+    fast, tables = Integrator(system, 2e-7), Integrator(system, 2e-7, fast=False)
+    u = 1e-6 * np.random.default_rng(7).standard_normal((wall.n_bodies, 3))
+    for sim in (fast, tables):
+        sim.set_state(u)
+    fast.advance(50)
+    tables.advance(50)
+    a, b = fast.displacements(), tables.displacements()
+    assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
+    assert fast.has_fast and not tables.has_fast

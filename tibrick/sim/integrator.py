@@ -34,6 +34,7 @@ class's blocks are compiled in as constants.  Prescribed DOFs
 bodies are never updated and stay at zero.
 """
 
+import copy
 import math
 import time
 
@@ -95,7 +96,7 @@ class Integrator:
         self.ft = runtime.float_type()
         self.npf = runtime.np_float()
 
-        terms = tuple(system.terms)
+        terms = tuple(copy.copy(t) for t in system.terms)     # set up per integrator: a system may serve several
         self.stiff = [t for t in terms if t.kind == "stiffness"]
         self.damp = [t for t in terms if t.kind == "damping"]
         self.diag = [t for t in terms if t.kind == "diagonal"]
