@@ -157,23 +157,16 @@ class PulseTable:
             self.t0[k] = flts[k, 2]
 
     @ti.func
-    def value(self, k, t):
-        """f(t) of pulse k (:func:`pulse`)."""
+    def _eval(self, k, t, rate: ti.template()):
+        """f(t) of pulse k (:func:`pulse`), or f'(t) with ``rate`` (:func:`pulse_velocity`)."""
         s = t - self.t0[k]
         w = self.omega[k]
         r = ti.cast(0.0, ti.f64)
         if s >= 0.0 and s <= 4.0 * math.pi / w:
-            r = PULSE_SCALE * self.amp[k] * (ti.sin(0.5 * w * s) - 0.5 * ti.sin(w * s))
-        return r
-
-    @ti.func
-    def rate(self, k, t):
-        """f'(t) of pulse k (:func:`pulse_velocity`)."""
-        s = t - self.t0[k]
-        w = self.omega[k]
-        r = ti.cast(0.0, ti.f64)
-        if s >= 0.0 and s <= 4.0 * math.pi / w:
-            r = PULSE_SCALE * self.amp[k] * 0.5 * w * (ti.cos(0.5 * w * s) - ti.cos(w * s))
+            if ti.static(rate):
+                r = PULSE_SCALE * self.amp[k] * 0.5 * w * (ti.cos(0.5 * w * s) - ti.cos(w * s))
+            else:
+                r = PULSE_SCALE * self.amp[k] * (ti.sin(0.5 * w * s) - 0.5 * ti.sin(w * s))
         return r
 
     @ti.func
@@ -186,11 +179,12 @@ class PulseTable:
                 if self.body[k] == i:
                     val = ti.cast(0.0, ti.f64)
                     if ti.static(kind == 0):
-                        val = self.value(k, t)
+                        val = self._eval(k, t, False)
                     elif ti.static(kind == 1):
-                        val = self.rate(k, t)
+                        val = self._eval(k, t, True)
                     else:
-                        val = (self.value(k, t) - self.value(k, t - ti.static(self.dt))) / ti.static(self.dt)
+                        dt = ti.static(self.dt)
+                        val = (self._eval(k, t, False) - self._eval(k, t - dt, False)) / dt
                     for d in ti.static(range(3)):
                         if self.dof[k] == d:
                             out[d] = ti.cast(val, self.ft)
