@@ -32,6 +32,24 @@ def dof_index(dof) -> int:
     raise ValueError(f"unknown DOF {dof!r}; allowed: {', '.join(DOFS)}")
 
 
+def pair_slots(n: int, a: np.ndarray, b: np.ndarray):
+    """Slots of pairs (a, b) per body: each pair in the rows of both its bodies, a row's
+    pairs ordered by the other body's index (ties by pair order).
+
+    Returns (body, slot, order, width): pair-side e = order[k] of the sides
+    ``concatenate([a, b])`` (other body ``concatenate([b, a])``) sits in row body[k],
+    slot slot[k]; width is the widest row (at least 1).
+    """
+    body = np.concatenate([a, b]).astype(np.int64)
+    other = np.concatenate([b, a]).astype(np.int64)
+    order = np.lexsort((other, body))
+    body = body[order]
+    count = np.bincount(body, minlength=n)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    width = max(int(count.max()) if len(body) else 0, 1)
+    return body, np.arange(len(body)) - start[body], order, width
+
+
 @dataclass(eq=False)
 class Model:
     """A finite packing of rigid bodies joined by contacts (see module docstring).
@@ -102,15 +120,9 @@ class Model:
         """(N, S) int32 the bodies each body touches, in increasing order, -1 padded
         (S the largest contact count): the table :mod:`tibrick.analysis.fields` takes."""
         if "neighbours" not in self._cache:
-            n = self.n_bodies
-            body = np.concatenate([self.contact_a, self.contact_b])
-            other = np.concatenate([self.contact_b, self.contact_a])
-            order = np.lexsort((other, body))
-            body, other = body[order], other[order]
-            count = np.bincount(body, minlength=n)
-            start = np.concatenate([[0], np.cumsum(count)[:-1]])
-            table = np.full((n, max(int(count.max()) if n and len(body) else 0, 1)), -1, np.int32)
-            table[body, np.arange(len(body)) - start[body]] = other
+            body, slot, order, width = pair_slots(self.n_bodies, self.contact_a, self.contact_b)
+            table = np.full((self.n_bodies, width), -1, np.int32)
+            table[body, slot] = np.concatenate([self.contact_b, self.contact_a])[order]
             self._cache["neighbours"] = table
         return self._cache["neighbours"]
 

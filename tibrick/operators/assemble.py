@@ -1,12 +1,12 @@
 """The scipy.sparse reference path: global matrices from the model's contact operators.
 
 Everything here is assembled from the same per-type operators that the Taichi
-kernels gather (:meth:`tibrick.geometry.model.Model.operators`), so the two paths can
+kernels gather (:func:`tibrick.operators.rbsm.pair_operators`), so the two paths can
 be compared entry for entry.  DOF order: ``3 i + (u1, u2, theta3)``.
 
 * :func:`stiffness_matrix`, :func:`damping_matrix` (CSR, 3N x 3N), :func:`mass_vector`;
 * :func:`dt_crit`: 2 / omega_max of the free DOFs, omega_max^2 the largest
-  eigenvalue of M^-1 K, by Lanczos on M^-1/2 K M^-1/2 (3x3-block BSR);
+  eigenvalue of M^-1 K, by Lanczos on M^-1/2 K M^-1/2 (CSR, free DOFs);
 * :func:`static_solve`: K u = f on the free DOFs (the "release" excitation).
 """
 from __future__ import annotations
@@ -22,35 +22,25 @@ from ..geometry.model import Model
 from .rbsm import omega_spin as _omega_spin, pair_operators, spin_damping
 
 
-def _assemble_blocks(model: Model, ops: np.ndarray, bodies: np.ndarray | None = None) -> sp.bsr_matrix:
+def _assemble_blocks(model: Model, ops: np.ndarray) -> sp.bsr_matrix:
     """Sum of the per-contact (6, 6) operators as a 3x3-block matrix (BSR).
 
     Each contact c = (a, b, type) adds its four 3x3 blocks P_AA, P_AB, P_BA, P_BB at
-    block positions (a, a), (a, b), (b, a), (b, b).  ``bodies``: keep only these
-    bodies' rows and columns (renumbered in the given order), e.g. the free ones.
+    block positions (a, a), (a, b), (b, a), (b, b).
     """
-    n = model.n_bodies
+    m = model.n_bodies
     a, b, t = model.contact_a, model.contact_b, model.contact_type
-    if bodies is None:
-        m, new = n, np.arange(n)
-    else:
-        m = len(bodies)
-        new = np.full(n, -1, np.int64)
-        new[bodies] = np.arange(m)
     if m == 0:
         return sp.bsr_matrix((0, 0), blocksize=(3, 3))
-    na, nb = new[a], new[b]
     blk = ops.reshape(-1, 2, 3, 2, 3).transpose(0, 1, 3, 2, 4).reshape(-1, 4, 9)  # AA, AB, BA, BB
     # diagonal blocks: a sum over contacts, by bincount
     diag = np.zeros((m, 9))
-    ka, kb = na >= 0, nb >= 0
     for k in range(9):
-        diag[:, k] = (np.bincount(na[ka], weights=blk[t[ka], 0, k], minlength=m)
-                      + np.bincount(nb[kb], weights=blk[t[kb], 3, k], minlength=m))
-    both = ka & kb
-    rows = np.concatenate([np.arange(m), na[both], nb[both]])
-    cols = np.concatenate([np.arange(m), nb[both], na[both]])
-    data = np.concatenate([diag, blk[t[both], 1], blk[t[both], 2]])
+        diag[:, k] = (np.bincount(a, weights=blk[t, 0, k], minlength=m)
+                      + np.bincount(b, weights=blk[t, 3, k], minlength=m))
+    rows = np.concatenate([np.arange(m), a, b])
+    cols = np.concatenate([np.arange(m), b, a])
+    data = np.concatenate([diag, blk[t, 1], blk[t, 2]])
     key = rows * m + cols
     order = np.argsort(key, kind="stable")
     key, data = key[order], data[order]
@@ -65,7 +55,7 @@ def _assemble_blocks(model: Model, ops: np.ndarray, bodies: np.ndarray | None = 
 
 
 def _assemble(model: Model, ops: np.ndarray) -> sp.csr_matrix:
-    """:func:`_assemble_blocks` over every body, as CSR."""
+    """:func:`_assemble_blocks` as CSR."""
     return _assemble_blocks(model, ops).tocsr()
 
 
@@ -166,36 +156,21 @@ def omega_max(model: Model, tol: float = 1e-8, maxiter: int = 5000) -> float:
     Ritz value grows by less than ``tol`` (relative) over 10 steps.
     """
     key = ("omega_max", tol)
-    if key in model._cache:
-        return model._cache[key]
-    free = model.free_dofs()
-    if len(free) == 0:
-        raise InputError("every body is fixed: the model has no free DOF")
-    bodies = np.flatnonzero(~model.fixed)
-    a = _assemble_blocks(model, pair_operators(model, model.k, model.h), bodies)
-    s = (1.0 / np.sqrt(model.mass_diag()[bodies])).reshape(-1)       # = M^-1/2 on the free DOFs
-    sb = s.reshape(-1, 3)
-    brow = np.repeat(np.arange(len(bodies)), np.diff(a.indptr))
-    a.data *= sb[brow][:, :, None] * sb[a.indices][:, None, :]
-    a = a.tocsr()                              # scipy's CSR product beats its BSR one
-    a.eliminate_zeros()
-    if a.shape[0] <= 600:
-        lam = float(np.linalg.eigvalsh(a.toarray()).max())
-    else:
-        lam = _lanczos_max(a, _start_vector(model, free, s), tol, maxiter)
-    w = math.sqrt(max(lam, 0.0))
-    model._cache[key] = w
-    return w
+    if key not in model._cache:
+        model._cache[key] = omega_max_of(stiffness_matrix(model), model, tol, maxiter)
+    return model._cache[key]
 
 
 def omega_max_of(k: sp.spmatrix, model: Model, tol: float = 1e-8, maxiter: int = 5000) -> float:
     """Largest natural frequency (rad/s) of a stiffness matrix ``k`` (3N, 3N) with the
-    model's masses on its free DOFs: as :func:`omega_max`, for any sum of terms."""
+    model's masses on its free DOFs: :func:`omega_max` for any sum of terms (not cached)."""
     free = model.free_dofs()
     if len(free) == 0:
         raise InputError("every body is fixed: the model has no free DOF")
     s = 1.0 / np.sqrt(model.mass_vector()[free])
-    a = sp.csr_matrix(k)[free][:, free].tocsr()
+    a = sp.csr_matrix(k, copy=True)             # scaled in place below
+    if len(free) < a.shape[0]:
+        a = a[free][:, free].tocsr()
     rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
     a.data *= s[rows] * s[a.indices]
     a.eliminate_zeros()

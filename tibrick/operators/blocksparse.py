@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from ..geometry.model import pair_slots
+
 
 @dataclass(frozen=True, eq=False)
 class BlockSparse:
@@ -101,19 +103,11 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
     a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
     ptype = np.asarray(ptype, np.int64)
     ops = np.asarray(ops, float).reshape(-1, 6, 6)
-    body = np.concatenate([a, b])
-    other = np.concatenate([b, a])
-    cid = np.concatenate([2 * ptype, 2 * ptype + 1])
-    order = np.lexsort((other, body))
-    body, other, cid = body[order], other[order], cid[order]
-    count = np.bincount(body, minlength=n)
-    ns = max(int(count.max()) if len(count) and len(body) else 0, 1)
-    start = np.concatenate([[0], np.cumsum(count)[:-1]])
-    slot = np.arange(len(body)) - start[body]
+    body, slot, order, ns = pair_slots(n, a, b)
     col = np.full((n, ns), -1, np.int64)
     cross_id = np.full((n, ns), -1, np.int32)
-    col[body, slot] = other
-    cross_id[body, slot] = cid
+    col[body, slot] = np.concatenate([b, a])[order]
+    cross_id[body, slot] = np.concatenate([2 * ptype, 2 * ptype + 1])[order]
     cross = np.stack([ops[:, :3, 3:], ops[:, 3:, :3]], axis=1).reshape(-1, 3, 3)      # P_AB, P_BA
     selfb = np.stack([ops[:, :3, :3], ops[:, 3:, 3:]], axis=1).reshape(-1, 3, 3)      # P_AA, P_BB
     sig, diag_id = np.unique(cross_id, axis=0, return_inverse=True)

@@ -120,7 +120,6 @@ class Integrator:
             tab["flags"][fast_classes] |= FAST
             self.fast_invm = [float(1.0 / v) for v in model.mass_diag()[fast_rep]]
         self.n_classes = len(tab["flags"])
-        self._tab = tab
 
         self.state = State(n, self.dt, self.ft, self.npf, two_w=bool(self.damp), layout=layout)
         self.pulses = PulseTable(system.pulses, self.dt, self.ft)
