@@ -43,8 +43,8 @@ from .vocab import (ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHA
                     EDGES, EXCITATION_KINDS, FIELDS, METHODS, PATTERNS, PERIODIC_AXES, PRECISIONS,
                     STRIPS)
 
-#: the methods this build can run (scene.method = "pds" is part of the contract, refused until it lands)
-IMPLEMENTED_METHODS = ("rbsm",)
+#: the methods this build can run
+IMPLEMENTED_METHODS = ("rbsm", "pds")
 #: damping.omega0_ratio must stay this far below 1 (C-hat is singular at omega0 = omega_spin)
 OMEGA0_RATIO_MAX = 0.98
 
@@ -815,8 +815,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     )
     if info.method not in IMPLEMENTED_METHODS:
         raise c.err("scene.method", t["method"],
-                    f"not implemented in this build: only {_quoted(IMPLEMENTED_METHODS)} runs "
-                    f"(PDS-FEM is planned)")
+                    f"not implemented in this build: only {_quoted(IMPLEMENTED_METHODS)} run")
 
     # [wall]: the pattern first, everything else depends on it
     tw = c.table(raw, "wall")
@@ -941,6 +940,11 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
             raise c.err("wall.edges", tw["edges"],
                         'has no effect with boundary.periodic containing "x": the courses have no ends; '
                         'leave wall.edges = "straight"')
+    if info.method == "pds" and pattern == "stack_bond":
+        raise c.err("scene.method", t["method"],
+                    'needs triangles of three mutually touching blocks; in stack bond four blocks meet at '
+                    'each corner and diagonal blocks do not touch: use wall.pattern = "running_bond" or '
+                    '"hex_spheres", or scene.method = "rbsm"')
     boundary = Boundary(periodic=periodic, **edges)
 
     # [[excitation]]
@@ -988,11 +992,15 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
             raise c.err("damping.omega0_ratio", td["omega0_ratio"],
                         f"must be in [0, 1) and at most {OMEGA0_RATIO_MAX:g} (C-hat is singular at "
                         f"omega0 = omega_spin)")
-        if info.method != "pds":
-            raise c.err("damping.omega0_ratio", td["omega0_ratio"],
-                        f'belongs to scene.method = "pds" (the rotation-induced C-hat damping at omega0 = '
-                        f'ratio x omega_spin), which is not implemented in this build; scene.method = '
-                        f'"{info.method}" would ignore it: use 0 or leave it out')
+        raise c.err("damping.omega0_ratio", td["omega0_ratio"],
+                    f'is the rotation-induced C-hat damping of scene.method = "pds" at omega0 = ratio x '
+                    f'omega_spin, which is not implemented in this build: use 0 or leave it out')
+    if info.method == "pds":
+        for key in ("mortar_d", "mortar_dbar"):
+            if getattr(damping, key) > 0:
+                raise c.err(f"damping.{key}", td[key],
+                            'is a dashpot of the RBSM contacts; scene.method = "pds" has no contacts to '
+                            'put it on: use 0 or leave it out (rotational_zeta works with both methods)')
 
     # [analysis]
     if "analysis" in raw:

@@ -193,12 +193,14 @@ def dt_crit(model: Model, tol: float = 1e-8) -> float:
     return 2.0 / w
 
 
-def static_solve(model: Model, f: np.ndarray, fixed: np.ndarray | None = None) -> np.ndarray:
+def static_solve(model: Model, f: np.ndarray, fixed: np.ndarray | None = None,
+                 stiffness=None) -> np.ndarray:
     """Displacements u (N, 3) with K u = f on the free DOFs and u = 0 on fixed bodies.
 
     Args:
       f: (N, 3) generalised loads (force 1, force 2, moment 3), or (3N,).
       fixed: (N,) bool bodies held; default the model's.
+      stiffness: K (3N, 3N) sparse; default the model's RBSM springs.
 
     Raises:
       InputError: no body is held (K is singular: the rigid motions are free).
@@ -212,7 +214,7 @@ def static_solve(model: Model, f: np.ndarray, fixed: np.ndarray | None = None) -
     if f.shape[0] != model.n_dof:
         raise InputError(f"load has {f.shape[0]} entries, the model has {model.n_dof} DOFs")
     free = np.flatnonzero(np.repeat(~fixed, 3))
-    k = stiffness_matrix(model)[free][:, free].tocsc()
+    k = (stiffness_matrix(model) if stiffness is None else sp.csr_matrix(stiffness))[free][:, free].tocsc()
     try:
         lu = spla.splu(k, permc_spec="COLAMD")
         uf = lu.solve(f[free])

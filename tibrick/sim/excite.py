@@ -104,12 +104,13 @@ def edge_load(model: Model, edge: str, force) -> np.ndarray:
     return f
 
 
-def release_state(model: Model, edge: str, force) -> np.ndarray:
+def release_state(model: Model, edge: str, force, stiffness=None) -> np.ndarray:
     """(N, 3) the static displacement under :func:`edge_load` (needs a fixed edge):
-    the initial state of a ``kind = "release"`` excitation, with zero velocity."""
+    the initial state of a ``kind = "release"`` excitation, with zero velocity.
+    ``stiffness``: K (3N, 3N) of the method that runs (default the RBSM springs)."""
     from ..operators.assemble import static_solve
 
-    return static_solve(model, edge_load(model, edge, force))
+    return static_solve(model, edge_load(model, edge, force), stiffness=stiffness)
 
 
 def random_state(model: Model, amplitude: float, seed: int = 0) -> np.ndarray:

@@ -101,6 +101,7 @@ class Integrator:
         self.damp = [t for t in terms if t.kind == "damping"]
         self.diag = [t for t in terms if t.kind == "diagonal"]
         self.dissipative = self.damp + self.diag
+        self.pre = []                                    # stiffness terms with a pass 1 (after setup)
         names = [t.name for t in self.dissipative]
         if len(set(names)) != len(names):
             raise InputError(f"dissipative terms need distinct names, got {names}")
@@ -127,6 +128,7 @@ class Integrator:
                       static_off=static_off)
         for t in terms:
             t.setup(ctx)
+        self.pre = [t for t in self.stiff if getattr(t, "n_pre", 0) > 0]
         self.Q = None                                    # forces(u) input, made on first use
         self.X = ti.Vector.field(2, self.ft, shape=n)
         self.cflag = ti.field(ti.i32, shape=self.n_classes)
@@ -172,6 +174,13 @@ class Integrator:
         else:
             f = term.force(i, c, src, p)
         return f
+
+    @ti.func
+    def _prepass(self, src: ti.template(), p):
+        """Pass 1 of the terms that have one (``prepass(src, p)``: top-level parallel
+        loops, e.g. PDS's triangle stresses), before any body gathers from it."""
+        for t in ti.static(self.pre):
+            t.prepass(src, p)
 
     @ti.func
     def _sum(self, forces: ti.template()):
@@ -265,6 +274,7 @@ class Integrator:
     def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
         """nsub steps, one top-level parallel loop each."""
         for s in ti.static(range(nsub)):
+            self._prepass(self.state.U, (p0 + s) % 2)
             if ti.static(self.block_dim > 0):
                 ti.loop_config(block_dim=self.block_dim)
             for i in range(self.N):
@@ -277,6 +287,8 @@ class Integrator:
         for s in range(nsteps):
             p = (p0 + s) % 2
             t1 = t0 + (s + 1) * self.dt
+            for t in ti.static(self.pre):
+                t.prepass(self.state.U, p)
             for i in range(self.N):
                 self._step_body(i, p, t1)
 
@@ -284,6 +296,7 @@ class Integrator:
     def _k_energy(self, t: ti.f64, p: ti.i32):
         for k in range(7):
             self.acc[k] = 0.0
+        self._prepass(self.state.U, p)
         for i in range(self.N):
             c = self.state.tag[i]
             u = self.state.U[i, p]
@@ -328,6 +341,7 @@ class Integrator:
 
     @ti.kernel
     def _k_vel(self, t: ti.f64, p: ti.i32, out: ti.types.ndarray()):
+        self._prepass(self.state.U, p)
         for i in range(self.N):
             c = self.state.tag[i]
             a, fk = self._accel_tables(i, c, p)
@@ -350,6 +364,7 @@ class Integrator:
     def _k_init_w(self, t: ti.f64, out: ti.types.ndarray()):
         """w[., 0] holds v_n: out gets w_n = v_n - dt/2 a_n (prescribed DOFs: the
         backward difference of f)."""
+        self._prepass(self.state.U, 0)
         for i in range(self.N):
             c = self.state.tag[i]
             fl = self.cflag[c]
@@ -371,6 +386,7 @@ class Integrator:
 
     @ti.kernel
     def _k_forces(self, out: ti.types.ndarray()):
+        self._prepass(self.Q, 0)
         for i in range(self.N):
             c = self.state.tag[i]
             f = self._sum([t.force(i, c, self.Q, 0) for t in ti.static(self.stiff)])

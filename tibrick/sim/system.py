@@ -3,6 +3,9 @@
 * :func:`rbsm_terms` / :func:`rbsm_system`: the RBSM of a model: contact
   springs, and only when asked mortar dashpots (App. F) and rotational damping
   C33 = 2 zeta I33 omega_spin (App. E).
+* :func:`pds_terms` / :func:`pds_system`: PDS-FEM (Ch. 5) on the same bodies:
+  the triangles' strain energy with the lattice's CFSTE tensors, and the same
+  rotational damping when asked.
 * :func:`build_model` and :func:`from_scene`: the one path from a scene to a
   model, its system, its lattice theory and its initial state.
 
@@ -20,11 +23,11 @@ import scipy.sparse as sp
 from ..errors import InputError
 from ..geometry import builder
 from ..geometry.model import Model
-from ..operators import assemble, rbsm
+from ..operators import assemble, pds, rbsm
 from ..theory.continuum import LatticeModel
 from ..vocab import EDGES
 from .excite import Pulse, random_state, release_state
-from .terms import BlockSparseTerm, spin_damping
+from .terms import BlockSparseTerm, PDSTerm, spin_damping
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,13 +115,28 @@ def rbsm_system(model: Model, damping=None, pulses=()) -> System:
     return System(model, rbsm_terms(model, zeta, d, dbar, ws), pulses)
 
 
+def pds_terms(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0,
+              omega_spin_value: float | None = None) -> tuple:
+    """The PDS-FEM force terms: the triangles' strain energy (:mod:`tibrick.operators.pds`,
+    CFSTE's tensors of ``lattice``); spin damping if zeta > 0 (omega_spin: the lattice's)."""
+    if not (math.isfinite(rotational_zeta) and rotational_zeta >= 0):
+        raise InputError(f"damping rotational_zeta must be a finite number >= 0, got {rotational_zeta!r}")
+    terms = [PDSTerm(pds.build(model, lattice.tensors, lattice.cell.thickness), "pds")]
+    if rotational_zeta > 0:
+        ws = lattice.omega_spin if omega_spin_value is None else float(omega_spin_value)
+        terms.append(spin_damping(rotational_zeta, ws))
+    return tuple(terms)
+
+
+def pds_system(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0, pulses=()) -> System:
+    """The PDS-FEM of a model with the lattice's continuum tensors."""
+    return System(model, pds_terms(model, lattice, rotational_zeta), pulses)
+
+
 # ---------------------------------------------------------------------------- scenes
 def build_model(scene) -> Model:
     """The packing of a scene (:class:`tibrick.scene.Scene`)."""
     w, dmp = scene.wall, scene.damping
-    if scene.method != "rbsm":
-        raise InputError(f"{scene.path}: scene.method = \"{scene.method}\": only \"rbsm\" is implemented "
-                         "in this build (PDS-FEM is planned)")
     dash = (dmp.mortar_d, dmp.mortar_dbar)
     box_patch = bool(scene.boundary.periodic) or (w.pattern == "hex_spheres" and w.shape == "rectangle")
     if w.pattern == "hex_spheres" and not box_patch:
@@ -167,7 +185,12 @@ def from_scene(scene) -> SceneSetup:
     pulses, initial state (release / random excitations) and the lattice."""
     model = build_model(scene)
     lattice = LatticeModel.from_scene(scene)
-    pulses, u0 = [], None
+    dmp = scene.damping
+    if scene.method == "pds":
+        terms = pds_terms(model, lattice, dmp.rotational_zeta, lattice.omega_spin)
+    else:
+        terms = rbsm_terms(model, dmp.rotational_zeta, dmp.mortar_d, dmp.mortar_dbar, lattice.omega_spin)
+    pulses, u0, stiff = [], None, None
     for ex in scene.excitation:
         if ex.kind == "pulse":
             pulses.append(Pulse.at(model, ex.at, ex.dof, ex.amplitude, ex.omega))
@@ -175,9 +198,9 @@ def from_scene(scene) -> SceneSetup:
         if ex.kind == "random":
             u = random_state(model, ex.amplitude, ex.seed or 0)
         else:
-            u = release_state(model, ex.edge, ex.force)
+            if stiff is None and scene.method == "pds":
+                stiff = System(model, terms).stiffness_matrix()
+            u = release_state(model, ex.edge, ex.force, stiffness=stiff)
         u0 = u if u0 is None else u0 + u
-    dmp = scene.damping
-    terms = rbsm_terms(model, dmp.rotational_zeta, dmp.mortar_d, dmp.mortar_dbar, lattice.omega_spin)
     source = pulses[0].body if pulses else model.center_body()
     return SceneSetup(System(model, terms, pulses), lattice, u0, source)

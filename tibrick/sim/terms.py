@@ -195,3 +195,182 @@ class DiagonalDamping:
 def spin_damping(zeta: float, omega_spin: float) -> DiagonalDamping:
     """The rotational damping C33 = 2 zeta I33 omega_spin of App. E."""
     return DiagonalDamping((0.0, 0.0, 2.0 * float(zeta) * float(omega_spin)), name="rotational")
+
+
+@ti.data_oriented
+class PDSTerm:
+    """PDS-FEM's force f = -dE/du (kind "stiffness") of a :class:`~tibrick.operators.pds.PDS`,
+    per triangle, gathered per body with no atomics.
+
+    Pass 1 (``prepass``, one parallel loop over the T triangles) evaluates each
+    triangle beta once from its three corners,
+
+        z = B^beta u_loc                 (G_jk, th_bar, g_k: Eq. 5.8, 5.9)
+        sigma = Dm z                     (stresses and couples; Dm compile-time)
+        F[beta, a] = -t Psi (B^beta_a)^T sigma,   a = 0, 1, 2 (each corner's share),
+
+    pass 2 (``force``, per body) gathers its triangles' shares and the d-term,
+
+        f_i = -dth_i theta_i e3 + sum_{(beta, a) at i} F[beta, a].
+
+    Fields: ``corner`` (T) 3-vectors of bodies, ``Ab`` (T, 3) A^{beta a} (2-vectors),
+    ``wt`` (T) w, ``vol`` (T) t Psi, ``F`` (T, 3) 3-vectors, ``slot`` (N, S) the
+    flat index 3 beta + a of each body's shares (-1 padded), ``dth`` (N); ``vs`` (T)
+    the triangles' factor on v, allocated only when a triangle needs one
+    (:func:`tibrick.operators.pds.v_scale`).  docs/pds.md has the measurements
+    of this layout against one-pass recomputation.
+    """
+
+    kind = "stiffness"
+
+    def __init__(self, pds, name: str = "pds"):
+        self.pds, self.name = pds, name
+
+    def matrix(self):
+        """K (3N, 3N) CSR: the scipy.sparse reference path of this term."""
+        return self.pds.matrix()
+
+    def potential(self, q: np.ndarray) -> float:
+        return self.pds.energy(q)
+
+    def setup(self, ctx: Context) -> None:
+        p = self.pds
+        t_tab, k_tab = _incidence(p.corners, ctx.n)
+        self.S = t_tab.shape[1]
+        self.ft = ctx.ft
+        npf = ctx.npf
+        T = max(p.n, 1)
+        self.n_pre = p.n
+        order, self.groups = _triangle_groups(p)
+        corners, A, w, vol, vsc = p.corners[order], p.A[order], p.w[order], p.vol[order], p.vscale[order]
+        inv = np.empty(p.n, np.int64)
+        inv[order] = np.arange(p.n)
+        self.corner = ti.Vector.field(3, ti.i32, shape=T)
+        self.Ab = ti.Vector.field(2, ctx.ft, shape=(T, 3))
+        self.wt = ti.Vector.field(3, ctx.ft, shape=T)
+        self.vol = ti.field(ctx.ft, shape=T)
+        self.F = ti.Vector.field(3, ctx.ft, shape=3 * T)
+        self.slot = ti.field(ti.i32, shape=(ctx.n, self.S))
+        self.dth = ti.field(ctx.ft, shape=ctx.n)
+        self.Dm = [[float(p.Dm[r, c]) for c in range(7)] for r in range(7)]
+        self.scaled = bool(np.any(vsc != 1.0))
+        self.vs = ti.field(ctx.ft, shape=T if self.scaled else 1)
+        if self.scaled:
+            self.vs.from_numpy(np.ascontiguousarray(vsc, dtype=npf))
+        self.const = [(int(lo), int(hi), [[float(x) for x in A[lo, a]] for a in range(3)],
+                       [float(x) for x in w[lo]], float(vol[lo]), float(vsc[lo])) for lo, hi in self.groups]
+        self.rest = int(self.groups[-1][1]) if self.groups else 0
+        flat = np.where(t_tab >= 0, 3 * inv[np.maximum(t_tab, 0)] + k_tab, -1).astype(np.int32)
+        self._k_upload(np.ascontiguousarray(corners, dtype=np.int32), np.ascontiguousarray(A, dtype=npf),
+                       np.ascontiguousarray(w, dtype=npf), np.ascontiguousarray(vol, dtype=npf),
+                       np.ascontiguousarray(flat), np.ascontiguousarray(p.diag_theta(), dtype=npf))
+
+    @ti.kernel
+    def _k_upload(self, corner: ti.types.ndarray(), A: ti.types.ndarray(), w: ti.types.ndarray(),
+                  vol: ti.types.ndarray(), flat: ti.types.ndarray(), dth: ti.types.ndarray()):
+        for t in range(corner.shape[0]):
+            self.vol[t] = vol[t]
+            for a in ti.static(range(3)):
+                self.corner[t][a] = corner[t, a]
+                self.wt[t][a] = w[t, a]
+                for k in ti.static(range(2)):
+                    self.Ab[t, a][k] = A[t, a, k]
+        for i in range(flat.shape[0]):
+            self.dth[i] = dth[i]
+            for s in ti.static(range(self.S)):
+                self.slot[i, s] = flat[i, s]
+
+    @ti.func
+    def _triangle(self, t, src: ti.template(), p, g: ti.template()):
+        """Triangle t: z, sigma = Dm z, and each corner's share F[t, a]; g >= 0: a
+        triangle of group g, whose A, w, t Psi and v factor are compile-time constants."""
+        A0 = ti.Vector.zero(self.ft, 2)
+        A1 = ti.Vector.zero(self.ft, 2)
+        A2 = ti.Vector.zero(self.ft, 2)
+        w = ti.Vector.zero(self.ft, 3)
+        if ti.static(g >= 0):
+            A0 = ti.Vector(ti.static(self.const[g][2][0]), self.ft)
+            A1 = ti.Vector(ti.static(self.const[g][2][1]), self.ft)
+            A2 = ti.Vector(ti.static(self.const[g][2][2]), self.ft)
+            w = ti.Vector(ti.static(self.const[g][3]), self.ft)
+        else:
+            A0, A1, A2, w = self.Ab[t, 0], self.Ab[t, 1], self.Ab[t, 2], self.wt[t]
+        A = [A0, A1, A2]
+        z = ti.Vector.zero(self.ft, 7)
+        for a in ti.static(range(3)):
+            u = src[self.corner[t][a], p]
+            z[0] += A[a][0] * u[0]
+            z[1] += A[a][1] * u[0]
+            z[2] += A[a][0] * u[1]
+            z[3] += A[a][1] * u[1]
+            z[4] += w[a] * u[2]
+            z[5] += A[a][0] * u[2]
+            z[6] += A[a][1] * u[2]
+        sg = ti.Vector.zero(self.ft, 7)
+        for r in ti.static(range(7)):
+            for c in ti.static(range(7)):
+                if ti.static(self.Dm[r][c] != 0.0):
+                    sg[r] += ti.static(self.Dm[r][c]) * z[c]
+        if ti.static(g >= 0):
+            sg[5] *= ti.static(self.const[g][5])
+            sg[6] *= ti.static(self.const[g][5])
+            sg *= ti.static(-self.const[g][4])
+        else:
+            if ti.static(self.scaled):
+                sg[5] *= self.vs[t]
+                sg[6] *= self.vs[t]
+            sg *= -self.vol[t]
+        for a in ti.static(range(3)):
+            self.F[3 * t + a] = ti.Vector([A[a][0] * sg[0] + A[a][1] * sg[1], A[a][0] * sg[2] + A[a][1] * sg[3],
+                                           w[a] * sg[4] + A[a][0] * sg[5] + A[a][1] * sg[6]])
+
+    @ti.func
+    def prepass(self, src: ti.template(), p):
+        """Pass 1: one top-level loop per group of equal triangles (constants), one
+        over the rest (tables)."""
+        for g in ti.static(range(len(self.const))):
+            for t in range(ti.static(self.const[g][0]), ti.static(self.const[g][1])):
+                self._triangle(t, src, p, g)
+        for t in range(ti.static(self.rest), ti.static(self.n_pre)):
+            self._triangle(t, src, p, -1)
+
+    @ti.func
+    def force(self, i, c, src: ti.template(), p):
+        """Pass 2, body i: the d-term and its triangles' shares (pass 1 has run on src[., p])."""
+        f = ti.Vector.zero(self.ft, 3)
+        f[2] = -self.dth[i] * src[i, p][2]
+        for s in ti.static(range(self.S)):
+            e = self.slot[i, s]
+            if e >= 0:
+                f += self.F[e]
+        return f
+
+
+def _triangle_groups(p, min_share: float = 0.1, max_groups: int = 4):
+    """(order, groups): triangles reordered so that each group of equal triangles (same
+    A, w, t Psi, v factor) covering at least ``min_share`` of them is contiguous,
+    groups (lo, hi) first, the rest after."""
+    if p.n == 0:
+        return np.arange(0), []
+    scale = np.abs(p.A).max()
+    key = np.column_stack([np.round(p.A.reshape(p.n, 6) / (1e-12 * scale)), np.round(p.w * 1e12),
+                           np.round(p.vol / (1e-12 * p.vol.max())), np.round(p.vscale * 1e12)]).astype(np.int64)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    big = [int(g) for g in np.argsort(-cnt)[:max_groups] if cnt[g] >= min_share * p.n]
+    rank = np.full(len(cnt), len(big))
+    rank[big] = np.arange(len(big))
+    order = np.lexsort((np.arange(p.n), rank[inv]))
+    groups, lo = [], 0
+    for g in big:
+        groups.append((lo, lo + int(cnt[g])))
+        lo += int(cnt[g])
+    return order, groups
+
+
+def _incidence(corners: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N, S) triangle ids and corner indices of each body's triangles (-1 padded)."""
+    from ..geometry.tessellation import Triangles
+
+    t_tab, k_tab = Triangles(corners=corners, rel=np.zeros((len(corners), 3, 2))).incidence(n)
+    return np.ascontiguousarray(t_tab), np.ascontiguousarray(k_tab)
