@@ -362,10 +362,11 @@ def test_run_scene_errors_exit_2(capsys, tmp_path, fake_simulator):
 
 
 @pytest.mark.parametrize("text,sets,fragment", [
-    ('[scene]\nmethod = "pds"\n', [], 'scene.method = "pds": not implemented in this build'),
-    ("", ["scene.method=pds"], 'scene.method = "pds" (from --set): not implemented in this build'),
-    ("[damping]\nomega0_ratio = 0.5\n", [], 'damping.omega0_ratio = 0.5: belongs to scene.method = "pds"'),
-    ("", ["damping.omega0_ratio=0.5"], 'damping.omega0_ratio = 0.5 (from --set): belongs to scene.method = "pds"'),
+    ('[scene]\nmethod = "pds"\n[wall]\npattern = "stack_bond"\n', [], 'scene.method = "pds": needs triangles'),
+    ('[wall]\npattern = "stack_bond"\n', ["scene.method=pds"], 'scene.method = "pds" (from --set): needs triangles'),
+    ('[scene]\nmethod = "pds"\n[damping]\nmortar_d = 10.0\n', [], 'damping.mortar_d = 10.0: is a dashpot of the RBSM'),
+    ("[damping]\nomega0_ratio = 0.5\n", [], 'damping.omega0_ratio = 0.5: is the rotation-induced C-hat damping'),
+    ("", ["damping.omega0_ratio=0.5"], 'damping.omega0_ratio = 0.5 (from --set): is the rotation-induced C-hat'),
     ("", ["time.dt=1e-7", "time.dt_safety=0.5"], 'time.dt_safety = 0.5 (from --set): only used with time.dt = "auto"'),
     ('[wall]\npattern = "stack_bond"\nedges = "jagged"\n', [], 'wall.edges = "jagged": only for wall.pattern'),
     ("[output]\nframes = 12\n", [], "output.frames = 12: only used with output.animation"),
@@ -384,7 +385,7 @@ def test_run_refuses_keys_that_would_be_ignored(capsys, tmp_path, fake_simulator
 
 def test_run_refusals_in_a_subprocess_leak_no_traceback(tmp_path):
     f = tmp_path / "pds.toml"
-    f.write_text('[scene]\nmethod = "pds"\n[time]\nt_end = 1e-4\n')
+    f.write_text('[scene]\nmethod = "pds"\n[wall]\npattern = "stack_bond"\n[time]\nt_end = 1e-4\n')
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     for extra in ([], ["--set", "scene.method=rbsm", "--set", "damping.omega0_ratio=0.2"]):
         p = subprocess.run([sys.executable, "-m", "tibrick", "run", str(f), "--out", str(tmp_path / "r"), *extra],

@@ -275,9 +275,10 @@ MISTAKES = [
     (BASE + "\n[output]\nframes = true\n", "output.frames = true", "must be a positive integer"),
     ("time = 3\n" + BASE.replace("[time]\nt_end = 1.0e-4", ""), "time = 3", "must be a table"),
     # keys that would be silently ignored are refused
-    (BASE + '\n[scene]\nmethod = "pds"\n', 'scene.method = "pds"', 'not implemented in this build'),
+    (BASE.replace('"running_bond"', '"stack_bond"') + '\n[scene]\nmethod = "pds"\n', 'scene.method = "pds"',
+     'needs triangles of three mutually touching blocks'),
     (BASE + "\n[damping]\nomega0_ratio = 0.5\n", "damping.omega0_ratio = 0.5",
-     'belongs to scene.method = "pds" (the rotation-induced C-hat damping'),
+     'is the rotation-induced C-hat damping of scene.method = "pds"'),
     (BASE + "\n[damping]\nomega0_ratio = 0.99\n", "damping.omega0_ratio = 0.99", "must be in [0, 1) and at most 0.98"),
     (_with("t_end = 1.0e-4", "t_end = 1.0e-4\ndt = 1e-7\ndt_safety = 0.5"), "time.dt_safety = 0.5",
      'only used with time.dt = "auto"'),
@@ -341,10 +342,10 @@ def test_ignored_keys_keep_their_defaults_accepted():
 def test_ignored_keys_from_set_say_so():
     with pytest.raises(SceneError) as e:
         load(CH4, ["damping.omega0_ratio=0.3"])
-    assert str(e.value).startswith(f"{CH4}: damping.omega0_ratio = 0.3 (from --set): belongs to scene.method")
+    assert str(e.value).startswith(f"{CH4}: damping.omega0_ratio = 0.3 (from --set): is the rotation-induced")
     with pytest.raises(SceneError) as e:
-        load(CH4, ["scene.method=pds"])
-    assert str(e.value).startswith(f'{CH4}: scene.method = "pds" (from --set): not implemented in this build')
+        load(CH4, ["scene.method=pds", "damping.mortar_d=5"])
+    assert str(e.value).startswith(f'{CH4}: damping.mortar_d = 5 (from --set): is a dashpot of the RBSM')
 
 
 def test_file_level_mistakes(tmp_path):

@@ -51,7 +51,9 @@ BASES = {
 E, R = "effect", "refused"
 CASES = [
     ("scene.name", "wall", {"scene.name": "other"}, E, None),
-    ("scene.method", "wall", {"scene.method": "pds"}, R, "scene.method"),
+    ("scene.method", "wall", {"scene.method": "pds"}, E, None),
+    ("scene.method", "wall", {"scene.method": "pds", "wall.pattern": "stack_bond"}, R, "scene.method"),
+    ("damping.mortar_d", "wall", {"scene.method": "pds", "damping.mortar_d": 1e3}, R, "damping.mortar_d"),
     ("wall.pattern", "wall", {"wall.pattern": "stack_bond"}, E, None),
     ("wall.nx", "wall", {"wall.nx": 7}, E, None),
     ("wall.ny", "wall", {"wall.ny": 8}, E, None),
@@ -126,7 +128,7 @@ CASES = [
     ("scene.precision", "wall", {"scene.precision": "f32"}, E, None),   # last: it restarts Taichi
 ]
 #: keys whose every non-default value is refused in this build
-ALWAYS_REFUSED = {"scene.method", "damping.omega0_ratio"}
+ALWAYS_REFUSED = {"damping.omega0_ratio"}
 #: keys drawn into images: their runs render
 RENDERED = {"output.fields", "output.animation", "output.frames", "output.overlay_fronts"}
 #: summary.json entries that are timings, not results
