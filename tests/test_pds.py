@@ -207,12 +207,13 @@ def test_bloch_matrix_equals_periodic_assembly():
 TOL = {"f64": 1e-12, "f32": 1e-5}
 
 
+@pytest.mark.parametrize("kernel", ["triangles", "assembled"])
 @pytest.mark.parametrize("precision", ["f64", "f32"])
-def test_taichi_force_equals_scipy_product(precision):
+def test_taichi_force_equals_scipy_product(precision, kernel):
     runtime.init("cpu", precision)
     try:
         m = _wall("straight", 8, 7, fixed=["bottom"])
-        sysp = pds_system(m, LAT)
+        sysp = pds_system(m, LAT, kernel=kernel)
         it = Integrator(sysp, 1e-6)
         u = np.random.default_rng(4).standard_normal((m.n_bodies, 3)) * 1e-4
         f = it.forces(u)
@@ -222,10 +223,11 @@ def test_taichi_force_equals_scipy_product(precision):
         runtime.init("cpu", "f64")
 
 
-def test_net_force_and_moment_vanish_on_a_free_wall():
+@pytest.mark.parametrize("kernel", ["triangles", "assembled"])
+def test_net_force_and_moment_vanish_on_a_free_wall(kernel):
     runtime.init("cpu", "f64")
     m = _wall("straight", 9, 8)
-    it = Integrator(pds_system(m, LAT), 1e-6)
+    it = Integrator(pds_system(m, LAT, kernel=kernel), 1e-6)
     u = np.random.default_rng(5).standard_normal((m.n_bodies, 3)) * 1e-4
     f = it.forces(u)
     scale = np.abs(f).max()
@@ -239,7 +241,7 @@ def test_energy_bounded_order_dt2_no_drift():
     drift over 1e5 steps."""
     runtime.init("cpu", "f64")
     m = _wall("straight", 6, 5, fixed=["bottom"])
-    sysp = pds_system(m, LAT)
+    sysp = pds_system(m, LAT, kernel="triangles")
     dtc = sysp.dt_crit()
     u0 = release_state(m, "top", (2e3, -1e3), stiffness=sysp.stiffness_matrix())
     amp = {}
@@ -285,3 +287,28 @@ def test_system_dt_crit_is_its_own_largest_eigenvalue():
     mass = m.mass_vector()[free]
     w2 = sl.eigh(k[np.ix_(free, free)], np.diag(mass), eigvals_only=True).max()
     assert sysp.dt_crit() == pytest.approx(2 / np.sqrt(w2), rel=1e-6)
+
+
+def test_both_kernels_step_alike():
+    """The two-pass triangle kernel and the assembled blocks give the same trajectory."""
+    runtime.init("cpu", "f64")
+    m = _wall("straight", 8, 6, fixed=["bottom"])
+    u0 = np.random.default_rng(6).standard_normal((m.n_bodies, 3)) * 1e-6
+    out = []
+    for kernel in ("triangles", "assembled"):
+        sysp = pds_system(m, LAT, kernel=kernel)
+        it = Integrator(sysp, 0.5 * sysp.dt_crit(), serial=False)
+        it.set_state(u=u0)
+        it.advance(200)
+        out.append(it.displacements())
+    assert np.abs(out[0] - out[1]).max() < 1e-9 * np.abs(out[0]).max()
+
+
+def test_blocksparse_from_matrix_roundtrip():
+    from tibrick.operators.blocksparse import from_matrix
+
+    m = _wall("straight", 7, 6)
+    k = pds.build(m, LAT.tensors, LAT.cell.thickness).matrix()
+    bs = from_matrix(k)
+    assert abs(bs.to_scipy() - k).max() <= 1e-12 * abs(k).max()
+    assert bs.ns == 6 and len(bs.cross) < 0.2 * m.n_bodies * 6

@@ -4,6 +4,10 @@ Measured in this process, on the thesis ch. 4 wall (338 x 433 running-bond
 bricks, 146,570 bodies) unless told otherwise:
 
 * the Taichi RBSM step (gather kernel, fused velocity Verlet) in f64 and f32;
+* the PDS-FEM step (Ch. 5) on the same wall, both kernels ("assembled": the
+  triangles' stiffness summed into 3x3 blocks, "triangles": triangle stresses
+  then a per-body gather), with its ratio to RBSM's step and its difference
+  from RBSM after the same steps (the model error of PDS on smooth waves);
 * the baseline a user would write: velocity Verlet with a scipy.sparse CSR
   product of the same assembled stiffness (``tibrick.operators.assemble``);
 * a bandwidth probe: a Taichi copy kernel over the same state size, giving the
@@ -61,11 +65,12 @@ def scipy_baseline(model, dt, steps, u0) -> dict:
             "body_steps_per_s": steps * model.n_bodies / wall, "u": u.reshape(-1, 3)}
 
 
-def taichi_run(model, dt, steps, u0, precision) -> dict:
-    from .sim import rbsm_simulation as RBSM
+def taichi_run(model, dt, steps, u0, precision, system=None, label=None) -> dict:
+    """A timed run of ``system`` (default: the model's RBSM) in this precision."""
+    from .sim import Integrator, rbsm_system
 
     runtime.init("cpu", precision)
-    sim = RBSM(model, dt)
+    sim = Integrator(rbsm_system(model) if system is None else system, dt)
     sim.set_state(u0)
     sim.advance(8)                                    # compile and warm up, not timed
     sim.set_state(u0)
@@ -73,7 +78,8 @@ def taichi_run(model, dt, steps, u0, precision) -> dict:
     sim.advance(steps, check=False)
     wall = time.perf_counter() - t0
     u = sim.displacements()
-    return {"code": f"tibrick RBSM ({precision})", "body_steps_per_s": steps * model.n_bodies / wall, "u": u}
+    return {"code": f"tibrick {label or 'RBSM'} ({precision})", "body_steps_per_s": steps * model.n_bodies / wall,
+            "u": u}
 
 
 def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
@@ -116,6 +122,14 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200) -> dict:
     base = scipy_baseline(model, dt, steps, u0)
     t64 = taichi_run(model, dt, steps, u0, "f64")
     t32 = taichi_run(model, dt, steps, u0, "f32")
+    from .sim.system import pds_system
+
+    lat = LatticeModel.bricks(length=2 * CH4["a"][0], height=2 * CH4["a"][1], thickness=2 * CH4["a"][2],
+                              density=CH4["density"], k=CH4["k"], h=CH4["h"])
+    pds_rows = []
+    for kernel in ("assembled", "triangles"):
+        r = taichi_run(model, dt, steps, u0, "f64", pds_system(model, lat, kernel=kernel), f"PDS {kernel}")
+        pds_rows.append(r)
     bw = bandwidth_probe(model.n_bodies, "f64")
     ref = base["u"]
     norm = np.linalg.norm(ref)
@@ -127,6 +141,13 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200) -> dict:
                      "vs_scipy": r["body_steps_per_s"] / base["body_steps_per_s"],
                      "vs_roofline": r["body_steps_per_s"] / bw["roofline_body_steps_per_s"],
                      "rel_diff_vs_scipy_f64": err})
+    rnorm = np.linalg.norm(t64["u"])
+    for r in pds_rows:
+        rows.append({"code": r["code"], "body_steps_per_s": r["body_steps_per_s"],
+                     "vs_scipy": r["body_steps_per_s"] / base["body_steps_per_s"],
+                     "vs_roofline": r["body_steps_per_s"] / bw["roofline_body_steps_per_s"],
+                     "step_cost_vs_rbsm_f64": t64["body_steps_per_s"] / r["body_steps_per_s"],
+                     "rel_diff_vs_rbsm_f64": float(np.linalg.norm(r["u"] - t64["u"]) / rnorm)})
     dtc = 2.0 / lm.omega_max()
     tradeoff = []
     for safety in (0.9, 0.5, 0.25, 0.11):

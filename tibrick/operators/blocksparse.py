@@ -117,3 +117,41 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
         on = o >= 0
         diag[on] += selfb[o[on]]
     return BlockSparse(col, cross_id, cross, diag_id.reshape(-1).astype(np.int32), diag)
+
+
+def from_matrix(k, rtol: float = 1e-13) -> BlockSparse:
+    """A (3N, 3N) sparse matrix as a :class:`BlockSparse`: its 3x3 blocks, the diagonal
+    one and one slot per other block column (increasing), blocks that agree to
+    ``rtol`` of the largest entry stored once (the first of them).
+
+    Used for operators assembled elsewhere (PDS-FEM's triangles, Ch. 5), so that
+    they run through the same gather as the RBSM springs."""
+    bsr = sp.bsr_matrix(k, blocksize=(3, 3))
+    bsr.sort_indices()
+    n = bsr.shape[0] // 3
+    indptr, indices, data = bsr.indptr, bsr.indices.astype(np.int64), np.asarray(bsr.data, float)
+    row = np.repeat(np.arange(n), np.diff(indptr))
+    is_diag = indices == row
+    scale = float(np.abs(data).max()) if len(data) else 1.0
+    key = np.round(data.reshape(len(data), 9) / (rtol * scale)).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    blocks = data[first]                                             # distinct blocks
+    diag_id = np.full(n, -1, np.int64)
+    diag_id[row[is_diag]] = inv[is_diag]
+    zero = None
+    if (diag_id < 0).any():                                          # a body with no diagonal block
+        blocks = np.concatenate([blocks, np.zeros((1, 3, 3))])
+        zero = len(blocks) - 1
+        diag_id[diag_id < 0] = zero
+    off = ~is_diag
+    r_off = row[off]
+    count = np.bincount(r_off, minlength=n)
+    ns = max(int(count.max()) if len(r_off) else 0, 1)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    slot = np.arange(len(r_off)) - start[r_off]
+    col = np.full((n, ns), -1, np.int64)
+    cross_id = np.full((n, ns), -1, np.int32)
+    col[r_off, slot] = indices[off]
+    cross_id[r_off, slot] = inv[off]
+    return BlockSparse(col, cross_id, blocks, diag_id.astype(np.int32), blocks)

@@ -27,7 +27,7 @@ from ..operators import assemble, pds, rbsm
 from ..theory.continuum import LatticeModel
 from ..vocab import EDGES
 from .excite import Pulse, random_state, release_state
-from .terms import BlockSparseTerm, PDSTerm, spin_damping
+from .terms import BlockSparseTerm, PDSAssembled, PDSTerm, spin_damping
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,22 +115,36 @@ def rbsm_system(model: Model, damping=None, pulses=()) -> System:
     return System(model, rbsm_terms(model, zeta, d, dbar, ws), pulses)
 
 
+#: how PDS's stiffness runs: "triangles" (two passes: triangle stresses, then a per-body
+#: gather; :class:`tibrick.sim.terms.PDSTerm`) or "assembled" (the triangles' stiffness
+#: summed into 3x3 blocks once, then the RBSM gather); docs/pds.md measures both
+PDS_KERNELS = ("assembled", "triangles")
+
+
 def pds_terms(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0,
-              omega_spin_value: float | None = None) -> tuple:
+              omega_spin_value: float | None = None, kernel: str = "assembled") -> tuple:
     """The PDS-FEM force terms: the triangles' strain energy (:mod:`tibrick.operators.pds`,
-    CFSTE's tensors of ``lattice``); spin damping if zeta > 0 (omega_spin: the lattice's)."""
+    CFSTE's tensors of ``lattice``), run as ``kernel`` (:data:`PDS_KERNELS`); spin
+    damping if zeta > 0 (omega_spin: the lattice's)."""
     if not (math.isfinite(rotational_zeta) and rotational_zeta >= 0):
         raise InputError(f"damping rotational_zeta must be a finite number >= 0, got {rotational_zeta!r}")
-    terms = [PDSTerm(pds.build(model, lattice.tensors, lattice.cell.thickness), "pds")]
+    if kernel not in PDS_KERNELS:
+        raise InputError(f"PDS kernel {kernel!r}; allowed: {', '.join(PDS_KERNELS)}")
+    disc = pds.build(model, lattice.tensors, lattice.cell.thickness)
+    if kernel == "triangles":
+        terms = [PDSTerm(disc, "pds")]
+    else:
+        terms = [PDSAssembled(disc, "pds")]
     if rotational_zeta > 0:
         ws = lattice.omega_spin if omega_spin_value is None else float(omega_spin_value)
         terms.append(spin_damping(rotational_zeta, ws))
     return tuple(terms)
 
 
-def pds_system(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0, pulses=()) -> System:
+def pds_system(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0, pulses=(),
+               kernel: str = "assembled") -> System:
     """The PDS-FEM of a model with the lattice's continuum tensors."""
-    return System(model, pds_terms(model, lattice, rotational_zeta), pulses)
+    return System(model, pds_terms(model, lattice, rotational_zeta, kernel=kernel), pulses)
 
 
 # ---------------------------------------------------------------------------- scenes
