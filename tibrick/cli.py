@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .errors import InputError, NumericalError, TibrickError
-from .vocab import ARCHS, MODELS, PRECISIONS
+from .vocab import ARCHS, DISPERSION_MODELS, MODELS, PRECISIONS
 
 __all__ = ["main", "build_parser"]
 
@@ -206,10 +206,14 @@ def cmd_dispersion(args) -> int:
         xi_max = max(xi) if xi else None
         if zone is not None:
             xi_max = max(xi_max or 0.0, float(zone(angle)))
+        # PDS is drawn beside CFSTE (its energy) and CFIS (the RBSM lattice) when asked for,
+        # or when the scene runs PDS-FEM
+        pds_plot = args.model == "pds" or getattr(scene, "method", "rbsm") == "pds"
+        models = ("cfste", "cfis", "pds") if pds_plot else MODELS
         try:
             from .plot.dispersion import plot_dispersion
 
-            plot_dispersion(lm, angle, str(plot), xi_max=xi_max)
+            plot_dispersion(lm, angle, str(plot), xi_max=xi_max, models=models)
         except OSError as exc:
             raise InputError(f'--plot = "{args.plot}": cannot write: '
                              f"{exc.strerror or exc}") from None
@@ -303,7 +307,9 @@ def cmd_verify(args) -> int:
 def _verify_text(result: dict) -> str:
     """The verification as tables: dispersion per strip/model/branch, fronts, periodic."""
     tol = result.get("tol", 0.02)
-    lines = [f"{result.get('run_dir', '')}: double-FFT dispersion (median relative error; "
+    ref = result.get("reference", "cfis")
+    lines = [f"{result.get('run_dir', '')}: double-FFT dispersion of a {result.get('method', 'rbsm').upper()} "
+             f"run, ridges near {ref.upper()} (median relative error; "
              f"xi*a_i up to which it stays under {tol:.0%})",
              f"{'strip':>11} {'model':>6} {'branch':>6} {'median_err':>11} {'xi_a_valid':>10} {'bins':>5}"]
     for r in result.get("dispersion", []):
@@ -323,11 +329,25 @@ def _verify_text(result: dict) -> str:
     per = result.get("periodic")
     if per:
         lines.append(f"periodic supercell: {per['n_modes']} Bloch modes at {per['n_wavevectors']} wave vectors "
-                     f"against CFIS: max error {per['max_rel_err']:.2e}, median {per['median_rel_err']:.2e}, "
+                     f"against {per.get('model', 'cfis').upper()}: max error {per['max_rel_err']:.2e}, "
+                     f"median {per['median_rel_err']:.2e}, "
                      f"{per['n_within_tol']} within {per['tol']:.1%}: {'passed' if per['passed'] else 'FAILED'}")
     for f in result.get("figures", []):
         lines.append(f"figure: {f}")
     return "\n".join(lines)
+
+
+def cmd_compare(args) -> int:
+    t = None if args.time is None else _number(args.time, "--time", "compare", "s")
+    amp = None if args.amplitude is None else _number(args.amplitude, "--amplitude", "compare", "m")
+    mod = _import("tibrick.analysis.compare", "the comparison module", "compare")
+    cmp = mod.compare_runs(args.run_pds, args.run_rbsm, t=t, amplitude=amp)
+    info = mod.write_outputs(cmp, args.out)
+    if args.json:
+        _print_json(info)
+    else:
+        print(mod.text(info))
+    return 0
 
 
 def cmd_bench(args) -> int:
@@ -378,12 +398,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("dispersion", help="omega of all three branches at wavenumbers xi")
     scene_args(sp)
-    sp.add_argument("--model", required=True, choices=MODELS,
-                    help="continuum form: gec, cfste or cfis")
+    sp.add_argument("--model", required=True, choices=DISPERSION_MODELS,
+                    help="continuum form gec, cfste or cfis, or pds: the Bloch dispersion of the "
+                         "PDS-FEM system")
     sp.add_argument("--angle", required=True, metavar="DEG", help="propagation angle in degrees")
     sp.add_argument("--xi", required=True, metavar="X1,X2,...", help="wavenumbers in rad/m, >= 0")
     sp.add_argument("--plot", metavar="PNG",
-                    help="also draw omega against xi*a for the three models over the first "
+                    help="also draw omega against xi*a for the three continuum forms (with "
+                         "--model pds or a PDS scene: CFSTE, CFIS and PDS) over the first "
                          "Brillouin zone (further if --xi goes further)")
     sp.add_argument("--json", action="store_true", help="print JSON")
     sp.set_defaults(func=cmd_dispersion)
@@ -399,6 +421,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("run_dir", metavar="RUN_DIR", help="a directory written by tibrick run")
     sp.add_argument("--json", action="store_true", help="print JSON")
     sp.set_defaults(func=cmd_verify)
+
+    sp = sub.add_parser("compare", help="error map |u_PDS - u_RBSM| / A of a PDS-FEM run against an RBSM run "
+                                        "of the same scene (thesis Fig. 5.8)")
+    sp.add_argument("run_pds", metavar="RUN_PDS", help="a run directory of scene.method = \"pds\"")
+    sp.add_argument("run_rbsm", metavar="RUN_RBSM", help="a run directory of the same scene with \"rbsm\"")
+    sp.add_argument("--time", metavar="T", help="snapshot time in s (default: the latest both runs have)")
+    sp.add_argument("--amplitude", metavar="A", help="input amplitude in m (default: the scene's u1/u2 pulse)")
+    sp.add_argument("--out", metavar="DIR", help="where compare_t<seconds>.json and error_t<seconds>.png go "
+                                                 "(default RUN_PDS)")
+    sp.add_argument("--json", action="store_true", help="print JSON")
+    sp.set_defaults(func=cmd_compare)
 
     sp = sub.add_parser("bench", help="performance table against the baselines")
     sp.add_argument("--json", action="store_true", help="print JSON")

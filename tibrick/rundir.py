@@ -81,6 +81,19 @@ so a reader never sees half a file.  N is the number of bodies.
     ``nx`` .. ``xis`` were added lack those four.
     :func:`write_field`, :func:`read_field`.
 
+``compare_t<seconds>.json`` and ``error_t<seconds>.png``
+    Written by ``tibrick compare RUN_PDS RUN_RBSM`` (into RUN_PDS, or ``--out DIR``):
+    PDS-FEM against RBSM on the same bodies at one common snapshot time
+    (:mod:`tibrick.analysis.compare`, thesis Sec. 5.4, Fig. 5.8).  The JSON object
+    (``indent=1``, a trailing newline) holds ``t`` (s), ``runs`` {"pds", "rbsm"}
+    (paths), ``dt`` {"pds", "rbsm"} (s), ``same_dt``, ``n_bodies``, ``amplitude`` (m,
+    the input amplitude A), ``max_percent``, ``mean_percent``, ``p99_percent`` of
+    100 |u_PDS - u_RBSM| / A over the bodies (translations u1, u2 only),
+    ``max_body``, ``max_xy`` (m, centre of that body), ``max_distance`` (m, from
+    the source), ``source_xy``, ``u_rbsm_max_percent`` (100 max |u_RBSM| / A), and
+    more keys as the comparison adds them; the PNG is the map of that error.
+    :func:`comparison_name`, :func:`write_comparison`, :func:`read_comparison`.
+
 Readers raise :class:`~tibrick.errors.InputError` (one line naming the file)
 for a missing or malformed file.  This module imports neither the simulator nor
 the plot layer.
@@ -107,6 +120,7 @@ __all__ = [
     "write_energy", "read_energy", "write_probes", "read_probes",
     "snapshot_name", "snapshot_time", "write_snapshot", "list_snapshots", "read_snapshot",
     "write_strips", "read_strips", "write_field", "read_field",
+    "comparison_name", "error_map_name", "write_comparison", "read_comparison",
 ]
 
 SUMMARY_FILE = "summary.json"
@@ -451,4 +465,35 @@ def read_field(run_dir_or_file) -> dict:
     if d["u"].ndim != 3 or d["u"].shape[0] != len(d["t"]) or d["u"].shape[1:] != (len(d["x"]), 3):
         raise _fail(path, f"'u' has shape {d['u'].shape}; expected (n_t, N, 3) = "
                           f"({len(d['t'])}, {len(d['x'])}, 3)")
+    return d
+
+
+# ---------------------------------------------------------------------------- compare_t<seconds>.json
+def comparison_name(t: float) -> str:
+    """``compare_t<seconds>.json``, ``<seconds>`` as ``f"{t:.6g}"`` (the snapshot's)."""
+    return f"compare_t{t:.6g}.json"
+
+
+def error_map_name(t: float) -> str:
+    """``error_t<seconds>.png``: the error map beside :func:`comparison_name`."""
+    return f"error_t{t:.6g}.png"
+
+
+def write_comparison(out_dir, t: float, result: Mapping) -> Path:
+    """``<out_dir>/compare_t<seconds>.json`` from a JSON-able dict (keys in the module
+    docstring): ``json.dumps(result, indent=1)`` and a newline."""
+    return _write_text(Path(out_dir) / comparison_name(t), json.dumps(result, indent=1) + "\n")
+
+
+def read_comparison(path) -> dict:
+    """The dict of one ``compare_t<seconds>.json`` file."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise _fail(path, "no such file") from None
+    except (OSError, ValueError) as exc:
+        raise _fail(path, f"cannot read the comparison ({type(exc).__name__}: {exc})") from None
+    if not isinstance(d, dict) or "max_percent" not in d:
+        raise _fail(path, "not a comparison (expected a JSON object with max_percent)")
     return d

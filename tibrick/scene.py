@@ -43,8 +43,6 @@ from .vocab import (ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHA
                     EDGES, EXCITATION_KINDS, FIELDS, METHODS, PATTERNS, PERIODIC_AXES, PRECISIONS,
                     STRIPS)
 
-#: the methods this build can run
-IMPLEMENTED_METHODS = ("rbsm", "pds")
 #: damping.omega0_ratio must stay this far below 1 (C-hat is singular at omega0 = omega_spin)
 OMEGA0_RATIO_MAX = 0.98
 
@@ -813,9 +811,6 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         method=c.choice(t, "scene", "method", METHODS, "rbsm"),
         precision=c.choice(t, "scene", "precision", PRECISIONS, "f64"),
     )
-    if info.method not in IMPLEMENTED_METHODS:
-        raise c.err("scene.method", t["method"],
-                    f"not implemented in this build: only {_quoted(IMPLEMENTED_METHODS)} run")
 
     # [wall]: the pattern first, everything else depends on it
     tw = c.table(raw, "wall")

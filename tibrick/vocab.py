@@ -22,6 +22,9 @@ FIELDS = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")   # output.f
 SIGNED_FIELDS = ("u1", "u2", "theta3", "hydrostatic")
 ANIMATIONS = ("none", "mp4", "gif")
 MODELS = ("gec", "cfste", "cfis")               # continuum forms
+DISPERSION_MODELS = MODELS + ("pds",)           # dispersion relations: the continuum forms and PDS-FEM's own
+                                                # Bloch dispersion (tibrick dispersion --model)
+EXACT_MODEL = {"rbsm": "cfis", "pds": "pds"}    # scene.method -> the model that is its exact discrete dispersion
 BRANCHES = ("p", "s", "r")                      # dispersion branches (r: the rotational one)
 WAVES = ("p", "s")                              # wave types of speeds and fronts
 ENERGY_COLUMNS = ("t", "kinetic_u", "kinetic_theta", "potential", "dissipated", "total")   # energy.csv

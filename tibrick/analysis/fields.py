@@ -37,6 +37,16 @@ the body centres gives eps = 0; theta3 is not used):
 
 Bodies whose neighbour offsets do not span the plane (fewer than two
 non-parallel neighbours) get NaN.
+
+Per-triangle strains (PDS-FEM)
+------------------------------
+A PDS-FEM run (``scene.method = "pds"``, :mod:`tibrick.operators.pds`) has its
+own displacement gradient, constant on each triangle Psi^beta of three touching
+blocks (thesis Eq. 5.8): ``G^beta[j, k] = d u_j / d x_k = sum_a A_k^{beta a} u_j^a``,
+the first four entries of ``PDS.strains(u)``.  :func:`triangle_strains` turns it into
+the same ``hydrostatic`` and ``max_shear`` as above (:func:`strain_measures`, one
+formula for both methods), one value per triangle (T,): the fields of thesis
+Figs 5.3 and 5.4.
 """
 from __future__ import annotations
 
@@ -239,14 +249,58 @@ def displacement_gradient(x: np.ndarray, u: np.ndarray, nbr) -> np.ndarray:
     return np.einsum("nab,nbc->nac", b, ainv)
 
 
-def strain_fields(x: np.ndarray, u: np.ndarray, nbr) -> dict[str, np.ndarray]:
-    """``{"hydrostatic": (N,), "max_shear": (N,)}`` from neighbour differences
-    (conventions in the module docstring)."""
-    g = displacement_gradient(x, u, nbr)
+def strain_measures(g: np.ndarray) -> dict[str, np.ndarray]:
+    """``{"hydrostatic": (M,), "max_shear": (M,)}`` of displacement gradients g (M, 2, 2),
+    ``g[m, a, b] = d u_a / d x_b``, through eps = (g + g^T) / 2:
+
+        hydrostatic = (eps11 + eps22) / 2,
+        max_shear   = sqrt(((eps11 - eps22) / 2)^2 + eps12^2)   (Mohr's radius).
+
+    The one definition of both fields, per body (RBSM, :func:`strain_fields`) and per
+    triangle (PDS, :func:`triangle_strains`)."""
+    g = np.asarray(g, float)
     e11, e22 = g[:, 0, 0], g[:, 1, 1]
     e12 = 0.5 * (g[:, 0, 1] + g[:, 1, 0])
     return {"hydrostatic": 0.5 * (e11 + e22),
             "max_shear": np.sqrt((0.5 * (e11 - e22)) ** 2 + e12 ** 2)}
+
+
+def strain_fields(x: np.ndarray, u: np.ndarray, nbr) -> dict[str, np.ndarray]:
+    """``{"hydrostatic": (N,), "max_shear": (N,)}`` from neighbour differences
+    (conventions in the module docstring)."""
+    return strain_measures(displacement_gradient(x, u, nbr))
+
+
+def triangle_gradient(pds, u: np.ndarray) -> np.ndarray:
+    """PDS-FEM's displacement gradient per triangle, (T, 2, 2), ``G[t, j, k] = d u_j / d x_k``.
+
+    ``pds``: a :class:`tibrick.operators.pds.PDS` (T triangles over N bodies);
+    ``u``: (N, 3) (u1, u2, theta3).  From ``z = pds.strains(u)`` (T, 7) =
+    (G11, G12, G21, G22, th_bar, g1, g2): ``G = z[:, :4].reshape(T, 2, 2)``, i.e.
+    ``G^beta_jk = sum_a A_k^{beta a} u_j^a`` over the triangle's corners a (Eq. 5.8)."""
+    u = np.asarray(u, float)
+    if u.ndim != 2 or u.shape != (pds.n_bodies, 3):
+        raise ValueError(f"u has shape {u.shape}; the PDS has {pds.n_bodies} bodies: expected "
+                         f"({pds.n_bodies}, 3)")
+    z = pds.strains(u)
+    return z[:, :4].reshape(-1, 2, 2)
+
+
+def triangle_strains(pds, u: np.ndarray) -> dict[str, np.ndarray]:
+    """``{"hydrostatic": (T,), "max_shear": (T,)}`` per triangle of a PDS-FEM run:
+    :func:`strain_measures` of :func:`triangle_gradient` (the definitions of the RBSM
+    maps, exact for a uniform strain: G is exact for every linear field)."""
+    return strain_measures(triangle_gradient(pds, u))
+
+
+def triangle_vertices(pds, x: np.ndarray) -> np.ndarray:
+    """(T, 3, 2) corner positions of the triangles (m): ``x[corners[:, 0]] + rel``, so that
+    a triangle of a periodic box that wraps keeps its shape (it sticks out of the box by
+    up to one block) instead of spanning the box."""
+    x = np.asarray(x, float)
+    if len(x) != pds.n_bodies:
+        raise ValueError(f"x has {len(x)} bodies; the PDS has {pds.n_bodies}")
+    return x[np.asarray(pds.corners)[:, 0]][:, None, :] + np.asarray(pds.rel, float)
 
 
 def field(name: str, x: np.ndarray, u: np.ndarray, nbr=None, *, shape_kind: str | None = None,

@@ -19,10 +19,16 @@ quantitatively:
    strips, the rows of ``tibrick verify``'s ``"dispersion"`` list.
 5. :func:`plot_spectrum`: the contour of log|F| with the branches overlaid.
 
-The ridge is always located near the **CFIS** branch (the exact discrete
-dispersion, i.e. where the data are), and every model is then judged by
+The ridge is always located near the branch of the *reference* model, the
+exact discrete dispersion of the method that made the data (where the data
+are): **CFIS** for RBSM runs, **PDS** (PDS-FEM's own Bloch dispersion,
+:meth:`tibrick.theory.continuum.LatticeModel.pds_matrix`) for PDS runs
+(:data:`tibrick.vocab.EXACT_MODEL`).  Every model is then judged by
 ``|omega_model - omega_peak| / omega_peak``: a poor model is measured against
-the data, never against whatever its own band happens to contain.
+the data, never against whatever its own band happens to contain.  On a PDS
+run the ranges of CFSTE and CFIS are thus the ranges over which PDS-FEM
+agrees with them.  :func:`analytic_ranges` gives the same ranges from the
+analytic curves alone (one model's branches against another's, same bins).
 """
 from __future__ import annotations
 
@@ -32,7 +38,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..vocab import BRANCHES, MODELS
+from ..vocab import BRANCHES, DISPERSION_MODELS, MODELS
 
 #: which DOF each branch is read from: along-strip translation, transverse translation, rotation
 BRANCH_COMPONENT = {"p": "u_along", "s": "u_across", "r": "theta3"}
@@ -43,6 +49,7 @@ __all__ = [
     "strip_spectrum", "extract_ridge", "branch_errors", "median_rel_err", "valid_range",
     "StripSamples", "StripAnalysis", "analyse_strip", "dispersion_table", "plot_spectrum",
     "project_components", "synthetic_strip", "component_weights", "verlet_omega", "verlet_unmap",
+    "analytic_ranges", "DISPERSION_MODELS",
 ]
 
 
@@ -349,8 +356,9 @@ class StripAnalysis:
     omega: np.ndarray                          # (n_w,) rad/s
     amp: dict[str, np.ndarray]                 # component -> (n_w, n_xi)
     ridges: dict[str, np.ndarray]              # branch -> (n_xi,) omega_peak (NaN = none)
-    model_branches: dict[str, dict[str, np.ndarray]]   # model -> branch -> (n_xi,)
+    model_branches: dict[str, dict[str, np.ndarray]]   # model -> branch -> (n_xi,), reference included
     bin_edges: np.ndarray
+    reference: str = "cfis"                    # the model whose branches the ridges were sought near
     weights: dict[str, float] = field(default_factory=lambda: dict.fromkeys(COMPONENTS, 1.0))
     xi_min: float = 0.0                        # rad/m: columns below are unresolved (left out)
     omega_min: float = 0.0                     # rad/s: branch frequencies below are left out
@@ -381,19 +389,24 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
                   branches: Sequence[str] = BRANCHES, *, tol: float = 0.02, bin_width: float = 0.1,
                   band_rel: float = 0.15, min_rel_amp: float = 1e-3, min_snr: float = 8.0,
                   window="hann", pad: int = 2, detrend: bool = True,
-                  min_lobes: float = 4.0, integrator_dt: float | None = None) -> StripAnalysis:
-    """Spectra, CFIS ridges and per-model errors of one strip.
+                  min_lobes: float = 4.0, integrator_dt: float | None = None,
+                  reference: str = "cfis") -> StripAnalysis:
+    """Spectra, ridges and per-model errors of one strip.
 
     Each branch is read from the DOF it is polarised in along the strip
     (:data:`BRANCH_COMPONENT`: p from the along-strip translation, s from the
-    transverse one, r from theta3).  The ridge is found near the CFIS branch;
-    columns whose CFIS frequency is below ``min_lobes`` resolution bins
+    transverse one, r from theta3).  The ridge is found near the branch of
+    ``reference`` (``"cfis"``, the exact dispersion of RBSM; ``"pds"`` for a
+    PDS-FEM run; any of :data:`~tibrick.vocab.DISPERSION_MODELS`); columns
+    whose reference frequency is below ``min_lobes`` resolution bins
     ``2 pi / T``, or whose xi is below ``min_lobes`` bins ``2 pi / L``, are
     left out (unresolved).  Errors are binned in xi a_i with ``bin_width``
-    from 0 to the strip's Nyquist ``pi / dx * a_i``.
+    from 0 to the strip's Nyquist ``pi / dx * a_i``; each row has the median
+    error over all ridge points (``median_rel_err``), that of the worst bin
+    (``max_bin_rel_err``) and the valid range (``xi_a_valid_max``).
 
     ``integrator_dt``: the time step of a velocity-Verlet run.  The ridge is
-    then sought near the CFIS branch as Verlet runs it (:func:`verlet_omega`)
+    then sought near the reference branch as Verlet runs it (:func:`verlet_omega`)
     and mapped back to exact time (:func:`verlet_unmap`) before any model is
     judged, so that the time-stepping's own dispersion (``+(omega dt)^2 / 24``
     relative: 0.2 % for bricks at dt = 1 us, 24 % for the r-wave of spheres at
@@ -402,6 +415,9 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
 
     ``lattice`` is a :class:`tibrick.theory.continuum.LatticeModel`.
     """
+    for m in (reference, *models):
+        if m not in DISPERSION_MODELS:
+            raise ValueError(f"model {m!r}; allowed: {', '.join(DISPERSION_MODELS)}")
     t = np.asarray(strip.t, float)
     x = np.asarray(strip.x, float)
     u = np.asarray(strip.u, float)
@@ -423,10 +439,10 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
     min_omega = min_lobes * 2 * math.pi / t_len
     min_xi = min_lobes * 2 * math.pi / l_len
     xs = np.maximum(xi, 1e-9 * xi[1])                   # branches() wants xi > 0
-    model_branches = {m: lattice.branches(xs, strip.angle_deg, m) for m in dict.fromkeys(("cfis", *models))}
+    model_branches = {m: lattice.branches(xs, strip.angle_deg, m) for m in dict.fromkeys((reference, *models))}
     ridges, ridges_raw = {}, {}
     for b in branches:
-        ref = model_branches["cfis"][b].copy()
+        ref = model_branches[reference][b].copy()
         if integrator_dt:
             ref = verlet_omega(ref, integrator_dt)
         ref[xi < min_xi] = np.nan
@@ -445,7 +461,7 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
     res = StripAnalysis(name=strip.name, angle_deg=float(strip.angle_deg), a=a, xi=xi, omega=omega,
                         amp=amp, ridges=ridges, model_branches=model_branches, bin_edges=edges,
                         xi_min=min_xi, omega_min=min_omega, weights=weights,
-                        integrator_dt=integrator_dt, ridges_raw=ridges_raw)
+                        integrator_dt=integrator_dt, ridges_raw=ridges_raw, reference=reference)
     for m in models:
         for b in branches:
             wm = model_branches[m][b]
@@ -455,9 +471,11 @@ def analyse_strip(strip: StripSamples, lattice, models: Sequence[str] = MODELS,
             top = float(edges[last[-1] + 1]) if last.size else None
             vr = valid_range(cen, med, tol=tol, xi_a_max=top)
             mre = median_rel_err(ridges[b], wm)
+            worst = float(np.nanmax(med)) if np.any(np.isfinite(med)) else None
             res.rows.append({
-                "model": m, "branch": b, "strip": strip.name,
+                "model": m, "branch": b, "strip": strip.name, "reference": reference,
                 "median_rel_err": mre if math.isfinite(mre) else None,
+                "max_bin_rel_err": worst,            # the worst bin's median: "within x wherever resolved"
                 "xi_a_valid_max": vr if math.isfinite(vr) else None,
                 "n_bins": int((cnt > 0).sum()),
                 "angle_deg": float(strip.angle_deg),
@@ -477,6 +495,41 @@ def dispersion_table(strips: Iterable[StripSamples] | Mapping[str, StripSamples]
     rows: list[dict] = []
     for s in strips:
         rows.extend(analyse_strip(s, lattice, models, branches, **kwargs).rows)
+    return rows
+
+
+def analytic_ranges(lattice, models: Sequence[str], reference: str = "cfis",
+                    angles_deg: Sequence[float] = (0.0, 90.0), branches: Sequence[str] = BRANCHES, *,
+                    tol: float = 0.02, bin_width: float = 0.1, xi_a_max: float = 0.5 * math.pi,
+                    n: int = 400) -> list[dict]:
+    """Applicability ranges of models against a reference from the analytic curves alone.
+
+    Along each direction the branches of ``model`` and ``reference``
+    (:meth:`~tibrick.theory.continuum.LatticeModel.branches`) are sampled at
+    ``n`` points of xi a_i in (0, ``xi_a_max``] (default pi/2, the Nyquist of a
+    strip of bodies), the error ``|omega_model - omega_ref| / omega_ref`` is
+    binned as for a run (:func:`branch_errors`, bins ``bin_width`` from 0) and
+    :func:`valid_range` gives the largest xi a_i up to which it stays under ``tol``:
+    what :func:`analyse_strip` measures from a perfect ridge of ``reference``.
+
+    Returns rows {"model", "reference", "branch", "angle_deg", "xi_a_valid_max",
+    "max_rel_err"} (the latter over the whole interval).
+    """
+    rows = []
+    for ang in angles_deg:
+        a = float(lattice.xi_scale(ang))
+        xa = xi_a_max * (np.arange(n) + 1.0) / n
+        ref = lattice.branches(xa / a, ang, reference)
+        edges = np.arange(0.0, xi_a_max + 1e-12, bin_width)
+        if edges[-1] < xi_a_max - 1e-9:
+            edges = np.append(edges, xi_a_max)
+        for m in models:
+            br = lattice.branches(xa / a, ang, m)
+            for b in branches:
+                cen, med, _ = branch_errors(xa, ref[b], br[b], edges)
+                rows.append({"model": m, "reference": reference, "branch": b, "angle_deg": float(ang),
+                             "xi_a_valid_max": valid_range(cen, med, tol=tol, xi_a_max=float(edges[-1])),
+                             "max_rel_err": float(np.nanmax(_rel_err(ref[b], br[b])))})
     return rows
 
 
@@ -558,7 +611,7 @@ def synthetic_strip(lattice, angle_deg: float, name: str | None = None, *, n_x: 
 # figures
 
 BRANCH_COLORS = {"p": "tab:red", "s": "tab:green", "r": "goldenrod"}
-MODEL_STYLES = {"gec": (":", 1.8), "cfste": ("--", 1.8), "cfis": ("-", 1.6)}
+MODEL_STYLES = {"gec": (":", 1.8), "cfste": ("--", 1.8), "cfis": ("-", 1.6), "pds": ("-.", 1.8)}
 
 
 def plot_spectrum(path, xi_a, omega, amp, overlays: Mapping[str, Mapping[str, np.ndarray]] | None = None,
@@ -569,8 +622,8 @@ def plot_spectrum(path, xi_a, omega, amp, overlays: Mapping[str, Mapping[str, np
     Args:
       xi_a (n_xi,), omega (n_w,), amp (n_w, n_xi).
       overlays: ``{model: {branch: omega(xi) (n_xi,)}}``, p red, s green, r
-        gold, one line style per model (GEC dotted, CFSTE dashed, CFIS solid),
-        as the analytic curves of Figs 4.10-4.12.
+        gold, one line style per model (GEC dotted, CFSTE dashed, CFIS solid,
+        PDS dash-dotted), as the analytic curves of Figs 4.10-4.12.
       ridges: ``{branch: omega_peak (n_xi,)}``, drawn as orange points (the
         thesis's "numerical relation").
       db_range: the colour scale spans this many dB below the maximum.

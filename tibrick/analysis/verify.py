@@ -1,17 +1,26 @@
-"""``tibrick verify RUN_DIR``: a run's double-FFT dispersion against GEC, CFSTE and CFIS.
+"""``tibrick verify RUN_DIR``: a run's double-FFT dispersion against GEC, CFSTE and CFIS
+(and, for a PDS-FEM run, against PDS's own Bloch dispersion).
 
 :func:`verify_run` reads a run directory, Fourier transforms the strip samples
 in time and along each strip (:mod:`tibrick.analysis.spectral`), extracts the
-p-, s- and r-ridges near the exact (CFIS) branches, measures every model's
-branches against them, has the plot layer draw ``dispersion_<strip>_<model>.png``
-into the run directory (``plot=True``; :func:`tibrick.plot.dispersion.plot_strip`)
-and returns the contract's structure::
+p-, s- and r-ridges near the exact branches of the method that ran (the
+*reference*, :data:`tibrick.vocab.EXACT_MODEL`: CFIS for ``scene.method =
+"rbsm"``, PDS for ``"pds"``), measures every model's branches against them,
+has the plot layer draw ``dispersion_<strip>_<model>.png`` into the run
+directory (``plot=True``; :func:`tibrick.plot.dispersion.plot_strip`) and
+returns the contract's structure::
 
     {"dispersion": [{"model", "branch", "strip", "median_rel_err",
                      "xi_a_valid_max", "n_bins", "angle_deg", "component",
-                     "n_points"}, ...],
+                     "n_points", "reference"}, ...],
      "wavefronts": [...],           # from tibrick.analysis.fronts (see below)
-     "strips": {name: {...}}, "figures": [...], "tol": 0.02, "run_dir": "..."}
+     "strips": {name: {...}}, "figures": [...], "tol": 0.02, "run_dir": "...",
+     "method": "rbsm" | "pds", "reference": "cfis" | "pds",
+     "periodic": {...}}             # only for a doubly periodic run with field.npz
+
+Models judged by default: GEC, CFSTE, CFIS for an RBSM run; the same and PDS
+for a PDS run, whose CFSTE and CFIS rows are then the applicability ranges of
+PDS-FEM against those two forms (where the PDS data follow them within ``tol``).
 
 Strip samples: ``RUN_DIR/strips.npz``
 -------------------------------------
@@ -47,6 +56,7 @@ import numpy as np
 from .. import rundir
 from ..errors import InputError
 from ..rundir import DEFAULT_ANGLES, STRIPS_FILE
+from ..vocab import DISPERSION_MODELS, EXACT_MODEL, MODELS
 from . import spectral as sp
 
 __all__ = ["verify_run", "load_strips", "STRIPS_FILE", "DEFAULT_ANGLES"]
@@ -84,9 +94,15 @@ def load_strips(path) -> dict[str, sp.StripSamples]:
     return out
 
 
-def _load_lattice(run_dir: Path):
+def _load_lattice(scene):
     from ..theory.continuum import LatticeModel
-    return LatticeModel.from_scene(rundir.read_scene(run_dir))
+    return LatticeModel.from_scene(scene)
+
+
+def default_models(method: str) -> tuple[str, ...]:
+    """The models :func:`verify_run` judges for a method: the continuum forms, and for
+    PDS also PDS's own dispersion."""
+    return DISPERSION_MODELS if method == "pds" else MODELS
 
 
 def _wavefronts(run_dir: Path, given):
@@ -111,7 +127,7 @@ def _run_dt(run_dir: Path) -> float | None:
     return dt if math.isfinite(dt) and dt > 0 else None
 
 
-def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
+def verify_run(run_dir, *, models: Sequence[str] | None = None, plot: bool = True,
                wavefronts: list | None = None, tol: float = 0.02,
                integrator: str | None = "verlet", **analysis) -> dict[str, Any]:
     """Double-FFT dispersion of a run's strips against the continuum forms.
@@ -119,7 +135,10 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
     Args:
       run_dir: a directory written by ``tibrick run`` (``scene.toml``,
         ``strips.npz``).
-      models: the continuum forms to judge.
+      models: the models to judge (of :data:`~tibrick.vocab.DISPERSION_MODELS`);
+        default :func:`default_models` of the run's ``scene.method``.  The
+        ridges are always sought near the method's exact dispersion
+        (:data:`~tibrick.vocab.EXACT_MODEL`).
       plot: write ``dispersion_<strip>_<model>.png`` into ``run_dir``.
       wavefronts: rows for ``"wavefronts"``; default: from
         ``tibrick.analysis.fronts.verify_fronts(run_dir)`` if present, else [].
@@ -142,18 +161,29 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
                          "add an [analysis] section to the scene")
     if integrator not in (None, "verlet"):
         raise InputError(f"integrator = {integrator!r}; allowed: 'verlet' or None")
-    lattice = _load_lattice(run_dir)
+    scene = rundir.read_scene(run_dir)
+    method = str(scene.method)
+    reference = EXACT_MODEL.get(method)
+    if reference is None:
+        raise InputError(f"{run_dir / rundir.SCENE_FILE}: scene.method = {method!r}; "
+                         f"allowed: {', '.join(EXACT_MODEL)}")
+    models = default_models(method) if models is None else tuple(models)
+    bad = [m for m in models if m not in DISPERSION_MODELS]
+    if bad:
+        raise InputError(f"models = {bad[0]!r}; allowed: {', '.join(DISPERSION_MODELS)}")
+    lattice = _load_lattice(scene)
     strips = load_strips(strips_path)
     dt_run = _run_dt(run_dir) if integrator == "verlet" else None
     rows: list[dict] = []
     figures: list[str] = []
     info: dict[str, dict] = {}
     for name, s in strips.items():
-        res = sp.analyse_strip(s, lattice, models, tol=tol, integrator_dt=dt_run, **analysis)
+        res = sp.analyse_strip(s, lattice, models, tol=tol, integrator_dt=dt_run, reference=reference,
+                               **analysis)
         rows.extend(res.rows)
-        w_top = float(np.nanmax(np.abs(np.concatenate(
-            [lattice.branches(np.maximum(res.xi, 1e-9 * res.xi[1]), s.angle_deg, "cfis")[b]
-             for b in sp.BRANCHES]))))
+        xs = np.maximum(res.xi, 1e-9 * res.xi[1])
+        w_cfis, w_top = (float(np.nanmax(np.abs(np.concatenate(
+            [lattice.branches(xs, s.angle_deg, m)[b] for b in sp.BRANCHES])))) for m in ("cfis", reference))
         info[name] = {"angle_deg": s.angle_deg, "n_t": int(len(s.t)), "n_x": int(len(s.x)),
                       "dt_sample": s.dt, "dx": s.dx, "a_i": res.a,
                       "xi_a_nyquist": float(res.xi_a[-1]),
@@ -164,7 +194,8 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
                       # how far the time step alone shifts the highest CFIS frequency of the strip
                       "integrator_shift_max": (float(sp.verlet_omega(w_top, dt_run) / w_top - 1.0)
                                                if dt_run else None),
-                      "omega_cfis_max": w_top,
+                      "omega_cfis_max": w_cfis,
+                      "omega_reference_max": w_top,
                       "aliased": bool(w_top >= res.omega[-1])}
         if w_top >= res.omega[-1]:
             hint = ""
@@ -172,7 +203,7 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
                 every = max(1, int(math.pi / (1.05 * w_top * dt_run)))
                 hint = f"; sample at least every {every} step(s) ([analysis] every <= {every})"
             warnings.warn(f"{strips_path}: strip {name!r} is sampled every {s.dt:.3g} s, whose Nyquist "
-                          f"{res.omega[-1]:.4g} rad/s is below the highest CFIS frequency "
+                          f"{res.omega[-1]:.4g} rad/s is below the highest {reference.upper()} frequency "
                           f"{w_top:.4g} rad/s: branches above it alias and are not measured{hint}",
                           stacklevel=2)
         if plot:
@@ -180,10 +211,11 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
 
             figures.extend(plot_strip(run_dir, res, models, tol))
     out = {"dispersion": rows, "wavefronts": _wavefronts(run_dir, wavefronts),
-           "strips": info, "figures": figures, "tol": float(tol), "run_dir": str(run_dir)}
+           "strips": info, "figures": figures, "tol": float(tol), "run_dir": str(run_dir),
+           "method": method, "reference": reference}
     from .bloch import verify_periodic
 
-    per = verify_periodic(run_dir)        # a doubly periodic run: every Bloch wave against CFIS
+    per = verify_periodic(run_dir)        # a doubly periodic run: every Bloch wave against the reference
     if per is not None:
         out["periodic"] = per
     return out

@@ -1,8 +1,10 @@
 """Dispersion figures: the analytic branches of the continuum forms, and a run's
 double-FFT spectra against them (the figures of ``tibrick verify``).
 
-* :func:`plot_dispersion`: omega against xi a_i for GEC, CFSTE and CFIS along one
-  direction (``tibrick dispersion --plot``).
+* :func:`plot_dispersion`: omega against xi a_i for GEC, CFSTE and CFIS (or any
+  models, e.g. CFSTE, CFIS and PDS) along one direction (``tibrick dispersion --plot``).
+* :func:`plot_dispersion_panels`: the same for several directions side by side
+  (docs/figures/pds_dispersion.png).
 * :func:`plot_strip`: ``dispersion_<strip>_<model>.png`` of a strip analysed by
   :func:`tibrick.analysis.spectral.analyse_strip`.
 
@@ -16,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..vocab import BRANCHES, MODELS
+from ..vocab import BRANCHES, DISPERSION_MODELS, MODELS
 from .maps import _mpl
 
 
@@ -25,46 +27,92 @@ def _which(angle_deg: float) -> str:
         "a_2" if abs(math.sin(math.radians(angle_deg))) > 0.999 else "a_i")
 
 
-def plot_dispersion(lm, angle_deg: float, path, xi_max: float | None = None,
-                    n: int = 300, title: str | None = None):
-    """omega against xi * a_i for GEC, CFSTE and CFIS along one direction (PNG).
+#: line style and width per model (the colour is the branch's)
+STYLES = {"gec": (":", 1.6), "cfste": ("--", 1.6), "cfis": ("-", 2.2), "pds": ("-.", 1.8)}
+COLORS = {"p": "tab:red", "s": "tab:green", "r": "goldenrod"}
 
-    ``lm`` is a :class:`~tibrick.theory.continuum.LatticeModel`.  Curves coloured
-    per branch like the analytical lines of Figs 4.10 to 4.12 (p red, s green,
-    r gold), one line style per model.  Returns ``path``.
-    """
-    _, Figure, Canvas = _mpl()
+
+def _draw(ax, lm, angle_deg: float, models: Sequence[str], xmax: float, n: int) -> None:
+    """omega(xi a_i) of every model's p, s, r branches along one direction onto ``ax``
+    (negative = imaginary frequencies of a truncated form are left out)."""
     a = lm.xi_scale(angle_deg)
-    # default: xi a_i up to pi/2, the shortest wave a strip of bodies resolves (lambda = 4 a_i)
-    xmax = xi_max if xi_max is not None else 0.5 * math.pi / a
     xi = np.linspace(xmax / n, xmax, n)
-    colors = {"p": "tab:red", "s": "tab:green", "r": "goldenrod"}
-    styles = {"gec": (":", 1.6), "cfste": ("--", 1.6), "cfis": ("-", 2.2)}
-    fig = Figure(figsize=(7.0, 4.8), dpi=120)
-    Canvas(fig)
-    ax = fig.subplots()
+    exact = [m for m in models if m in ("cfis", "pds")] or list(models)
     top = 0.0
-    for model in MODELS:
+    for model in models:
         br = lm.branches(xi, angle_deg, model)
-        ls, lw = styles[model]
+        ls, lw = STYLES.get(model, ("-", 1.4))
         for b in BRANCHES:
             w = np.where(br[b] >= 0, br[b], np.nan)
-            ax.plot(xi * a, w, ls, color=colors[b], lw=lw,
-                    label=f"{b}-wave" if model == "cfis" else None)
-            if model == "cfis":
+            ax.plot(xi * a, w, ls, color=COLORS[b], lw=lw,
+                    label=f"{b}-wave" if model == models[0] else None)
+            if model in exact and np.any(np.isfinite(w)):
                 top = max(top, float(np.nanmax(w)))
-    for model in MODELS:
-        ls, lw = styles[model]
+    for model in models:
+        ls, lw = STYLES.get(model, ("-", 1.4))
         ax.plot([], [], ls, color="k", lw=lw, label=model.upper())
-    ax.set_ylim(0, 1.15 * top)
+    ax.set_ylim(0, 1.15 * top if top > 0 else None)
     ax.set_xlim(0, xmax * a)
     which = "a" if lm.cell.shape.kind == "sphere" else _which(angle_deg)
     ax.set_xlabel(rf"$\xi\,{which}$")
     ax.set_ylabel(r"$\omega$ (rad/s)")
-    ax.set_title(title or f"{lm.cell.pattern}: dispersion at {angle_deg:g} deg "
-                 f"(omega_spin = {lm.omega_spin:.4g} rad/s)")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8, ncol=2)
+
+
+def _check_models(models: Sequence[str]) -> tuple[str, ...]:
+    models = tuple(models)
+    bad = [m for m in models if m not in DISPERSION_MODELS]
+    if bad or not models:
+        raise ValueError(f"models {list(models)!r}; allowed: {', '.join(DISPERSION_MODELS)}")
+    return models
+
+
+def plot_dispersion(lm, angle_deg: float, path, xi_max: float | None = None,
+                    n: int = 300, title: str | None = None, models: Sequence[str] = MODELS):
+    """omega against xi * a_i for the models (default GEC, CFSTE and CFIS; any of
+    :data:`~tibrick.vocab.DISPERSION_MODELS`, e.g. CFSTE, CFIS and PDS) along one
+    direction (PNG).
+
+    ``lm`` is a :class:`~tibrick.theory.continuum.LatticeModel`.  Curves coloured
+    per branch like the analytical lines of Figs 4.10 to 4.12 (p red, s green,
+    r gold), one line style per model (GEC dotted, CFSTE dashed, CFIS solid,
+    PDS dash-dotted).  ``xi_max`` rad/m (default: xi a_i = pi/2, the shortest
+    wave a strip of bodies resolves).  Returns ``path``.
+    """
+    models = _check_models(models)
+    _, Figure, Canvas = _mpl()
+    a = lm.xi_scale(angle_deg)
+    xmax = xi_max if xi_max is not None else 0.5 * math.pi / a
+    fig = Figure(figsize=(7.0, 4.8), dpi=120)
+    Canvas(fig)
+    ax = fig.subplots()
+    _draw(ax, lm, angle_deg, models, xmax, n)
+    ax.set_title(title or f"{lm.cell.pattern}: dispersion at {angle_deg:g} deg "
+                 f"(omega_spin = {lm.omega_spin:.4g} rad/s)")
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def plot_dispersion_panels(lm, angles_deg: Sequence[float], path, models: Sequence[str] = MODELS,
+                           xi_a_max: float | None = None, n: int = 300, title: str | None = None):
+    """One panel per direction (e.g. 0 and 90 deg) of :func:`plot_dispersion`'s curves,
+    side by side (PNG).  ``xi_a_max``: the end of each panel in xi a_i (default: where
+    the ray leaves the first Brillouin zone, ``lm.xi_zone_edge``).  Returns ``path``."""
+    models = _check_models(models)
+    _, Figure, Canvas = _mpl()
+    angles = [float(a) for a in angles_deg]
+    fig = Figure(figsize=(5.6 * len(angles), 4.6), dpi=120)
+    Canvas(fig)
+    axes = np.atleast_1d(fig.subplots(1, len(angles)))
+    for ax, ang in zip(axes, angles):
+        a = lm.xi_scale(ang)
+        xmax = xi_a_max / a if xi_a_max is not None else lm.xi_zone_edge(ang)
+        _draw(ax, lm, ang, models, xmax, n)
+        ax.set_title(f"{ang:g} deg", fontsize=10)
+    fig.suptitle(title or f"{lm.cell.pattern}: {', '.join(m.upper() for m in models)} "
+                 f"(omega_spin = {lm.omega_spin:.4g} rad/s)", fontsize=11)
     fig.tight_layout()
     fig.savefig(path)
     return path

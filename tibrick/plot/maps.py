@@ -231,9 +231,19 @@ class _FieldFigure:
 
     def __init__(self, raster: Raster, *, width_px, height_px, dpi, cmap, lo, hi, cbar_label,
                  background, xlabel="x (m)", ylabel="y (m)"):
-        matplotlib, Figure, Canvas = _mpl()
         self.raster = raster
-        w, h, rect = _layout(raster.extent, width_px, height_px)
+        cm = self._frame(raster.extent, width_px, height_px, dpi, cmap, background)
+        empty = np.ma.masked_all(raster.index.shape)
+        self.im = self.ax.imshow(empty, origin="lower", extent=raster.extent, cmap=cm,
+                                 vmin=lo, vmax=hi, interpolation="nearest", aspect="equal")
+        self._finish(self.im, cbar_label, xlabel, ylabel)
+
+    def _frame(self, extent, width_px, height_px, dpi, cmap, background):
+        """Figure, map axes and colour-bar axes of the layout of :func:`_layout`; the
+        colour map with ``background`` for NaN."""
+        matplotlib, Figure, Canvas = _mpl()
+        self.extent = tuple(extent)
+        w, h, rect = _layout(extent, width_px, height_px)
         self.size = (w, h)
         # the axes in image pixels: left, top, width, height (rows counted from the top)
         self.axes_px = (rect[0], h - rect[1] - rect[3], rect[2], rect[3])
@@ -246,13 +256,14 @@ class _FieldFigure:
         base = matplotlib.colormaps[cmap] if isinstance(cmap, str) else cmap
         cm = base.with_extremes(bad=background)
         self.ax.set_facecolor(background)
-        empty = np.ma.masked_all(raster.index.shape)
-        self.im = self.ax.imshow(empty, origin="lower", extent=raster.extent, cmap=cm,
-                                 vmin=lo, vmax=hi, interpolation="nearest", aspect="equal")
-        self.cb = self.fig.colorbar(self.im, cax=self.cax)
+        return cm
+
+    def _finish(self, mappable, cbar_label, xlabel, ylabel):
+        """Colour bar, limits, axis labels, title of a figure from :meth:`_frame`."""
+        self.cb = self.fig.colorbar(mappable, cax=self.cax)
         self.cb.set_label(cbar_label)
-        self.ax.set_xlim(raster.extent[0], raster.extent[1])
-        self.ax.set_ylim(raster.extent[2], raster.extent[3])
+        self.ax.set_xlim(self.extent[0], self.extent[1])
+        self.ax.set_ylim(self.extent[2], self.extent[3])
         self.ax.set_xlabel(xlabel)
         self.ax.set_ylabel(ylabel)
         self.lines = []
@@ -282,8 +293,8 @@ class _FieldFigure:
                 ln.set_path_effects([_pe().Stroke(linewidth=st["linewidth"] + 1.6,
                                                   foreground="white", alpha=0.8), _pe().Normal()])
             self.lines.append(ln)
-        self.ax.set_xlim(self.raster.extent[0], self.raster.extent[1])
-        self.ax.set_ylim(self.raster.extent[2], self.raster.extent[3])
+        self.ax.set_xlim(self.extent[0], self.extent[1])
+        self.ax.set_ylim(self.extent[2], self.extent[3])
         if any(ln.get_label() and not ln.get_label().startswith("_") for ln in self.lines):
             self.legend = self.ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
 
@@ -384,6 +395,108 @@ def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None
             "vmax": vmax, "signed": signed, "seconds": _time.perf_counter() - t_start}
 
 
+# ---------------------------------------------------------------------------- per-triangle maps
+class _TriangleFigure(_FieldFigure):
+    """The figure of :class:`_FieldFigure` with a per-triangle field (a PolyCollection of
+    the triangles, filled flat, no edges) instead of the per-body raster."""
+
+    def __init__(self, verts, extent, *, width_px, height_px, dpi, cmap, lo, hi, cbar_label,
+                 background, xlabel="x (m)", ylabel="y (m)"):
+        from matplotlib.collections import PolyCollection
+
+        self.raster = None
+        cm = self._frame(extent, width_px, height_px, dpi, cmap, background)
+        self.coll = PolyCollection(np.asarray(verts, float), cmap=cm, edgecolors="none",
+                                   linewidths=0.0, antialiaseds=False)
+        self.coll.set_clim(lo, hi)
+        self.coll.set_array(np.ma.masked_all(len(verts)))
+        self.ax.add_collection(self.coll)
+        self.ax.set_aspect("equal")
+        self._finish(self.coll, cbar_label, xlabel, ylabel)
+
+    def set_values(self, data):
+        self.coll.set_array(np.ma.masked_invalid(np.asarray(data, float)))
+
+
+def render_triangles(path_png, verts, values, *, extent, title: str | None = None,
+                     t: float | None = None, normalise: bool = True, signed: bool | None = None,
+                     vmax: float | None = None, cmap: str | None = None, overlays: Sequence = (),
+                     dpi: int = 100, width_px: int = 1400, height_px: int | None = None,
+                     label: str | None = None, source=None, background: str | None = None) -> dict:
+    """Write a PNG of one per-triangle field (PDS-FEM's strains, thesis Figs 5.3, 5.4).
+
+    Args:
+      path_png: output file.
+      verts: (T, 3, 2) triangle corners (m), e.g.
+        :func:`tibrick.analysis.fields.triangle_vertices`; values: (T,) (NaN: blank).
+      extent: (xmin, xmax, ymin, ymax) shown, e.g. :func:`body_extent` of the bodies,
+        so that a PDS map frames the wall as the RBSM map does (the outer halves of
+        the edge blocks, under no triangle, show the background).
+      Everything else as :func:`render_field` (normalise, signed, vmax, cmap,
+      overlays, dpi, width_px, height_px, label, source, background).
+
+    Returns the dict of :func:`render_field` ("path", "size", "axes_px", "extent",
+    "vmax", "signed", "seconds").
+    """
+    t_start = _time.perf_counter()
+    verts = np.asarray(verts, float)
+    vals = np.asarray(values, float)
+    if verts.ndim != 3 or verts.shape[1:] != (3, 2) or vals.shape != (verts.shape[0],):
+        raise ValueError(f"verts {verts.shape} and values {vals.shape}: expected (T, 3, 2) and (T,)")
+    data, lo, hi, signed, vmax = _scale(vals, normalise, signed, vmax)
+    ff = _TriangleFigure(verts, extent, width_px=width_px, height_px=height_px, dpi=dpi,
+                         cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
+                         cbar_label=_cbar_label(label, normalise),
+                         background=background or _default_background(signed))
+    if source is not None:
+        ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
+    ff.set_values(data)
+    ff.set_overlays(overlays)
+    ff.set_title(_title(title, t))
+    path = Path(path_png)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ff.save(path)
+    return {"path": str(path), "size": ff.size, "axes_px": ff.axes_px, "extent": ff.extent,
+            "vmax": vmax, "signed": signed, "seconds": _time.perf_counter() - t_start}
+
+
+#: the analytic front drawn on each per-triangle strain map (thesis Fig. 5.3: p, Fig. 5.4: s)
+TRIANGLE_FRONTS = {"hydrostatic": "p", "max_shear": "s"}
+
+
+def render_error_map(path_png, x, error, *, shape_kind: str, half=None, radius=None, lm=None,
+                     t: float | None = None, source=None, worst=None, title: str | None = None,
+                     label: str = "|u_PDS - u_RBSM| / A (%)", surface: str = "wave",
+                     vmax: float | None = None, **render_kw) -> dict:
+    """Write a PNG of an error map per body (thesis Fig. 5.8), in percent, unnormalised.
+
+    Args:
+      x: (N, 2) centres (m); error: (N,) the error (%), e.g. 100 |u_PDS - u_RBSM| / A
+        (:func:`tibrick.analysis.compare.compare_runs`).
+      shape_kind, half, radius: the bodies (:func:`raster_index`).
+      lm, t, source: with a :class:`~tibrick.theory.continuum.LatticeModel`, the analytic
+        p (solid) and s (dashed) fronts at time t around ``source`` (:func:`default_overlays`).
+      worst: (x, y) of the largest error: circled in white, labelled "max error".
+      vmax: the top of the colour scale (default: the largest error).
+      render_kw: passed to :func:`render_field` (dpi, width_px, cmap, ...).
+
+    Returns :func:`render_field`'s dict.
+    """
+    x = np.asarray(x, float)
+    ovl = []
+    if lm is not None and t is not None and source is not None:
+        ovl = default_overlays(lm, t, source, surface=surface)
+    if worst is not None:
+        ext = body_extent(x, shape_kind, half, radius)
+        r = 0.02 * max(ext[1] - ext[0], ext[3] - ext[2])
+        a = np.linspace(0.0, 2.0 * np.pi, 73)
+        ring = np.column_stack([worst[0] + r * np.cos(a), worst[1] + r * np.sin(a)])
+        ovl.append((ring, "max error", {"color": "w", "linestyle": "-", "linewidth": 1.6, "halo": False}))
+    return render_field(path_png, x, error, shape_kind=shape_kind, half=half, radius=radius,
+                        title=title or "PDS-FEM against RBSM", t=t, normalise=False, signed=False,
+                        vmax=vmax, overlays=ovl, label=label, source=source, **render_kw)
+
+
 # ---------------------------------------------------------------------------- snapshots
 def _tstr(t, path):
     """The ``<seconds>`` of a ``t_<seconds>.npz`` name, else ``f"{t:g}"``."""
@@ -397,7 +510,7 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
                     source_xy="center", t: float | None = None, out_dir=None, *,
                     shape_kind: str | None = None, half=None, radius=None,
                     surface: str = "wave", t0: float = 0.0, overlay: bool = True,
-                    nbr=None, vmax: dict | None = None, **render_kw) -> list[str]:
+                    nbr=None, vmax: dict | None = None, pds=None, **render_kw) -> list[str]:
     """PNGs ``<field>_t<seconds>.png`` for the snapshots of a run (or one .npz).
 
     Args:
@@ -412,6 +525,12 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
       surface: "wave" (envelope) or "phase" fronts; t0: a delay subtracted from t.
       nbr: a neighbour table for the strain fields (default: found from the centres).
       vmax: {field: scale} to fix colour scales across snapshots.
+      pds: the :class:`tibrick.operators.pds.PDS` of a PDS-FEM run
+        (``setup.system.term("pds").pds``): "hydrostatic" and "max_shear" are then
+        drawn per triangle (:func:`tibrick.analysis.fields.triangle_strains`,
+        :func:`render_triangles`), each with its front only (p, s:
+        :data:`TRIANGLE_FRONTS`, thesis Figs 5.3, 5.4); the other fields, and every
+        field without ``pds``, per body as before.
       render_kw: passed to :func:`render_field` (dpi, width_px, cmap, ...).
     """
     snaps = rundir.list_snapshots(run_dir_or_npz)
@@ -432,6 +551,10 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
     tab = None
     geom = None
     strains = any(fn in ("hydrostatic", "max_shear") for fn in fields)
+    tri_fields = [fn for fn in fields if fn in TRIANGLE_FRONTS] if pds is not None else []
+    body_fields = [fn for fn in fields if fn not in tri_fields]
+    strains = strains and any(fn in ("hydrostatic", "max_shear") for fn in body_fields)
+    verts = None
     for ts, f in snaps:
         snap = rundir.read_snapshot(f)
         x, u = np.asarray(snap["x"], float), np.asarray(snap["u"], float)
@@ -444,11 +567,14 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
             raster = raster_index(x, shape_kind, (rect[2], rect[3]), half=half, radius=radius,
                                   extent=ext, fill=render_kw.get("fill"))
             tab = None
+            verts = _fields.triangle_vertices(pds, x) if tri_fields else None
             if strains:
                 tab = nbr if nbr is not None else snap.get("nbr")
                 if tab is None:
                     tab = _fields.neighbour_table(x, shape_kind, half, radius)
-        vals = _fields.fields(fields, x, u, tab)
+        vals = _fields.fields(body_fields, x, u, tab)
+        if tri_fields:
+            vals.update(_fields.triangle_strains(pds, u))
         src = _fields.source_point(x, source_xy)
         ovl = []
         if overlay and lm is not None and tt is not None:
@@ -456,6 +582,16 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
         tname = _tstr(tt, f) if tt is not None else f.stem
         for fn in fields:
             out = out_dir / f"{fn}_t{tname}.png"
+            if fn in tri_fields:
+                tovl = []
+                if overlay and lm is not None and tt is not None:
+                    tovl = default_overlays(lm, tt, src, surface=surface, t0=t0, waves=(TRIANGLE_FRONTS[fn],))
+                info = render_triangles(out, verts, vals[fn], extent=ext, title=title or f"{fn} (PDS-FEM)",
+                                        t=tt, label=fn, signed=_fields.is_signed(fn), overlays=tovl,
+                                        source=src, vmax=(vmax or {}).get(fn),
+                                        **{k: v for k, v in render_kw.items() if k != "fill"})
+                written.append(info["path"])
+                continue
             info = render_field(out, x, vals[fn], shape_kind=shape_kind, half=half, radius=radius,
                                 title=title or fn, t=tt, label=fn,
                                 signed=_fields.is_signed(fn), overlays=ovl, source=src,

@@ -289,7 +289,9 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
                      "period": np.array(model.meta["period"])}
 
     if write:
-        _write(res, scene, out, frames, anim_field, pulses, render)
+        # a PDS run draws its strain maps per triangle, from its own strains (tibrick.plot.maps)
+        tri = setup.system.term("pds").pds if scene.method == "pds" else None
+        _write(res, scene, out, frames, anim_field, pulses, render, tri)
     summary["wall_s"] = time.perf_counter() - t_wall0
     if write:
         rundir.write_summary(out, summary)
@@ -302,8 +304,10 @@ def _field(name, model, u):
     return fld(name, model.x, u, model.neighbours() if name in ("hydrostatic", "max_shear") else None)
 
 
-def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool):
-    """Every data file of the run directory, through :mod:`tibrick.rundir` (formats there)."""
+def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool, pds=None):
+    """Every data file of the run directory, through :mod:`tibrick.rundir` (formats there);
+    ``pds``: a PDS-FEM run's :class:`~tibrick.operators.pds.PDS`, whose hydrostatic and
+    max_shear maps are drawn per triangle."""
     rundir.write_scene(out, scene)
     rundir.write_energy(out, res.energy)
     rundir.write_probes(out, res.probe_t, res.probes)
@@ -326,7 +330,7 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
     src = tuple(res.model.x[pulses[0].body]) if pulses else "center"
     overlay = bool(pulses) and scene.output.overlay_fronts
     res.images = rnd.render_snapshot(out, scene.output.fields, res.lattice, source_xy=src,
-                                     overlay=overlay, nbr=res.model.neighbours())
+                                     overlay=overlay, nbr=res.model.neighbours(), pds=pds)
     if frames:
         kind = res.lattice.cell.shape.kind
         over = None

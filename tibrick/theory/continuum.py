@@ -24,6 +24,18 @@ operators of :mod:`tibrick.operators.contact`:
   thesis's own characteristic equation of Sec. 4.3.1 does; spheres have no K=.
 * **CFSTE** (Eq. 3.22 / 4.19) keeps the whole v = v_rel + v_bar, where v_bar
   comes from expanding ``K- (th+ + 2 th + th-)`` to second order (Eq. 4.18).
+* **PDS** (``model="pds"``, thesis Ch. 5) is no continuum form but the exact
+  Bloch dispersion of the PDS-FEM discretisation of CFSTE's energy on the
+  same lattice, :func:`tibrick.operators.pds.bloch_matrix`.  It is a finite
+  trigonometric sum over the lattice vectors R_n = n1 a1 + n2 a2 that join
+  corners of the cell's triangles,
+
+      D_pds(xi) = sum_n C_n exp(i xi.R_n),   C_{-n} = C_n^H,
+
+  whose coefficients (3, 3) are read once per lattice from ``bloch_matrix``
+  itself (:meth:`LatticeModel.pds_harmonics`).  As xi -> 0 it tends to
+  CFSTE: the difference is O(xi^4) in the u-u block and O(xi^3) in the
+  u-theta coupling (tests/test_pds_spectral.py).
 
 In 2D the in-plane DOFs are (u1, u2, th3).  The indices of the thesis's
 tensors are 3D; :meth:`LatticeModel.tensors3d` gives them in that form (for
@@ -39,7 +51,7 @@ import numpy as np
 
 from ..operators import contact as _contact
 from ..geometry.lattice import UnitCell, box, sphere, unit_cell
-from ..vocab import BRANCHES, MODELS
+from ..vocab import BRANCHES, DISPERSION_MODELS, MODELS
 
 
 def _split(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -90,6 +102,7 @@ class LatticeModel:
         self._p3 = p3
         self._p2 = p2
         self._tensors = self._compute_tensors()
+        self._pds = None                                                    # pds_harmonics(), on first use
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -190,12 +203,72 @@ class LatticeModel:
         ab = np.einsum("nd,dij->nij", phase, self._ab2)
         return self._self2[None] + ab + np.conj(ab.transpose(0, 2, 1))
 
+    def pds_harmonics(self) -> tuple[np.ndarray, np.ndarray]:
+        """PDS's Bloch matrix as a trigonometric sum, computed once and cached.
+
+        Returns (R (H, 2) m, C (H, 3, 3) complex) with
+
+            D_pds(xi) = sum_h C_h exp(i xi.R_h) = pds.bloch_matrix(cell, tensors, xi).
+
+        :func:`tibrick.operators.pds.bloch_matrix` is
+        ``1/3 sum_tri sum_ab K^tri_ab exp(i xi.(x_b - x_a))`` over triangles whose
+        corners x_a are lattice points, so every x_b - x_a is a lattice vector
+        R_n = n1 a1 + n2 a2 with |n_i| <= n_max (read from the cell's triangles).
+        With the reciprocal vectors b_i (a_i.b_j = delta_ij), sampling
+        ``xi_k = 2 pi (k1 b1 + k2 b2) / L`` on k in [0, L)^2, L = 2 n_max + 2,
+        gives xi_k.R_n = 2 pi k.n / L, so
+
+            C_n = 1/L^2 sum_k D_pds(xi_k) exp(-2 pi i k.n / L)       (a 2-D DFT),
+
+        exact for |n_i| < L / 2.  The sum is checked against ``bloch_matrix`` at
+        a few generic xi; should it ever differ (by more than 1e-10 of |D|), R is
+        None and :meth:`dynamical_matrix` calls ``bloch_matrix`` directly.
+        """
+        if self._pds is None:
+            from ..operators import pds as _pds
+            from ..geometry import tessellation as _tess
+
+            lat = np.asarray(self.cell.lattice, float)                       # rows a1, a2
+            tri = _tess.cell_triangles(self.cell)                            # (6, 3, 2)
+            diff = (tri[:, :, None, :] - tri[:, None, :, :]).reshape(-1, 2)
+            n_max = int(np.ceil(np.abs(diff @ np.linalg.inv(lat)).max() - 1e-9))
+            L = 2 * n_max + 2
+            recip = 2 * math.pi * np.linalg.inv(lat).T                       # rows b1, b2 (rad/m)
+            k = np.stack(np.meshgrid(np.arange(L), np.arange(L), indexing="ij"), -1).reshape(-1, 2)
+            d = _pds.bloch_matrix(self.cell, self._tensors, (k / L) @ recip).reshape(L, L, 3, 3)
+            c = np.fft.fft2(d, axes=(0, 1)) / L ** 2                         # C at n mod L
+            n = np.stack(np.meshgrid(np.arange(L), np.arange(L), indexing="ij"), -1).reshape(-1, 2)
+            n = np.where(n > L // 2, n - L, n)
+            c = c.reshape(-1, 3, 3)
+            keep = np.abs(c).reshape(len(c), -1).max(1) > 1e-14 * np.abs(c).max()
+            R, C = n[keep] @ lat, c[keep]
+            rng = np.random.default_rng(0)
+            probe = rng.uniform(-0.5, 0.5, (8, 2)) @ recip * 1.37
+            ref = _pds.bloch_matrix(self.cell, self._tensors, probe)
+            got = np.einsum("nh,hij->nij", np.exp(1j * (probe @ R.T)), C)
+            ok = np.abs(got - ref).max() <= 1e-10 * np.abs(ref).max()
+            self._pds = (R, C) if ok else (None, None)
+        return self._pds
+
+    def pds_matrix(self, xi) -> np.ndarray:
+        """PDS's own Bloch matrix D_pds(xi) (N, 3, 3) complex Hermitian at xi (N, 2) rad/m
+        (:func:`tibrick.operators.pds.bloch_matrix`, through :meth:`pds_harmonics`)."""
+        xi = np.atleast_2d(np.asarray(xi, float))
+        R, C = self.pds_harmonics()
+        if R is None:                                                        # pragma: no cover
+            from ..operators import pds as _pds
+            return _pds.bloch_matrix(self.cell, self._tensors, xi)
+        return np.einsum("nh,hij->nij", np.exp(1j * (xi @ R.T)), C)
+
     def dynamical_matrix(self, xi, model: str = "cfis") -> np.ndarray:
-        """D_model(xi) (N, 3, 3) complex Hermitian for model in gec | cfste | cfis."""
+        """D_model(xi) (N, 3, 3) complex Hermitian for model in gec | cfste | cfis | pds
+        (:data:`tibrick.vocab.DISPERSION_MODELS`; pds: :meth:`pds_matrix`)."""
         if model == "cfis":
             return self.bloch_matrix(xi)
+        if model == "pds":
+            return self.pds_matrix(xi)
         if model not in MODELS:
-            raise ValueError(f"unknown model {model!r}; allowed: {', '.join(MODELS)}")
+            raise ValueError(f"unknown model {model!r}; allowed: {', '.join(DISPERSION_MODELS)}")
         xi = np.atleast_2d(np.asarray(xi, float))
         t = self._tensors
         vol = self.volume
@@ -218,7 +291,8 @@ class LatticeModel:
         return np.sign(lam) * np.sqrt(np.abs(lam))
 
     def omega(self, xi, model: str = "cfis") -> np.ndarray:
-        """omega (N, 3) rad/s of all branches at wave vectors xi (N, 2), sorted ascending.
+        """omega (N, 3) rad/s of all branches at wave vectors xi (N, 2), sorted ascending:
+        the roots of det(D_model(xi) - omega^2 M) = 0, model in DISPERSION_MODELS.
 
         A truncated form (GEC, CFSTE) can give omega^2 < 0 at short waves; that
         branch is returned as -sqrt(|omega^2|) (negative means imaginary).
@@ -297,7 +371,7 @@ class LatticeModel:
 
     def speeds(self, angles_deg) -> dict[str, np.ndarray]:
         """Long-wave p and s phase speeds (m/s) at each angle: lim omega/xi of the
-        acoustic branches (identical for GEC, CFSTE, CFIS).  p is the faster."""
+        acoustic branches (identical for GEC, CFSTE, CFIS and PDS).  p is the faster."""
         lam = np.linalg.eigvalsh(self.acoustic_tensor(angles_deg)) / self.rho_eff
         sp = np.sqrt(np.clip(lam, 0.0, None))
         return {"p": sp[:, 1], "s": sp[:, 0]}
@@ -324,9 +398,10 @@ class LatticeModel:
         """omega of the r-branch at xi = 0 (Eq. 4.23): sqrt(D_33(0) / I33)."""
         return math.sqrt(self._tensors.d * self.volume / self.inertia[2])
 
-    def omega_max(self, n: int = 64) -> float:
-        """Largest CFIS frequency over the Brillouin zone (sampled n x n, rad/s)."""
+    def omega_max(self, n: int = 64, model: str = "cfis") -> float:
+        """Largest frequency of a model (default CFIS) over the Brillouin zone (sampled
+        n x n, rad/s)."""
         recip = 2 * math.pi * np.linalg.inv(self.cell.lattice).T
         f = (np.arange(n) + 0.5) / n - 0.5
         g = np.stack(np.meshgrid(f, f, indexing="ij"), -1).reshape(-1, 2) @ recip
-        return float(self.omega(g).max())
+        return float(self.omega(g, model).max())
