@@ -14,7 +14,7 @@ from tibrick.geometry import builder, tessellation as tess
 from tibrick.geometry.box import build_box
 from tibrick.geometry.lattice import box, sphere
 from tibrick.operators import pds
-from tibrick.sim import Integrator, System
+from tibrick.sim import Integrator
 from tibrick.sim.excite import release_state
 from tibrick.sim.system import pds_system
 from tibrick.theory.continuum import LatticeModel

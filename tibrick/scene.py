@@ -988,8 +988,8 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                         f"must be in [0, 1) and at most {OMEGA0_RATIO_MAX:g} (C-hat is singular at "
                         f"omega0 = omega_spin)")
         raise c.err("damping.omega0_ratio", td["omega0_ratio"],
-                    f'is the rotation-induced C-hat damping of scene.method = "pds" at omega0 = ratio x '
-                    f'omega_spin, which is not implemented in this build: use 0 or leave it out')
+                    'is the rotation-induced C-hat damping of scene.method = "pds" at omega0 = ratio x '
+                    'omega_spin, which is not implemented in this build: use 0 or leave it out')
     if info.method == "pds":
         for key in ("mortar_d", "mortar_dbar"):
             if getattr(damping, key) > 0:
