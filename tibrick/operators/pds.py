@@ -164,12 +164,21 @@ class PDS:
         return strain_matrix(self.A, self.w)
 
     def local_matrices(self) -> np.ndarray:
-        """(T, 9, 9) K^beta = t Psi (B^T Dm B + d diag(w) on the thetas)."""
-        b = self.strain_matrices()
-        k = np.einsum("tzi,tzy,tyj->tij", b, self.material_per_triangle(), b)
+        """(T, 9, 9) K^beta = t Psi (B^T Dm B + d diag(w) on the thetas), computed once
+        per distinct triangle (A, w, t Psi, v factor equal to 1e-13)."""
+        if self.n == 0:
+            return np.zeros((0, 9, 9))
+        rows = np.column_stack([self.A.reshape(self.n, 6) / np.abs(self.A).max(), self.w,
+                                self.vol / self.vol.max(), self.vscale])
+        _, first, inv = np.unique(np.round(rows * 1e13).astype(np.int64), axis=0,
+                                  return_index=True, return_inverse=True)
+        sub = PDS(n_bodies=self.n_bodies, corners=self.corners[first], rel=self.rel[first], A=self.A[first],
+                  w=self.w[first], vol=self.vol[first], Dm=self.Dm, d=self.d, vscale=self.vscale[first])
+        b = sub.strain_matrices()
+        k = np.matmul(b.transpose(0, 2, 1), np.matmul(sub.material_per_triangle(), b))
         for a in range(3):
-            k[:, 3 * a + 2, 3 * a + 2] += self.d * self.w[:, a]
-        return k * self.vol[:, None, None]
+            k[:, 3 * a + 2, 3 * a + 2] += sub.d * sub.w[:, a]
+        return (k * sub.vol[:, None, None])[inv.reshape(-1)]
 
     def material_per_triangle(self) -> np.ndarray:
         """(T, 7, 7) Dm with each triangle's v scaled by ``vscale``."""
@@ -177,14 +186,25 @@ class PDS:
         dm[:, 5:, 5:] *= self.vscale[:, None, None]
         return dm
 
+    def block_matrix(self) -> sp.bsr_matrix:
+        """K (3N, 3N) as a BSR matrix of 3x3 blocks: the triangles' K^beta summed per
+        body pair (sorted by pair, summed with ``np.add.reduceat``)."""
+        n = self.n_bodies
+        k = self.local_matrices().reshape(self.n, 3, 3, 3, 3).transpose(0, 1, 3, 2, 4)   # (T, a, b, 3, 3)
+        r = np.repeat(self.corners, 3, axis=1).reshape(-1)
+        c = np.tile(self.corners, (1, 3)).reshape(-1)
+        key = r * n + c
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        start = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+        data = np.add.reduceat(k.reshape(-1, 3, 3)[order], start, axis=0) if len(start) else np.zeros((0, 3, 3))
+        rows, cols = key[start] // n, key[start] % n
+        indptr = np.searchsorted(rows, np.arange(n + 1))
+        return sp.bsr_matrix((data, cols, indptr), shape=(3 * n, 3 * n))
+
     def matrix(self) -> sp.csr_matrix:
         """K (3N, 3N) CSR: the sum of the triangles' K^beta (the reference path)."""
-        k = self.local_matrices()
-        dof = (3 * self.corners[:, :, None] + np.arange(3)).reshape(self.n, 9)
-        rows = np.repeat(dof, 9, axis=1).reshape(-1)
-        cols = np.tile(dof, (1, 9)).reshape(-1)
-        n = 3 * self.n_bodies
-        return sp.coo_matrix((k.reshape(-1), (rows, cols)), shape=(n, n)).tocsr()
+        return self.block_matrix().tocsr()
 
     def strains(self, u: np.ndarray) -> np.ndarray:
         """(T, 7) z per triangle for displacements u (N, 3)."""

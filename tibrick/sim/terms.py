@@ -208,7 +208,7 @@ class PDSAssembled(BlockSparseTerm):
     def __init__(self, pds, name: str = "pds"):
         from ..operators.blocksparse import from_matrix
 
-        super().__init__(from_matrix(pds.matrix()), "stiffness", name)
+        super().__init__(from_matrix(pds.block_matrix()), "stiffness", name)
         self.pds = pds
 
 
