@@ -264,8 +264,8 @@ class PDSTerm:
         self.Ab = ti.Vector.field(2, ctx.ft, shape=(T, 3))
         self.wt = ti.Vector.field(3, ctx.ft, shape=T)
         self.vol = ti.field(ctx.ft, shape=T)
-        self.F = ti.Vector.field(3, ctx.ft, shape=ctx.n * self.S)      # body i's shares at i S + s
-        self.dst = ti.Vector.field(3, ti.i32, shape=T)
+        self.F = ti.Vector.field(3, ctx.ft, shape=3 * T)
+        self.slot = ti.field(ti.i32, shape=(ctx.n, self.S))
         self.dth = ti.field(ctx.ft, shape=ctx.n)
         self.Dm = [[float(p.Dm[r, c]) for c in range(7)] for r in range(7)]
         self.scaled = bool(np.any(vsc != 1.0))
@@ -275,10 +275,7 @@ class PDSTerm:
         self.const = [(int(lo), int(hi), [[float(x) for x in A[lo, a]] for a in range(3)],
                        [float(x) for x in w[lo]], float(vol[lo]), float(vsc[lo])) for lo, hi in self.groups]
         self.rest = int(self.groups[-1][1]) if self.groups else 0
-        dst = np.zeros((T, 3), np.int32)                                 # where triangle t's corner a writes
-        bi, si = np.nonzero(t_tab >= 0)
-        dst[inv[t_tab[bi, si]], k_tab[bi, si]] = bi * self.S + si
-        flat = dst
+        flat = np.where(t_tab >= 0, 3 * inv[np.maximum(t_tab, 0)] + k_tab, -1).astype(np.int32)
         self._k_upload(np.ascontiguousarray(corners, dtype=np.int32), np.ascontiguousarray(A, dtype=npf),
                        np.ascontiguousarray(w, dtype=npf), np.ascontiguousarray(vol, dtype=npf),
                        np.ascontiguousarray(flat), np.ascontiguousarray(p.diag_theta(), dtype=npf))
@@ -293,13 +290,10 @@ class PDSTerm:
                 self.wt[t][a] = w[t, a]
                 for k in ti.static(range(2)):
                     self.Ab[t, a][k] = A[t, a, k]
-        for t in range(flat.shape[0]):
-            for a in ti.static(range(3)):
-                self.dst[t][a] = flat[t, a]
-        for i in range(dth.shape[0]):
+        for i in range(flat.shape[0]):
             self.dth[i] = dth[i]
             for s in ti.static(range(self.S)):
-                self.F[i * self.S + s] = ti.Vector.zero(self.ft, 3)
+                self.slot[i, s] = flat[i, s]
 
     @ti.func
     def _triangle(self, t, src: ti.template(), p, g: ti.template()):
@@ -342,7 +336,7 @@ class PDSTerm:
                 sg[6] *= self.vs[t]
             sg *= -self.vol[t]
         for a in ti.static(range(3)):
-            self.F[self.dst[t][a]] = ti.Vector([A[a][0] * sg[0] + A[a][1] * sg[1], A[a][0] * sg[2] + A[a][1] * sg[3],
+            self.F[3 * t + a] = ti.Vector([A[a][0] * sg[0] + A[a][1] * sg[1], A[a][0] * sg[2] + A[a][1] * sg[3],
                                            w[a] * sg[4] + A[a][0] * sg[5] + A[a][1] * sg[6]])
 
     @ti.func
@@ -361,7 +355,9 @@ class PDSTerm:
         f = ti.Vector.zero(self.ft, 3)
         f[2] = -self.dth[i] * src[i, p][2]
         for s in ti.static(range(self.S)):
-            f += self.F[i * self.S + s]
+            e = self.slot[i, s]
+            if e >= 0:
+                f += self.F[e]
         return f
 
 
