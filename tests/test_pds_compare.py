@@ -229,7 +229,7 @@ def test_compare_cli_refusals(tiny_runs, capsys, tmp_path):
 # so 5 % at 2 ms is 5 % / sqrt(2) = 3.5 % at 1 ms (the full wall: 3.30 % at 1 ms, 4.54 %
 # at 2 ms, a ratio of 1.38 ~ sqrt(2)).
 SCALED = ["wall.width=10.0", "wall.height=6.4", "time.t_end=1.0e-3", "output.snapshots=[1.0e-3]",
-          "analysis.every=100"]
+          "analysis.every=100", "output.every=100"]
 SCALED_LIMIT = 5.0 / np.sqrt(2.0)
 
 

@@ -6,7 +6,17 @@
   :func:`default_overlays`).
 * :func:`render_snapshot`: the same for ``snapshots/t_<seconds>.npz`` files of
   a run directory (read through :mod:`tibrick.rundir`), writing
-  ``<field>_t<seconds>.png`` per field.
+  ``<field>_t<seconds>.png`` per field; given a PDS-FEM run's ``pds``, its
+  hydrostatic and max_shear maps per triangle.
+* :func:`render_triangles`: one per-triangle field (PDS-FEM's strains, thesis
+  Figs 5.3, 5.4), flat-filled triangles in the frame and colours of
+  :func:`render_field`.  In a wave that varies along the bed joints the "up"
+  and "down" triangles of a running bond differ by a curvature term,
+  G22 = +-(a1^2 / 4 a2) d^2u2/dx^2 ~ (xi a1 / 2) |du2/dx| (the gradient of a
+  linear interpolant of a curved field): a fine checkerboard that shows in the
+  hydrostatic map where a strong s-wave meets a weak p-field (at a few pixels
+  per triangle it reads as speckle).  It is the PDS strain itself, not drawn in.
+* :func:`render_error_map`: |u_PDS - u_RBSM| / A per body (thesis Fig. 5.8).
 
 Animations are in :mod:`tibrick.plot.animation`, profiles in
 :mod:`tibrick.plot.profiles`, dispersion curves in :mod:`tibrick.plot.dispersion`.
