@@ -56,6 +56,7 @@ def test_periodic_supercell_matches_cfis(tmp_path, wall, t_end):
                     "output": {"fields": ["umag"]}})
     simulate.run(sc, tmp_path, render=False)
     res = verify_periodic(tmp_path)
+    assert res["model"] == "cfis" and all(r["omega_model"] == r["omega_cfis"] for r in res["modes"])
     assert res["n_wavevectors"] >= 20 and res["n_modes"] >= 60
     assert res["max_rel_err"] < 5e-3            # the 0.5 %; measured ~2e-8
     assert res["passed"]

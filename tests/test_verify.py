@@ -64,6 +64,10 @@ def test_verify_run_structure_and_figures(run):
             assert f.name in res["figures"]
     assert res["strips"]["horizontal"]["xi_a_nyquist"] == pytest.approx(np.pi / 2)
     assert res["strips"]["vertical"]["dx"] == pytest.approx(0.030)
+    # an RBSM run: ridges near CFIS, the three continuum forms judged, no PDS rows
+    assert res["method"] == "rbsm" and res["reference"] == "cfis"
+    assert {r["model"] for r in rows} == set(sp.MODELS) and all(r["reference"] == "cfis" for r in rows)
+    assert res["strips"]["horizontal"]["omega_reference_max"] == res["strips"]["horizontal"]["omega_cfis_max"]
     json.dumps(res)                                  # plain JSON types, no NaN
     text = json.dumps(res, allow_nan=False)
     assert "NaN" not in text

@@ -27,8 +27,10 @@ def _which(angle_deg: float) -> str:
         "a_2" if abs(math.sin(math.radians(angle_deg))) > 0.999 else "a_i")
 
 
-#: line style and width per model (the colour is the branch's)
-STYLES = {"gec": (":", 1.6), "cfste": ("--", 1.6), "cfis": ("-", 2.2), "pds": ("-.", 1.8)}
+#: line style and width per model (the colour is the branch's); PDS also gets open
+#: markers, which stay visible where its curve lies on CFIS's (e.g. bricks at 90 deg)
+STYLES = {"gec": (":", 1.6), "cfste": ("--", 1.6), "cfis": ("-", 2.2), "pds": ("-.", 1.4)}
+MARKERS = {"pds": "o"}
 COLORS = {"p": "tab:red", "s": "tab:green", "r": "goldenrod"}
 
 
@@ -42,15 +44,19 @@ def _draw(ax, lm, angle_deg: float, models: Sequence[str], xmax: float, n: int) 
     for model in models:
         br = lm.branches(xi, angle_deg, model)
         ls, lw = STYLES.get(model, ("-", 1.4))
+        mk = dict(marker=MARKERS[model], markevery=max(1, n // 24), ms=4.5, mfc="none",
+                  mew=1.0) if model in MARKERS else {}
         for b in BRANCHES:
             w = np.where(br[b] >= 0, br[b], np.nan)
-            ax.plot(xi * a, w, ls, color=COLORS[b], lw=lw,
-                    label=f"{b}-wave" if model == models[0] else None)
+            ax.plot(xi * a, w, ls, color=COLORS[b], lw=lw, **mk)
             if model in exact and np.any(np.isfinite(w)):
                 top = max(top, float(np.nanmax(w)))
+    for b in BRANCHES:
+        ax.plot([], [], "-", color=COLORS[b], lw=2.0, label=f"{b}-wave")
     for model in models:
         ls, lw = STYLES.get(model, ("-", 1.4))
-        ax.plot([], [], ls, color="k", lw=lw, label=model.upper())
+        mk = dict(marker=MARKERS[model], ms=4.5, mfc="none") if model in MARKERS else {}
+        ax.plot([], [], ls, color="k", lw=lw, label=model.upper(), **mk)
     ax.set_ylim(0, 1.15 * top if top > 0 else None)
     ax.set_xlim(0, xmax * a)
     which = "a" if lm.cell.shape.kind == "sphere" else _which(angle_deg)
@@ -77,7 +83,7 @@ def plot_dispersion(lm, angle_deg: float, path, xi_max: float | None = None,
     ``lm`` is a :class:`~tibrick.theory.continuum.LatticeModel`.  Curves coloured
     per branch like the analytical lines of Figs 4.10 to 4.12 (p red, s green,
     r gold), one line style per model (GEC dotted, CFSTE dashed, CFIS solid,
-    PDS dash-dotted).  ``xi_max`` rad/m (default: xi a_i = pi/2, the shortest
+    PDS dash-dotted with open circles).  ``xi_max`` rad/m (default: xi a_i = pi/2, the shortest
     wave a strip of bodies resolves).  Returns ``path``.
     """
     models = _check_models(models)

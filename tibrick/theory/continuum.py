@@ -223,6 +223,9 @@ class LatticeModel:
         exact for |n_i| < L / 2.  The sum is checked against ``bloch_matrix`` at
         a few generic xi; should it ever differ (by more than 1e-10 of |D|), R is
         None and :meth:`dynamical_matrix` calls ``bloch_matrix`` directly.
+
+        Raises :class:`~tibrick.errors.InputError` for a lattice without
+        triangles (stack bond), which PDS-FEM cannot discretise either.
         """
         if self._pds is None:
             from ..operators import pds as _pds
@@ -230,6 +233,11 @@ class LatticeModel:
 
             lat = np.asarray(self.cell.lattice, float)                       # rows a1, a2
             tri = _tess.cell_triangles(self.cell)                            # (6, 3, 2)
+            if len(tri) == 0:
+                from ..errors import InputError
+                raise InputError(f'model "pds": the {self.cell.pattern} lattice has no triangle of three '
+                                 "mutually touching blocks (stack bond: diagonal blocks do not touch), so "
+                                 "PDS-FEM has no dispersion; allowed: running_bond or hex_spheres")
             diff = (tri[:, :, None, :] - tri[:, None, :, :]).reshape(-1, 2)
             n_max = int(np.ceil(np.abs(diff @ np.linalg.inv(lat)).max() - 1e-9))
             L = 2 * n_max + 2
