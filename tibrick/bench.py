@@ -79,8 +79,7 @@ def taichi_run(model, dt, steps, u0, precision) -> dict:
 def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
     """Best copy bandwidth y = x over vec3 fields of ``n_bodies`` (GB/s) and the
     roofline it implies for a step that reads and writes u and v."""
-    import taichi as ti
-
+    ti = runtime.taichi()
     runtime.init("cpu", precision, threads=threads)
     ft = runtime.float_type()
     a = ti.Vector.field(3, ft, shape=n_bodies)

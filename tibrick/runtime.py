@@ -1,6 +1,13 @@
 """The one place tibrick initialises Taichi.
 
-Nothing calls ``ti.init`` at import.  :func:`init` is idempotent: a second call
+Nothing calls ``ti.init`` at import.  Taichi prints a banner to standard output
+when it is imported (``[Taichi] version ...``) and when it starts
+(``[Taichi] Starting on arch=...``); tibrick keeps standard output for what a
+command is asked to print (``--json``, the run directory) and standard error for
+one line per problem, so :func:`taichi` imports it and :func:`init` starts it
+without those lines (anything else Taichi prints meanwhile goes to standard
+error, :func:`stdout_to_stderr`).  ``tibrick.sim`` imports Taichi through
+:func:`taichi` before any of its modules does.  :func:`init` is idempotent: a second call
 with the same settings does nothing; with different settings it resets Taichi
 (every field and compiled kernel is lost) and starts again, and
 :func:`generation` counts those restarts so that objects holding fields can
@@ -8,7 +15,10 @@ tell that they are stale.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import os
+import sys
 
 import numpy as np
 
@@ -21,10 +31,64 @@ _settings: dict | None = None
 _generation = 0
 
 
-def _ti():
-    import taichi as ti
+@contextlib.contextmanager
+def stdout_to_stderr():
+    """Send what is written to file descriptor 1 (standard output: Python's
+    ``sys.stdout`` when it is the console, and Taichi's C++ logger) to standard
+    error meanwhile.  ``sys.stdout`` itself is left in place: Taichi decides at
+    import whether it runs in a "graphical shell" from ``sys.stdout is not
+    sys.__stdout__``, and would then wrap every kernel call."""
+    _flush(sys.stdout)
+    try:
+        saved = os.dup(1)
+        os.dup2(2, 1)
+    except OSError:                      # no descriptors to juggle (embedded use)
+        saved = None
+    try:
+        yield
+    finally:
+        _flush(sys.stdout)
+        _flush(sys.stderr)
+        if saved is not None:
+            os.dup2(saved, 1)
+            os.close(saved)
 
+
+def _flush(stream) -> None:
+    try:
+        stream.flush()
+    except Exception:  # noqa: BLE001 - a closed or odd stream: nothing to flush
+        pass
+
+
+def taichi():
+    """The ``taichi`` module, imported without its banner.
+
+    Taichi prints ``[Taichi] version ...`` at import; tibrick turns it off
+    (``ENABLE_TAICHI_HEADER_PRINT=0``, Taichi's own switch, unless the environment
+    sets it), and anything else printed during the import goes to standard error.
+    """
+    mod = sys.modules.get("taichi")
+    if mod is not None:
+        return mod
+    os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+    with stdout_to_stderr():
+        import taichi as ti
     return ti
+
+
+def _quiet_init(ti, **kwargs) -> None:
+    """``ti.init`` without its ``[Taichi] Starting on arch=...`` line (anything else it
+    prints goes to standard error)."""
+    buf = io.StringIO()
+    with stdout_to_stderr(), contextlib.redirect_stdout(buf):
+        ti.init(**kwargs)
+    rest = [ln for ln in buf.getvalue().splitlines() if ln.strip() and not ln.startswith("[Taichi] Starting on")]
+    if rest:
+        sys.stderr.write("\n".join(rest) + "\n")
+
+
+_ti = taichi
 
 
 def _cuda_available() -> bool:
@@ -75,7 +139,7 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
                   log_level=ti.WARN)
     if arch == "cpu":
         kwargs["cpu_max_num_threads"] = want["threads"]
-    ti.init(**kwargs)
+    _quiet_init(ti, **kwargs)
     _settings = want
     _generation += 1
     return dict(_settings)

@@ -9,8 +9,12 @@
   states; strips and probes gathered on the device;
 * :mod:`~tibrick.sim.run`: a scene in, a run directory out.
 """
-from .integrator import Integrator
-from .system import System, from_scene, rbsm_system
+from .. import runtime as _runtime
+
+_runtime.taichi()          # first import of Taichi: its banner goes to standard error, not stdout
+
+from .integrator import Integrator  # noqa: E402
+from .system import System, from_scene, rbsm_system  # noqa: E402
 
 
 def rbsm_simulation(model, dt: float, damping=None, pulses=(), **kw) -> Integrator:
