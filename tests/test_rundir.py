@@ -96,7 +96,7 @@ def test_snapshot_round_trip(tmp_path):
     p0 = rundir.write_snapshot(tmp_path, 2.5e-4, x, 2 * u, v)
     assert p1 == tmp_path / "snapshots" / "t_0.001.npz" and p0.name == "t_0.00025.npz"
     with np.load(p1) as z:
-        assert sorted(z.files) == ["half", "nbr", "u", "v", "x"]
+        assert sorted(z.files) == ["half", "nbr", "t", "u", "v", "x"]
     assert rundir.list_snapshots(tmp_path) == [(2.5e-4, p0), (1.0e-3, p1)]
     assert rundir.list_snapshots(tmp_path / "snapshots") == [(2.5e-4, p0), (1.0e-3, p1)]
     assert rundir.list_snapshots(p1) == [(1.0e-3, p1)]
@@ -169,7 +169,8 @@ def test_writes_are_atomic(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert rundir.read_summary(tmp_path) == {"a": 1}                # the old files, whole
     assert rundir.read_strips(tmp_path)["t"].tolist() == [0.0, 1.0]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["strips.npz", "summary.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["manifest.json", "strips.npz", "summary.json"]
+    assert rundir.read_manifest(tmp_path) == ["strips.npz", "summary.json"]
 
     # a write that fails half way leaves no temporary file either
     real = np.savetxt
@@ -189,7 +190,7 @@ def test_writes_are_atomic(tmp_path, monkeypatch):
 def test_prepare(tmp_path):
     d = tmp_path / "run"
     rundir.prepare(d)
-    assert (d / "snapshots").is_dir()
+    assert not d.exists()                       # nothing is made before the run has written something
     rundir.write_snapshot(d, 1.0, np.zeros((1, 2)), np.zeros((1, 3)), np.zeros((1, 3)))
     rundir.write_field(d, {"t": np.zeros(1), "x": np.zeros((1, 2)), "u": np.zeros((1, 1, 3)), "dt": 1.0,
                            "period": np.ones(2)})
@@ -197,8 +198,7 @@ def test_prepare(tmp_path):
     with pytest.raises(InputError, match="exists and is not empty"):
         rundir.prepare(d, overwrite=False)
     rundir.prepare(d, overwrite=True)
-    assert sorted(p.name for p in d.iterdir()) == ["keep.png", "snapshots"]
-    assert not list((d / "snapshots").iterdir())
+    assert sorted(p.name for p in d.iterdir()) == ["keep.png"]
 
 
 def _imports(code: str) -> list[str]:

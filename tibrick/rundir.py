@@ -30,8 +30,22 @@ so a reader never sees half a file.  N is the number of bodies.
     only ``t`` (and no rows) without probes.
     :func:`write_probes`, :func:`read_probes`.
 
+``manifest.json``
+    What tibrick wrote into the directory: ``{"tibrick": 1, "files": [...]}``,
+    the paths relative to the run directory (POSIX separators), sorted.  Every
+    writer here adds its file, and :func:`record` adds the pictures (the run's
+    PNGs and animation, ``tibrick verify``'s figures).  ``--overwrite``
+    (:func:`prepare`) removes exactly these files, so that nothing of the
+    previous run is left beside the new one, and leaves every other file alone.
+    :func:`record`, :func:`read_manifest`.
+
 ``snapshots/t_<seconds>.npz``
-    One per snapshot time, ``<seconds>`` as ``f"{t:.6g}"``.  Arrays ``x``
+    One per snapshot time, ``<seconds>`` in fixed-point notation (never an
+    exponent), with the same number of decimals for every snapshot of a run:
+    ``tibrick run`` uses :func:`time_decimals` of its dt (``t_0.000400.npz``,
+    ``t_0.000700.npz``); without ``decimals`` the time is written to the
+    nanosecond with trailing zeros dropped (``t_0.00025.npz``).  The exact time
+    is also stored, as the array ``t``.  Arrays ``x``
     (N, 2) body centres (m, relative to the centre of their bounding box),
     ``u`` (N, 3) (u1, u2, theta3), ``v`` (N, 3) their rates, and, from the
     simulator, ``nbr`` (N, S) int the neighbour table (-1: empty slot) and
@@ -89,6 +103,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import re
 import uuid
@@ -98,12 +113,13 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .errors import InputError
-from .vocab import DOFS, ENERGY_COLUMNS
+from .vocab import DOFS, ENERGY_COLUMNS, FIELDS, MODELS, STRIPS
 
 __all__ = [
     "SUMMARY_FILE", "SCENE_FILE", "PROBES_FILE", "ENERGY_FILE", "SNAPSHOT_DIR", "STRIPS_FILE",
-    "FIELD_FILE", "DEFAULT_ANGLES", "CSV_FMT",
-    "prepare", "write_summary", "read_summary", "write_scene", "read_scene",
+    "FIELD_FILE", "MANIFEST_FILE", "DEFAULT_ANGLES", "CSV_FMT",
+    "prepare", "check_out_dir", "holds_files", "record", "read_manifest", "remove_recorded",
+    "time_decimals", "time_label", "write_summary", "read_summary", "write_scene", "read_scene",
     "write_energy", "read_energy", "write_probes", "read_probes",
     "snapshot_name", "snapshot_time", "write_snapshot", "list_snapshots", "read_snapshot",
     "write_strips", "read_strips", "write_field", "read_field",
@@ -116,6 +132,7 @@ ENERGY_FILE = "energy.csv"
 SNAPSHOT_DIR = "snapshots"
 STRIPS_FILE = "strips.npz"
 FIELD_FILE = "field.npz"
+MANIFEST_FILE = "manifest.json"
 CSV_FMT = "%.10g"
 DEFAULT_ANGLES = {"horizontal": 0.0, "vertical": 90.0}
 _SNAP_RE = re.compile(r"^t_(.+)\.npz$")
@@ -126,8 +143,10 @@ def _fail(path, msg: str) -> InputError:
 
 
 # ---------------------------------------------------------------------------- atomic writes
-def _atomic(path, write: Callable[[Any], None], binary: bool) -> Path:
-    """Write through ``write(file)`` to a temporary file next to ``path``, then rename."""
+def _atomic(path, write: Callable[[Any], None], binary: bool, record_it: bool = True) -> Path:
+    """Write through ``write(file)`` to a temporary file next to ``path``, then rename;
+    the file goes into the manifest of its run directory (``record_it``; see
+    :func:`_run_dir_of`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
@@ -144,7 +163,15 @@ def _atomic(path, write: Callable[[Any], None], binary: bool) -> Path:
         except OSError:
             pass
         raise
+    if record_it:
+        record(_run_dir_of(path), path)
     return path
+
+
+def _run_dir_of(path: Path) -> Path:
+    """The run directory a written file belongs to (``snapshots/`` files: its parent)."""
+    parent = path.parent
+    return parent.parent if parent.name == SNAPSHOT_DIR else parent
 
 
 def _write_text(path, text: str) -> Path:
@@ -200,27 +227,120 @@ def _file(run_dir_or_file, name: str) -> Path:
 
 
 # ---------------------------------------------------------------------------- the directory
-def prepare(run_dir, overwrite: bool = True) -> Path:
-    """Make ``run_dir`` ready for a run: created, with an empty ``snapshots/``.
+def holds_files(path) -> bool:
+    """Whether a directory holds any file (in any sub-folder); empty folders do not count."""
+    p = Path(path)
+    if not p.is_dir():
+        return False
+    return any(not q.is_dir() for q in p.rglob("*"))
 
-    An existing non-empty directory needs ``overwrite``; then the snapshots and the
-    files a run writes only for some scenes (``strips.npz``, ``field.npz``) are removed,
-    so that none is left over from an earlier run.  Other files are left alone.
-    """
+
+def check_out_dir(run_dir, overwrite: bool) -> Path:
+    """Refuse a run directory that is a file, or that holds files, unless ``overwrite``."""
     out = Path(run_dir)
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise InputError(f"output dir = \"{out}\": exists and is not empty; pass --overwrite")
-        import shutil
-
-        shutil.rmtree(out / SNAPSHOT_DIR, ignore_errors=True)
-        for name in (STRIPS_FILE, FIELD_FILE):
-            try:
-                (out / name).unlink()
-            except FileNotFoundError:
-                pass
-    (out / SNAPSHOT_DIR).mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise InputError(f'output dir = "{out}": exists and is not a directory')
+    if holds_files(out) and not overwrite:
+        raise InputError(f'output dir = "{out}": exists and is not empty; '
+                         "pass --overwrite to replace it or --out DIR for another")
     return out
+
+
+def prepare(run_dir, overwrite: bool = True) -> Path:
+    """Make ``run_dir`` ready for a run; nothing is created (the writers make the folders).
+
+    A directory that holds files needs ``overwrite``; then everything tibrick wrote
+    there before (the files of :data:`MANIFEST_FILE`, see :func:`remove_recorded`)
+    is removed, and the user's own files are left alone.
+    """
+    out = check_out_dir(run_dir, overwrite)
+    if out.is_dir():
+        remove_recorded(out)
+    return out
+
+
+def _rel(run_dir: Path, path) -> str | None:
+    """``path`` (as any path: absolute or relative to the current directory) relative
+    to ``run_dir`` (POSIX), or None when it lies outside."""
+    try:
+        rel = Path(path).resolve().relative_to(run_dir.resolve())
+    except ValueError:
+        return None
+    return rel.as_posix() if rel.parts else None
+
+
+def read_manifest(run_dir) -> list[str] | None:
+    """The files tibrick wrote into ``run_dir`` (relative POSIX paths), or None
+    when there is no (readable) ``manifest.json``."""
+    path = Path(run_dir) / MANIFEST_FILE
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    files = d.get("files") if isinstance(d, dict) else None
+    if not isinstance(files, list):
+        return None
+    return [f for f in files if isinstance(f, str)]
+
+
+def record(run_dir, paths) -> None:
+    """Add files (paths inside ``run_dir``, absolute or relative to it) to its manifest."""
+    run_dir = Path(run_dir)
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    new = [r for r in (_rel(run_dir, p) for p in paths) if r and r != MANIFEST_FILE]
+    if not new:
+        return
+    files = set(read_manifest(run_dir) or [])
+    if files.issuperset(new):
+        return
+    files.update(new)
+    text = json.dumps({"tibrick": 1, "files": sorted(files)}, indent=1) + "\n"
+    _atomic(run_dir / MANIFEST_FILE, lambda f: f.write(text), binary=False, record_it=False)
+
+
+def _legacy_files(run_dir: Path) -> list[Path]:
+    """What an older tibrick (without a manifest) wrote: the names of the contract."""
+    if not any((run_dir / n).is_file() for n in (SUMMARY_FILE, SCENE_FILE)):
+        return []                                  # not a run directory: touch nothing
+    out = [run_dir / n for n in (SUMMARY_FILE, SCENE_FILE, PROBES_FILE, ENERGY_FILE, STRIPS_FILE, FIELD_FILE,
+                                 "profiles.png")]
+    out += sorted((run_dir / SNAPSHOT_DIR).glob("t_*.npz"))
+    for f in FIELDS:
+        out += sorted(run_dir.glob(f"{f}_t*.png"))
+        out += [run_dir / f"{f}.{ext}" for ext in ("mp4", "gif")]
+    for strip in STRIPS:
+        out += [run_dir / f"dispersion_{strip}_{m}.png" for m in MODELS]
+    return [p for p in out if p.is_file()]
+
+
+def remove_recorded(run_dir) -> list[str]:
+    """Remove the files tibrick wrote into ``run_dir`` (those of its manifest; in a
+    directory of an older tibrick, which kept none, the file names of the contract),
+    the manifest, and the folders this leaves empty; every other file stays.
+    Returns the relative paths removed."""
+    run_dir = Path(run_dir)
+    files = read_manifest(run_dir)
+    targets = _legacy_files(run_dir) if files is None else [run_dir / f for f in files]
+    removed = []
+    for p in targets:
+        try:
+            p.unlink()
+        except (FileNotFoundError, IsADirectoryError):
+            continue
+        removed.append(p.relative_to(run_dir).as_posix())
+    try:
+        (run_dir / MANIFEST_FILE).unlink()
+    except FileNotFoundError:
+        pass
+    for d in sorted({p.parent for p in targets}, key=lambda q: len(q.parts), reverse=True):
+        while d != run_dir and run_dir in d.parents:
+            try:
+                d.rmdir()                          # only an empty folder goes
+            except OSError:
+                break
+            d = d.parent
+    return removed
 
 
 # ---------------------------------------------------------------------------- summary.json
@@ -306,9 +426,27 @@ def read_probes(run_dir) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 
 
 # ---------------------------------------------------------------------------- snapshots
-def snapshot_name(t: float) -> str:
-    """``t_<seconds>.npz`` with ``<seconds>`` as ``f"{t:.6g}"``."""
-    return f"t_{t:.6g}.npz"
+def time_decimals(dt: float) -> int:
+    """Decimals of the snapshot names of a run with step ``dt``: enough that two
+    steps never share a name (0.9 us -> 7, 8e-6 s -> 6, 1.65e-3 s -> 3)."""
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        return 9
+    return int(min(12, max(0, math.ceil(-math.log10(dt) - 1e-9))))
+
+
+def time_label(t: float, decimals: int | None = None) -> str:
+    """``<seconds>`` of a snapshot name: fixed-point, ``decimals`` places (None: to
+    the nanosecond, trailing zeros dropped)."""
+    if decimals is None:
+        text = f"{t:.9f}".rstrip("0").rstrip(".")
+        return text or "0"
+    return f"{t:.{int(decimals)}f}"
+
+
+def snapshot_name(t: float, decimals: int | None = None) -> str:
+    """``t_<seconds>.npz`` (see :func:`time_label`)."""
+    return f"t_{time_label(t, decimals)}.npz"
 
 
 def snapshot_time(path) -> float | None:
@@ -322,16 +460,18 @@ def snapshot_time(path) -> float | None:
         return None
 
 
-def write_snapshot(run_dir, t: float, x, u, v, *, nbr=None, half=None, **extra) -> Path:
-    """``snapshots/t_<seconds>.npz`` with ``x`` (N, 2), ``u`` (N, 3), ``v`` (N, 3) and,
-    when given, ``nbr`` (N, S), ``half`` (N, 3) and any ``extra`` arrays."""
-    arrays = {"x": x, "u": u, "v": v}
+def write_snapshot(run_dir, t: float, x, u, v, *, nbr=None, half=None, decimals: int | None = None,
+                   **extra) -> Path:
+    """``snapshots/t_<seconds>.npz`` (``decimals``: :func:`snapshot_name`) with ``t`` () s,
+    ``x`` (N, 2), ``u`` (N, 3), ``v`` (N, 3) and, when given, ``nbr`` (N, S), ``half``
+    (N, 3) and any ``extra`` arrays."""
+    arrays = {"t": np.float64(t), "x": x, "u": u, "v": v}
     if nbr is not None:
         arrays["nbr"] = nbr
     if half is not None:
         arrays["half"] = half
     arrays.update(extra)
-    return _write_npz(Path(run_dir) / SNAPSHOT_DIR / snapshot_name(t), arrays)
+    return _write_npz(Path(run_dir) / SNAPSHOT_DIR / snapshot_name(t, decimals), arrays)
 
 
 def list_snapshots(run_dir_or_npz) -> list[tuple[float | None, Path]]:
