@@ -196,8 +196,8 @@ def test_release_conserves_the_static_energy(tmp_path):
 
 def test_animation_on_request(tmp_path):
     sc = wall_scene("u2", nx=31, ny=41, t_end=2e-4)
-    sc = sc.replace(output={"animation": "gif", "frames": 4, "fields": ["umag"], "snapshots": [2e-4]},
-                    analysis=None)
+    sc = sc.replace(output={"animation": "gif", "frames": 4, "fields": ["umag"], "snapshots": [2e-4],
+                            "probe": [{"name": "A", "at": [0.0, 0.3]}]}, analysis=None)
     res = simulate.run(sc, tmp_path, render=True)
     assert (tmp_path / "umag.gif").is_file() and (tmp_path / "umag.gif").stat().st_size > 10_000
     assert any(p.endswith(".png") for p in map(str, res.images))

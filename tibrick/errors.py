@@ -24,3 +24,10 @@ class NumericalError(TibrickError):
     """A numerical failure: instability or non-finite values (exit 3)."""
 
     exit_status = 3
+
+
+class PlausibilityWarning(UserWarning):
+    """An input that is allowed but unlikely to be meant (a brick 60 m long, a wave
+    speed of 1e6 m/s, a probe far from any body): one line naming the key; the
+    command goes on.  The command line prints it on stderr as
+    ``tibrick: warning: <line>``."""

@@ -410,6 +410,22 @@ class Integrator:
         self._k_init_w(self.t, w)
         self._k_store_w(w)
         self._k_zero_diss()
+        self._last_set = (u, v, float(t))
+
+    def warm_up(self) -> float:
+        """Compile the step kernels before the clock starts, so that :attr:`wall_s`
+        and :attr:`body_steps_per_s` measure stepping alone: advance one block and one
+        single step (the two variants of the parallel kernel; one step when serial),
+        then go back to the state of the last :meth:`set_state` and zero the clock.
+        Returns the seconds it took (compilation or loading from the offline cache)."""
+        self._check_live()
+        t0 = time.perf_counter()
+        u, v, ts = getattr(self, "_last_set", (None, None, self.t))
+        self.advance(1 if self.serial else self.block + 1, check=False)
+        self.set_state(u, v, ts)
+        self.wall_s = 0.0
+        self.body_steps = 0
+        return time.perf_counter() - t0
 
     def advance(self, n_steps: int, check: bool = True) -> None:
         """Advance ``n_steps`` steps; then (``check``) raise NumericalError if any

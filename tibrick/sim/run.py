@@ -24,7 +24,7 @@ import time
 import numpy as np
 from scipy import sparse
 
-from .. import rundir, runtime
+from .. import plausible, rundir, runtime
 from ..errors import InputError, NumericalError
 from ..geometry.model import Model
 from ..scene import Scene, load as load_scene
@@ -135,34 +135,78 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     t_wall0 = time.perf_counter()
     if not isinstance(scene, Scene):
         scene = load_scene(scene, list(overrides))
+    plausible.warn(plausible.scene_problems(scene))      # one line each on stderr; the run goes on
     prec = precision or scene.precision
     settings = runtime.ensure(arch, prec)
     out = Path(out_dir if out_dir is not None else scene.output.dir)
+    existed = out.exists()
     if write:
-        rundir.prepare(out, overwrite)          # stale snapshots, strips.npz, field.npz removed
+        rundir.prepare(out, overwrite)          # what tibrick wrote there last time is removed
+    try:
+        return _run(scene, out, settings, t_wall0, write=write, render=render, quiet=quiet)
+    except BaseException:
+        if write:                               # a failed or interrupted run leaves nothing of its own
+            rundir.remove_recorded(out)
+            if not existed:
+                try:
+                    out.rmdir()
+                except OSError:
+                    pass
+        raise
 
+
+def time_steps(t_end: float, dt: float) -> tuple[int, float]:
+    """``(n, t_end / n)`` with ``n = ceil(t_end / dt)``: the largest step <= dt that ends
+    the run exactly at t_end (a quotient within 1e-9 of an integer counts as that
+    integer, so that dt = 1e-6 and t_end = 2e-3 give 2000 steps of 1e-6)."""
+    q = float(t_end) / float(dt)
+    n = max(1, int(math.ceil(q - 1e-9 * max(q, 1.0))))
+    return n, float(t_end) / n
+
+
+def _size_keys(scene) -> str:
+    w = scene.wall
+    if scene.is_spheres and w.shape == "circle":
+        return f"wall.radius = {w.radius:g}"
+    parts = [f"wall.nx = {w.nx}" if w.nx is not None else f"wall.width = {w.width:g}",
+             f"wall.ny = {w.ny}" if w.ny is not None else f"wall.height = {w.height:g}"]
+    return ", ".join(parts)
+
+
+def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool, render: bool,
+         quiet: bool) -> RunResult:
     setup = from_scene(scene)
     model, lattice, pulses, source = setup.model, setup.lattice, setup.system.pulses, setup.source
+    if model.n_contacts == 0:
+        body = "sphere" if scene.is_spheres else "brick"
+        raise InputError(f"{scene.path}: {_size_keys(scene)}: {model.n_bodies} {body}(s) and no contact between "
+                         f"them: nothing to simulate (dt_crit is infinite); the wall needs at least two touching "
+                         f"bodies, e.g. wall.nx >= 2 or wall.ny >= 2")
+    points = locate_points(scene, model, pulses)
     t0 = time.perf_counter()
     dtc = setup.system.dt_crit()
     t_dtc = time.perf_counter() - t0
+    if not (math.isfinite(dtc) and dtc > 0):
+        raise NumericalError(f"{scene.path}: dt_crit = {dtc!r} s: no stable time step for this wall")
     if scene.time.dt == "auto":
-        dt = scene.time.dt_safety * dtc
+        dt_req = scene.time.dt_safety * dtc
     else:
-        dt = float(scene.time.dt)
-        if dt > dtc:
-            raise NumericalError(f"{scene.path}: time.dt = {dt:.6g} s is above dt_crit = {dtc:.6g} s "
+        dt_req = float(scene.time.dt)
+        if dt_req > dtc:
+            raise NumericalError(f"{scene.path}: time.dt = {dt_req:.6g} s is above dt_crit = {dtc:.6g} s "
                                  "(2 / omega_max of M^-1 K): velocity Verlet is unstable; use a smaller dt "
                                  "or dt = \"auto\"")
-    n_steps = max(1, int(round(scene.time.t_end / dt)))
+    n_steps, dt = time_steps(scene.time.t_end, dt_req)     # ends exactly at t_end, dt <= dt_req
+    dt_adjusted = abs(dt - dt_req) > 1e-12 * dt_req
     sim = Integrator(setup.system, dt, dt_crit=dtc)
     sim.set_state(setup.u0)
+    warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
 
     # ---- output schedule
     out_cfg = scene.output
     e_every = max(1, int(out_cfg.every))
-    probe_body = {p.name: model.nearest_body(p.at) for p in out_cfg.probe}
+    probe_body = {p["name"]: p["body"] for p in points["probes"]}
     snap_steps = sorted({min(n_steps, max(0, int(round(t / dt)))) for t in out_cfg.snapshots})
     strips = {}
     s_every = None
@@ -255,24 +299,41 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     energy = {c: E[:, i] for i, c in enumerate(ENERGY_COLUMNS)}
     balance = energy["total"] + energy["dissipated"]
     after = energy["t"] >= t_pulse_end - 1e-12 * max(dt, 1.0)
-    drift = None
+    drift, drift_note = None, None
     if after.sum() >= 2:
         ref = balance[after][0]
         if ref > 0:
             drift = float(np.max(np.abs(balance[after] - ref)) / ref)
+        else:
+            drift_note = ("null: the wall holds no energy once the excitation has stopped "
+                          "(nothing to measure a drift against)")
+    else:
+        drift_note = (f"null: the drift is measured once no pulse does work, and the pulse lasts until "
+                      f"t = {t_pulse_end:.6g} s (4 pi / omega) while the run ends at time.t_end = "
+                      f"{scene.time.t_end:.6g} s: fewer than two energy samples (output.every = {e_every} "
+                      f"steps) follow it; lengthen time.t_end")
+    steps_s = sim.body_steps_per_s
     summary = {
         "scene": scene.name, "method": scene.method, "precision": settings["precision"],
         "arch": settings["arch"], "n_bodies": model.n_bodies, "n_contacts": model.n_contacts,
-        "n_steps": n_steps, "dt": dt, "dt_crit": dtc, "t_end": n_steps * dt,
-        "wall_s": None, "step_wall_s": sim.wall_s, "dt_crit_s": t_dtc,
-        "body_steps_per_s": sim.body_steps_per_s,
+        "n_steps": n_steps, "dt": dt, "dt_crit": dtc, "t_end": float(scene.time.t_end),
+        "dt_requested": dt_req, "dt_adjusted": bool(dt_adjusted),
+        "dt_note": (f"dt lowered from {dt_req:.6g} s ({'time.dt' if scene.time.dt != 'auto' else 'dt_safety x dt_crit'}"
+                    f") to t_end / n_steps = {dt:.6g} s, so that the run ends exactly at t_end"
+                    if dt_adjusted else None),
+        "wall_s": None, "step_wall_s": sim.wall_s, "dt_crit_s": t_dtc, "warmup_s": warmup_s,
+        "body_steps_per_s": steps_s,
         "energy_initial": float(energy["total"][0]), "energy_final": float(energy["total"][-1]),
-        "energy_max_rel_drift": drift, "energy_reference_t": float(energy["t"][after][0]) if after.any() else None,
+        "energy_max_rel_drift": drift, "energy_drift_note": drift_note,
+        "energy_reference_t": float(energy["t"][after][0]) if after.any() else None,
         "dissipated": {**{m: 0.0 for m in MECHANISMS}, **{k: float(v) for k, v in last_diss.items()}},
         "momentum_final": list(sim.energy()["momentum"]),
         "omega_spin": lattice.omega_spin, "source_body": int(source),
         "source_xy": [float(v) for v in model.x[source]],
         "pulse_end": t_pulse_end,
+        "snapshot_times": [float(t) for t in snaps],
+        "excitation_points": points["excitations"], "probe_points": points["probes"],
+        "images": [],
     }
     res = RunResult(summary=summary, model=model, lattice=lattice, energy=energy,
                     probe_t=np.array(probe_t), snapshots=snaps, strip_t=np.array(strip_t), out_dir=out)
@@ -289,11 +350,72 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
                      "period": np.array(model.meta["period"])}
 
     if write:
-        _write(res, scene, out, frames, anim_field, pulses, render)
+        _write(res, scene, out, frames, anim_field, pulses, render, rundir.time_decimals(dt))
     summary["wall_s"] = time.perf_counter() - t_wall0
     if write:
         rundir.write_summary(out, summary)
     return res
+
+
+def _outline(scene, model: Model):
+    """The wall's outline in contract coordinates: ("disc", R) for a circular sphere
+    domain, else ("box", (xmin, xmax, ymin, ymax)) of the bodies themselves."""
+    half = np.asarray(model.half, float)[:, :2]
+    if scene.is_spheres and scene.wall.shape == "circle":
+        return "disc", float(np.max(np.hypot(model.x[:, 0], model.x[:, 1]) + half[:, 0]))
+    lo, hi = (model.x - half).min(0), (model.x + half).max(0)
+    return "box", (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+
+
+def locate_points(scene, model: Model, pulses=()) -> dict:
+    """Where the scene's points (pulse ``at``, ``[[output.probe]]`` ``at``) really act.
+
+    A point outside the wall's outline is an :class:`InputError` (one line naming
+    the key, the value and the outline).  A point inside it names the nearest
+    body; when that body's centre is more than one body size (its larger side, or
+    a sphere's diameter) away, a :class:`~tibrick.errors.PlausibilityWarning` says
+    so.  Returns ``{"excitations": [...], "probes": [...]}``, one dict per point:
+    ``key``, ``at`` (as given), ``body``, ``xy`` (the body's centre, m) and
+    ``offset`` (its distance from the point, m); probes also ``name``.
+    """
+    kind, shape = _outline(scene, model)
+    scale = float(model.scale) if hasattr(model, "scale") else 1.0
+    eps = 1e-9 * max(scale, 1.0)
+    half = np.asarray(model.half, float)[:, :2]
+
+    def one(key, at, body=None):
+        xy = np.zeros(2) if (isinstance(at, str) and at == "center") else np.asarray(at, float)
+        if kind == "disc":
+            inside = math.hypot(*xy) <= shape + eps
+            where = f"within {shape:.6g} m of the centre (the circular domain)"
+        else:
+            x0, x1, y0, y1 = shape
+            inside = x0 - eps <= xy[0] <= x1 + eps and y0 - eps <= xy[1] <= y1 + eps
+            where = f"x in [{x0:.6g}, {x1:.6g}] m and y in [{y0:.6g}, {y1:.6g}] m"
+        if not inside:
+            shown = "\"center\"" if isinstance(at, str) else f"[{xy[0]:g}, {xy[1]:g}]"
+            raise InputError(f"{scene.path}: {key} = {shown}: outside the wall; must lie in {where} "
+                             f"(metres from the centre of the bodies' bounding box)")
+        b = int(model.nearest_body(xy) if body is None else body)
+        bxy = model.x[b]
+        off = float(math.hypot(*(bxy - xy)))
+        size = 2.0 * float(half[b].max())
+        if off > size + eps:
+            plausible.warn([f"{scene.path}: {key} = [{xy[0]:g}, {xy[1]:g}]: the nearest body (#{b}) is "
+                            f"{off:.3g} m away, more than one body size ({size:.3g} m); it acts at "
+                            f"[{bxy[0]:.6g}, {bxy[1]:.6g}]"])
+        return {"key": key, "at": at if isinstance(at, str) else [float(v) for v in xy], "body": b,
+                "xy": [float(bxy[0]), float(bxy[1])], "offset": off}
+
+    exc, k = [], 0
+    for i, ex in enumerate(scene.excitation):
+        if ex.kind != "pulse":
+            continue
+        body = pulses[k].body if k < len(pulses) else None
+        exc.append(one(f"excitation[{i}].at", ex.at, body))
+        k += 1
+    probes = [{"name": p.name, **one(f"output.probe[{j}].at", p.at)} for j, p in enumerate(scene.output.probe)]
+    return {"excitations": exc, "probes": probes}
 
 
 def _field(name, model, u):
@@ -302,13 +424,16 @@ def _field(name, model, u):
     return fld(name, model.x, u, model.neighbours() if name in ("hydrostatic", "max_shear") else None)
 
 
-def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool):
-    """Every data file of the run directory, through :mod:`tibrick.rundir` (formats there)."""
+def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool,
+           decimals: int | None = None):
+    """Every data file of the run directory, through :mod:`tibrick.rundir` (formats there);
+    the pictures are added to its manifest."""
     rundir.write_scene(out, scene)
     rundir.write_energy(out, res.energy)
     rundir.write_probes(out, res.probe_t, res.probes)
     for t, s in res.snapshots.items():
-        rundir.write_snapshot(out, t, s["x"], s["u"], s["v"], nbr=res.model.neighbours(), half=res.model.half)
+        rundir.write_snapshot(out, t, s["x"], s["u"], s["v"], nbr=res.model.neighbours(), half=res.model.half,
+                              decimals=decimals)
     if res.strips:
         rundir.write_strips(out, res.strip_t, {name: {"x": s["x"], "u": s["u"],
                                                       "width": scene.analysis.strip_width}
@@ -325,8 +450,12 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
 
     src = tuple(res.model.x[pulses[0].body]) if pulses else "center"
     overlay = bool(pulses) and scene.output.overlay_fronts
+    details: list = []
     res.images = rnd.render_snapshot(out, scene.output.fields, res.lattice, source_xy=src,
-                                     overlay=overlay, nbr=res.model.neighbours())
+                                     overlay=overlay, nbr=res.model.neighbours(), details=details)
+    rundir.record(out, res.images)
+    res.summary["images"] = [{"file": Path(d["path"]).name, "field": d["field"], "t": d["t"],
+                              "max_abs": d["vmax"], "unit": d["unit"]} for d in details]
     if frames:
         kind = res.lattice.cell.shape.kind
         over = None
@@ -337,6 +466,7 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
                                                 else "sphere", half=res.model.half,
                                                 radius=res.lattice.cell.shape.radius or None,
                                                 overlays=over, title=f"{scene.name}: {anim_field}"))
+        rundir.record(out, res.images[-1:])
 
 
 def run_scene(scene: Scene, out_dir=None, arch: str | None = None, precision: str | None = None,
