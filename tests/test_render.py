@@ -56,6 +56,15 @@ def to_px(info, pts):
     return col, row
 
 
+def light_near(img, col, row, rad=2, level=215):
+    hits = []
+    for c, r in zip(col, row):
+        c, r = int(round(c)), int(round(r))
+        patch = img[max(r - rad, 0):r + rad + 1, max(c - rad, 0):c + rad + 1]
+        hits.append(bool((patch.min(-1) > level).any()))
+    return np.array(hits)
+
+
 def dark_near(img, col, row, rad=2, level=40):
     hits = []
     for c, r in zip(col, row):
@@ -116,20 +125,22 @@ def test_render_bricks_ring_with_fronts(tmp_path):
     hot, cold = img[int(row[0]), int(col[0])], img[int(row[1]), int(col[1])]
     assert hot[0] > 100 and hot[0] > 3 * hot[2]                    # turbo's top: dark red
     assert cold[2] > cold[0] and cold.max() < 80                   # turbo's bottom: dark violet
-    # the p and s curves are drawn in black where they lie inside the map
+    # the p and s curves are drawn in white (turbo is dark at zero, where fronts run into
+    # still ground) where they lie inside the map, and the legend says white too
+    assert info["front_color"] == "white"
     for pts, _, _ in ovl:
         ext = info["extent"]
         pts = pts[::8]
         keep = (pts[:, 0] > ext[0] + 0.1) & (pts[:, 0] < ext[1] - 0.1) & \
                (pts[:, 1] > ext[2] + 0.1) & (pts[:, 1] < ext[3] - 0.1)
         c, r = to_px(info, pts[keep])
-        near = dark_near(img, c, r)
+        near = light_near(img, c, r)
         assert near.mean() > 0.9
-    # and the same image without overlays has no dark pixels there
+    # and the same image without overlays has no white pixels there
     plain = R.render_field(tmp_path / "plain.png", x, vals, shape_kind="box", half=(A1, A2),
                            t=t, width_px=1000, dpi=100)
     c, r = to_px(plain, ovl[0][0][::8])
-    assert dark_near(read(plain["path"]), c, r).mean() < 0.1
+    assert light_near(read(plain["path"]), c, r).mean() < 0.1
 
 
 def test_render_signed_spheres(tmp_path):

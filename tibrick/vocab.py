@@ -20,6 +20,7 @@ DOFS = ("u1", "u2", "theta3")                   # per-body generalised coordinat
 STRIPS = ("horizontal", "vertical")             # [analysis] strips
 FIELDS = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")   # output.fields
 SIGNED_FIELDS = ("u1", "u2", "theta3", "hydrostatic")
+FIELD_UNITS = {"umag": "m", "u1": "m", "u2": "m", "theta3": "rad", "hydrostatic": "", "max_shear": ""}  # strains: 1
 ANIMATIONS = ("none", "mp4", "gif")
 MODELS = ("gec", "cfste", "cfis")               # continuum forms
 BRANCHES = ("p", "s", "r")                      # dispersion branches (r: the rotational one)

@@ -53,7 +53,7 @@ def render_animation(path, frames, x, *, shape_kind: str, half=None, radius=None
         signed = any(np.nanmin(np.asarray(v, float)) < -1e-12 * vmax for _, v in frames)
     _, lo, hi, signed, vmax = _scale(frames[0][1], normalise, signed, vmax)
     ff = _field_figure(x, shape_kind, half, radius, extent, fill, None, width_px, height_px, dpi,
-                       cmap, signed, lo, hi, label, normalise, background, source)
+                       cmap, signed, lo, hi, label, normalise, background, source, vmax)
     images = []
     for t, v in frames:
         data = np.asarray(v, float) / vmax if normalise else np.asarray(v, float)

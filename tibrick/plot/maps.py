@@ -1,9 +1,12 @@
 """Field maps: offscreen PNGs of per-body fields (matplotlib Agg).
 
 * :func:`render_field`: one field over the bodies, normalised u / u_max as in
-  the thesis (Figs 3.8, 4.6), colour bar, axes in metres, equal aspect, with
-  analytic p- and s-wavefronts overlaid in black (solid p, dashed s;
-  :func:`default_overlays`).
+  the thesis (Figs 3.8, 4.6), colour bar (its label gives the absolute maximum
+  and its unit), axes in metres, equal aspect, with analytic p- and s-wavefronts
+  overlaid (solid p, dashed s; :func:`default_overlays`).  The fronts are drawn
+  in the colour that stands out against the map's zero, where a front runs into
+  still ground: white with a black edge on "turbo" (dark at zero), black with a
+  white edge on "RdBu_r" (white at zero); the legend shows them exactly so.
 * :func:`render_snapshot`: the same for ``snapshots/t_<seconds>.npz`` files of
   a run directory (read through :mod:`tibrick.rundir`), writing
   ``<field>_t<seconds>.png`` per field.
@@ -40,6 +43,7 @@ from scipy.spatial import cKDTree
 from .. import rundir
 from ..analysis import fields as _fields
 from ..analysis import fronts as _fronts
+from ..vocab import FIELD_UNITS
 
 # figure margins in pixels: left, right (colour bar), top (title), bottom (axis label)
 _MARGINS = (78, 120, 44, 54)
@@ -175,8 +179,9 @@ def _frac(rect, w, h):
 
 
 def _style(style) -> dict:
-    """Line properties from None, a dict, or a format string such as "k-", "k--", "r:"."""
-    d = {"color": "k", "linestyle": "-", "linewidth": 1.4}
+    """Line properties from None, a dict, or a format string such as "-", "k--", "r:"
+    (no colour: the figure's front colour, see :class:`_FieldFigure`)."""
+    d = {"color": None, "linestyle": "-", "linewidth": 1.4}
     if style is None:
         return d
     if isinstance(style, dict):
@@ -195,12 +200,13 @@ def _style(style) -> dict:
 
 def default_overlays(speeds, t: float, center=(0.0, 0.0), *, surface: str = "wave",
                      t0: float = 0.0, n: int = 1441, waves=("p", "s")) -> list:
-    """Black p (solid) and s (dashed) fronts at time t - t0 around ``center``.
+    """p (solid) and s (dashed) fronts at time t - t0 around ``center``, in the
+    figure's front colour (white on "turbo", black on "RdBu_r").
 
     surface: "wave" (the envelope / ray surface, cusps included) or "phase"
     (c(phi) (t - t0) along phi, the thesis's simpler curves)."""
     fn = _fronts.wave_surface if surface == "wave" else _fronts.phase_front
-    styles = {"p": "k-", "s": "k--"}
+    styles = {"p": "-", "s": "--"}
     tt = t - t0
     if tt <= 0:
         return []
@@ -245,6 +251,11 @@ class _FieldFigure:
         self.cax = self.fig.add_axes(_frac(cb_rect, w, h))
         base = matplotlib.colormaps[cmap] if isinstance(cmap, str) else cmap
         cm = base.with_extremes(bad=background)
+        # the fronts run into still ground: draw them in what stands out against the map's zero
+        zero = np.asarray(base(float(np.clip((0.0 - lo) / (hi - lo), 0, 1)) if hi > lo else 0.0))[:3]
+        dark = float(zero @ np.array([0.2126, 0.7152, 0.0722])) < 0.5
+        self.zero_color = tuple(float(c) for c in zero)
+        self.front_color, self.edge_color = ("white", "black") if dark else ("black", "white")
         self.ax.set_facecolor(background)
         empty = np.ma.masked_all(raster.index.shape)
         self.im = self.ax.imshow(empty, origin="lower", extent=raster.extent, cmap=cm,
@@ -277,15 +288,26 @@ class _FieldFigure:
             pts = np.asarray(pts, float)
             st = _style(style)
             halo = st.pop("halo", True)
+            if st["color"] is None:
+                st["color"] = self.front_color
             (ln,) = self.ax.plot(pts[:, 0], pts[:, 1], label=label, **st)
-            if halo:   # a thin white outline keeps black curves visible on dark colours
+            if halo:   # a thin edge of the opposite colour keeps the curve visible on any colour
+                edge = self.edge_color if st["color"] == self.front_color else (
+                    "black" if st["color"] in ("white", "w", "#ffffff") else "white")
                 ln.set_path_effects([_pe().Stroke(linewidth=st["linewidth"] + 1.6,
-                                                  foreground="white", alpha=0.8), _pe().Normal()])
+                                                  foreground=edge, alpha=0.8), _pe().Normal()])
             self.lines.append(ln)
         self.ax.set_xlim(self.raster.extent[0], self.raster.extent[1])
         self.ax.set_ylim(self.raster.extent[2], self.raster.extent[3])
         if any(ln.get_label() and not ln.get_label().startswith("_") for ln in self.lines):
-            self.legend = self.ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+            # the legend on the map's zero colour, each entry drawn as its curve (edge included)
+            self.legend = self.ax.legend(loc="upper right", fontsize=8, framealpha=0.85,
+                                         facecolor=self.zero_color, labelcolor=self.front_color)
+            shown = [ln for ln in self.lines if ln.get_label() and not ln.get_label().startswith("_")]
+            for handle, ln in zip(self.legend.get_lines(), shown):
+                handle.set_color(ln.get_color())
+                handle.set_linestyle(ln.get_linestyle())
+                handle.set_path_effects(ln.get_path_effects())
 
     def set_title(self, text):
         self.title.set_text(text)
@@ -305,9 +327,16 @@ def _title(title, t):
     return "  |  ".join(parts)
 
 
-def _cbar_label(label, normalise):
+def _cbar_label(label, normalise, vmax=None):
+    """``umag / max|umag|  (max|umag| = 1.23e-03 m)``: the scale in absolute terms too."""
     name = label or "u"
-    return f"{name} / max|{name}|" if normalise else name
+    unit = FIELD_UNITS.get(name, "")
+    if not normalise:
+        return f"{name} ({unit})" if unit else name
+    text = f"{name} / max|{name}|"
+    if vmax is not None and np.isfinite(vmax):
+        text += f"   (max|{name}| = {vmax:.3g}{' ' + unit if unit else ''})"
+    return text
 
 
 def _default_background(signed):
@@ -320,7 +349,7 @@ def _default_cmap(signed):
 
 
 def _field_figure(x, shape_kind, half, radius, extent, fill, raster, width_px, height_px, dpi,
-                  cmap, signed, lo, hi, label, normalise, background, source) -> "_FieldFigure":
+                  cmap, signed, lo, hi, label, normalise, background, source, vmax=None) -> "_FieldFigure":
     """The figure of a field map (pixel map built unless ``raster`` is given), with the
     source marked: shared by :func:`render_field` and :func:`render_animation`."""
     if raster is None:
@@ -330,10 +359,10 @@ def _field_figure(x, shape_kind, half, radius, extent, fill, raster, width_px, h
                               extent=ext, fill=fill)
     ff = _FieldFigure(raster, width_px=width_px, height_px=height_px, dpi=dpi,
                       cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
-                      cbar_label=_cbar_label(label, normalise),
+                      cbar_label=_cbar_label(label, normalise, vmax),
                       background=background or _default_background(signed))
     if source is not None:
-        ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
+        ff.ax.plot([source[0]], [source[1]], marker="+", color=ff.front_color, markersize=9, mew=1.5)
     return ff
 
 
@@ -365,14 +394,15 @@ def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None
       raster: a precomputed :func:`raster_index` (same geometry and size) to reuse.
 
     Returns {"path", "size": (W, H), "axes_px": (left, top, width, height) of the
-    map in image pixels, "extent": (xmin, xmax, ymin, ymax) it shows, "vmax",
-    "signed", "seconds"}.
+    map in image pixels, "extent": (xmin, xmax, ymin, ymax) it shows, "vmax" (the
+    absolute scale, also in the colour bar's label), "signed", "seconds",
+    "front_color": the colour of the fronts and their legend entries}.
     """
     t_start = _time.perf_counter()
     x = np.asarray(x, float)
     data, lo, hi, signed, vmax = _scale(values, normalise, signed, vmax)
     ff = _field_figure(x, shape_kind, half, radius, extent, fill, raster, width_px, height_px, dpi,
-                       cmap, signed, lo, hi, label, normalise, background, source)
+                       cmap, signed, lo, hi, label, normalise, background, source, vmax)
     raster = ff.raster
     ff.set_values(data)
     ff.set_overlays(overlays)
@@ -381,7 +411,8 @@ def render_field(path_png, x, values, *, shape_kind: str, half=None, radius=None
     path.parent.mkdir(parents=True, exist_ok=True)
     ff.save(path)
     return {"path": str(path), "size": ff.size, "axes_px": ff.axes_px, "extent": raster.extent,
-            "vmax": vmax, "signed": signed, "seconds": _time.perf_counter() - t_start}
+            "vmax": vmax, "signed": signed, "seconds": _time.perf_counter() - t_start,
+            "front_color": ff.front_color}
 
 
 # ---------------------------------------------------------------------------- snapshots
@@ -397,7 +428,8 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
                     source_xy="center", t: float | None = None, out_dir=None, *,
                     shape_kind: str | None = None, half=None, radius=None,
                     surface: str = "wave", t0: float = 0.0, overlay: bool = True,
-                    nbr=None, vmax: dict | None = None, **render_kw) -> list[str]:
+                    nbr=None, vmax: dict | None = None, details: list | None = None,
+                    **render_kw) -> list[str]:
     """PNGs ``<field>_t<seconds>.png`` for the snapshots of a run (or one .npz).
 
     Args:
@@ -412,6 +444,9 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
       surface: "wave" (envelope) or "phase" fronts; t0: a delay subtracted from t.
       nbr: a neighbour table for the strain fields (default: found from the centres).
       vmax: {field: scale} to fix colour scales across snapshots.
+      details: a list to which one dict per image is appended: ``path``, ``field``,
+        ``t`` (s), ``vmax`` (the absolute maximum the colours are scaled to) and
+        ``unit`` of the field.
       render_kw: passed to :func:`render_field` (dpi, width_px, cmap, ...).
     """
     snaps = rundir.list_snapshots(run_dir_or_npz)
@@ -462,4 +497,7 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
                                 vmax=(vmax or {}).get(fn), raster=raster,
                                 **{k: v for k, v in render_kw.items() if k != "fill"})
             written.append(info["path"])
+            if details is not None:
+                details.append({"path": info["path"], "field": fn, "t": tt, "vmax": info["vmax"],
+                                "unit": FIELD_UNITS.get(fn, "")})
     return written
