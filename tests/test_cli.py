@@ -136,7 +136,7 @@ def test_readme_first_command_leaves_a_wave_image(capsys, tmp_path):
     pngs = sorted(out_dir.glob("umag_t*.png"))
     assert len(pngs) == 2 and all(p.stat().st_size > 20_000 for p in pngs)
     summary = json.loads((out_dir / "summary.json").read_text())
-    assert summary["n_bodies"] == 19561 and summary["energy_max_rel_drift"] < 1e-3
+    assert summary["n_bodies"] == 39001 and summary["energy_max_rel_drift"] < 1e-3
 
 
 def test_readme_dispersion_command_works(capsys, tmp_path):
@@ -414,9 +414,9 @@ def test_verify_and_bench_wiring(capsys, tmp_path, monkeypatch):
     rc, out, _ = cli(capsys, "verify", tmp_path)
     assert rc == 0
     row = next(line for line in out.splitlines() if "horizontal" in line)
-    assert row.split() == ["horizontal", "cfis", "r", "1.000%", "1.500", "12"]
+    assert row.split() == ["horizontal", "cfis", "r", "1.000%", "1.500", "-", "12", "n/a"]
     front = next(line for line in out.splitlines() if "P-P" in line)
-    assert front.split()[-1] == "0.30%"
+    assert front.split()[-2:] == ["0.30%", "n/a"]
     rc, out, _ = cli(capsys, "bench", "--json")
     assert rc == 0 and json.loads(out)["rows"][0]["case"] == "ch4"
     rc, out, _ = cli(capsys, "bench")

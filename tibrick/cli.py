@@ -1,8 +1,11 @@
 """The ``tibrick`` command line: run, speeds, dispersion, estimate, verify, bench.
 
 Exit status: 0 success; 1 internal error; 2 bad input (scene, option, value);
-3 numerical failure.  Every failure prints exactly one line on stderr and no
-traceback.  The modules doing the work are imported inside each command, so
+3 numerical failure; 4 ``tibrick verify``: a check failed; 130 interrupted.
+Every failure prints exactly one line on stderr and no traceback.  Standard
+output holds only what a command is asked for (with ``--json`` exactly the JSON
+document, with ``run --quiet`` exactly one line); progress, warnings and
+errors go to stderr.  The modules doing the work are imported inside each command, so
 ``tibrick --help`` and the analytical commands never import Taichi.
 """
 from __future__ import annotations
@@ -17,12 +20,14 @@ import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
-from .errors import InputError, NumericalError, TibrickError
+from .errors import InputError, NumericalError, PlausibilityWarning, TibrickError
 from .vocab import ARCHS, MODELS, PRECISIONS
 
 __all__ = ["main", "build_parser"]
 
 DEFAULT_ANGLES = "0,45,90"
+#: exit status of ``tibrick verify`` when a check fails (a row FAIL)
+VERIFY_FAILED = 4
 
 
 class _UsageError(Exception):
@@ -119,9 +124,15 @@ def _import(modname: str, what: str, cmd: str):
         raise
 
 
-def _load_scene(args):
+def _load_scene(args, check: bool = True):
+    """The scene of SCENE and --set; ``check``: warn about implausible values
+    (``tibrick run`` leaves that to the simulator, which also checks the points)."""
     from .scene import load
-    return load(args.scene, args.set or ())
+    scene = load(args.scene, args.set or ())
+    if check:
+        from . import plausible
+        plausible.warn(plausible.scene_problems(scene))
+    return scene
 
 
 def _lattice(scene, cmd: str):
@@ -237,6 +248,8 @@ def cmd_estimate(args) -> int:
     _, lm = _lattice(scene, "estimate")
     est = _import("tibrick.theory.estimate", "the analytical toolkit", "estimate")
     data = est.read_speeds_csv(args.speeds)
+    from . import plausible
+    plausible.warn(plausible.speed_data_problems(data, lm))
     res = est.fit_kh(lm, data)
     d = res.to_dict() if hasattr(res, "to_dict") else dict(res)
     if args.json:
@@ -258,7 +271,7 @@ def cmd_estimate(args) -> int:
 
 
 def cmd_run(args) -> int:
-    scene = _load_scene(args)
+    scene = _load_scene(args, check=False)
     updates = {}
     if args.precision:
         updates["scene"] = {"precision": args.precision}
@@ -266,22 +279,25 @@ def cmd_run(args) -> int:
         updates["output"] = {"dir": args.out}
     if updates:
         scene = scene.replace(**updates)
-    out = Path(scene.output.dir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f'output dir = "{out}": exists and is not a directory')
-    if out.is_dir() and any(out.iterdir()) and not args.overwrite:
-        raise InputError(f'output dir = "{out}": exists and is not empty; '
-                         "pass --overwrite to replace it or --out DIR for another")
+    from . import rundir, runtime
+
+    out = rundir.check_out_dir(scene.output.dir, args.overwrite)
     sim = _import("tibrick.sim.run", "the simulator", "run")
-    summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch, precision=scene.precision,
-                            overwrite=args.overwrite, quiet=args.quiet)
+    with runtime.stdout_to_stderr():           # stdout: the JSON or the run directory, nothing else
+        summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch, precision=scene.precision,
+                                overwrite=args.overwrite, quiet=args.quiet)
     if args.json:
         _print_json(summary)
         return 0
     if not args.quiet and isinstance(summary, dict):
-        keys = ("method", "precision", "arch", "n_bodies", "n_contacts", "n_steps", "dt", "dt_crit",
+        keys = ("method", "precision", "arch", "n_bodies", "n_contacts", "n_steps", "t_end", "dt", "dt_crit",
                 "wall_s", "body_steps_per_s", "energy_max_rel_drift")
-        _print_mapping({k: summary[k] for k in keys if k in summary})
+        shown = {k: summary[k] for k in keys if k in summary}
+        if summary.get("dt_note"):
+            shown["dt"] = f"{summary['dt']:.6g} ({summary['dt_note']})"
+        if shown.get("energy_max_rel_drift", 0) is None and summary.get("energy_drift_note"):
+            shown["energy_max_rel_drift"] = summary["energy_drift_note"]
+        _print_mapping(shown)
     print(out)
     return 0
 
@@ -293,40 +309,79 @@ def cmd_verify(args) -> int:
                          "(give a folder written by tibrick run)")
     mod = _import("tibrick.analysis.verify", "the verification module", "verify")
     result = mod.verify_run(str(run_dir))
+    result.setdefault("periodic", None)
     if args.json:
         _print_json(result)
     else:
         print(_verify_text(result))
+    failed = _verify_failures(result)
+    if failed:
+        _err(f"tibrick verify: FAILED: {len(failed)} check(s): {'; '.join(failed[:4])}"
+             + (" ..." if len(failed) > 4 else ""))
+        return VERIFY_FAILED
     return 0
 
 
+def _verdict(row: dict) -> str:
+    """PASS, FAIL or n/a (nothing to judge, e.g. no ridge of that branch in the strip)."""
+    ok = row.get("passed")
+    return "n/a" if ok is None else ("PASS" if ok else "FAIL")
+
+
+def _verify_failures(result: dict) -> list[str]:
+    out = []
+    for r in result.get("dispersion", []):
+        if r.get("passed") is False:
+            out.append(f"{r['strip']} {r['model']} {r['branch']}")
+    for r in result.get("wavefronts") or []:
+        if r.get("passed") is False:
+            out.append(f"{r['wave']}-front {r['section']}")
+    per = result.get("periodic")
+    if per and per.get("passed") is False:
+        out.append("periodic Bloch check")
+    return out
+
+
 def _verify_text(result: dict) -> str:
-    """The verification as tables: dispersion per strip/model/branch, fronts, periodic."""
+    """The verification as tables: dispersion per strip/model/branch, fronts, periodic;
+    a PASS / FAIL column, and n/a where a row has nothing to judge."""
     tol = result.get("tol", 0.02)
     lines = [f"{result.get('run_dir', '')}: double-FFT dispersion (median relative error; "
-             f"xi*a_i up to which it stays under {tol:.0%})",
-             f"{'strip':>11} {'model':>6} {'branch':>6} {'median_err':>11} {'xi_a_valid':>10} {'bins':>5}"]
+             f"xi*a_i up to which it stays under {tol:.0%}, measured and from the theory)",
+             f"{'strip':>11} {'model':>6} {'branch':>6} {'median_err':>11} {'xi_a_valid':>10} {'theory':>7} "
+             f"{'bins':>5}  result"]
     for r in result.get("dispersion", []):
         med = r.get("median_rel_err")
         med_s = "-" if med is None or med != med else f"{med:.3%}"
         xv = r.get("xi_a_valid_max")
         xv_s = "-" if xv is None or xv != xv else f"{xv:.3f}"
-        lines.append(f"{r['strip']:>11} {r['model']:>6} {r['branch']:>6} {med_s:>11} {xv_s:>10} "
-                     f"{r.get('n_bins', 0):>5}")
+        th = r.get("xi_a_valid_theory")
+        th_s = "-" if th is None or th != th else f"{th:.3f}"
+        lines.append(f"{r['strip']:>11} {r['model']:>6} {r['branch']:>6} {med_s:>11} {xv_s:>10} {th_s:>7} "
+                     f"{r.get('n_bins', 0):>5}  {_verdict(r)}")
     fronts = result.get("wavefronts") or []
     if fronts:
         lines.append("wavefronts (crest speed between the first and last snapshot)")
-        lines.append(f"{'wave':>5} {'section':>8} {'angle':>6} {'measured':>10} {'predicted':>10} {'error':>8}")
+        lines.append(f"{'wave':>5} {'section':>8} {'angle':>6} {'measured':>10} {'predicted':>10} {'error':>8}"
+                     f"  result")
+        notes = []
         for r in fronts:
+            band = r.get("predicted_band")
+            mark = " *" if band else ""
             lines.append(f"{r['wave']:>5} {r['section']:>8} {r['angle_deg']:>6g} {r['measured']:>10.2f} "
-                         f"{r['predicted']:>10.2f} {r['rel_err']:>8.2%}")
+                         f"{r['predicted']:>10.2f} {r['rel_err']:>8.2%}  {_verdict(r)}{mark}")
+            if r.get("note"):
+                notes.append(("  * " if band else "    ") + f"{r['section']}: {r['note']}")
+        lines.extend(notes)
     per = result.get("periodic")
     if per:
         lines.append(f"periodic supercell: {per['n_modes']} Bloch modes at {per['n_wavevectors']} wave vectors "
                      f"against CFIS: max error {per['max_rel_err']:.2e}, median {per['median_rel_err']:.2e}, "
-                     f"{per['n_within_tol']} within {per['tol']:.1%}: {'passed' if per['passed'] else 'FAILED'}")
+                     f"{per['n_within_tol']} within {per['tol']:.1%}: {'PASS' if per['passed'] else 'FAIL'}")
     for f in result.get("figures", []):
         lines.append(f"figure: {f}")
+    n_fail = len(_verify_failures(result))
+    lines.append("result: " + ("PASS: every check passed" if not n_fail else f"FAIL: {n_fail} check(s) failed"))
     return "\n".join(lines)
 
 
@@ -349,7 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="tibrick",
                 description="Rigid-body-spring wave simulation of brick walls and sphere packings, "
                             "checked against lattice wave theory.",
-                epilog="Exit status: 0 success, 1 internal error, 2 bad input, 3 numerical failure.")
+                epilog="Exit status: 0 success, 1 internal error, 2 bad input, 3 numerical failure, "
+                       "4 verification failed (tibrick verify), 130 interrupted.")
     p.add_argument("--version", action="version", version=f"tibrick {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -427,6 +483,8 @@ def _join_negative_values(argv: list[str]) -> list[str]:
 
 
 def _one_line_warning(message, category, filename, lineno, line=None):
+    if issubclass(category, PlausibilityWarning):
+        return f"tibrick: warning: {_one_line(message)}\n"
     return f"tibrick: warning: {category.__name__}: {_one_line(message)}\n"
 
 

@@ -395,20 +395,66 @@ def run_profiles(run_dir) -> dict | None:
     res = profiles_from_snapshots(run_dir, lm, source_xy=src, field=ex.dof, excitation=ex.dof,
                                   crest_delay=4 * math.pi / (3 * ex.omega),
                                   kind="max" if ex.amplitude > 0 else "min")
-    res.update(dof=ex.dof, amplitude=ex.amplitude)
+    p_dir, s_dir = (90.0, 0.0) if ex.dof == "u2" else (0.0, 90.0)
+    res.update(dof=ex.dof, amplitude=ex.amplitude, omega=ex.omega,
+               phase_speeds={"p": phase_speed(lm, ex.omega, p_dir, "p"),
+                             "s": phase_speed(lm, ex.omega, s_dir, "s")})
     return res
 
 
+def phase_speed(lm, omega: float, angle_deg: float, wave: str) -> float:
+    """omega / xi of the CFIS branch ``wave`` ("p" or "s") at frequency ``omega``
+    along ``angle_deg`` (NaN when omega lies above the branch within the first
+    Brillouin zone)."""
+    edge = float(lm.xi_zone_edge(angle_deg))
+    xi = np.linspace(edge * 1e-4, edge, 2001)
+    w = np.asarray(lm.branches(xi, angle_deg, "cfis")[wave], float)
+    top = int(np.argmax(w))
+    if not (np.isfinite(w[top]) and omega <= w[top]):
+        return float("nan")
+    x = float(np.interp(omega, w[: top + 1], xi[: top + 1]))
+    return omega / x
+
+
 def front_rows(profiles: dict, tol: float = 0.02) -> list[dict]:
-    """The rows of :func:`verify_fronts` from :func:`run_profiles`'s result."""
+    """The rows of :func:`verify_fronts` from :func:`run_profiles`'s result.
+
+    ``predicted`` is the long-wave front speed along the section.  The crest of a
+    pulse keeps it only where the lattice does not disperse over the pulse's band.
+    With ``profiles["phase_speeds"]`` (CFIS at the pulse's omega, the top
+    frequency of the wavelet sin(omega t / 2) - sin(omega t) / 2: ``dispersion``
+    is its relative difference from ``predicted``) a section where that
+    difference exceeds ``tol`` is judged against the band between the two
+    speeds: the pulse's frequencies lie between 0 and about omega, and so its
+    crest speed between the long-wave speed and the phase speed at omega
+    (``predicted_band``, each end widened by ``tol``; ``note`` says so).
+    Otherwise ``passed`` is ``rel_err <= tol``."""
     rows = []
     p_dir, s_dir = (90.0, 0.0) if profiles["dof"] == "u2" else (0.0, 90.0)
+    phase = profiles.get("phase_speeds") or {}
     for wave, section, ang in (("p", "P-P", p_dir), ("s", "S-S", s_dir)):
         sp = profiles["speeds"][wave]
         meas, pred = float(sp["measured"]), float(sp["predicted"])
         err = abs(meas / pred - 1) if math.isfinite(meas) and pred > 0 else float("nan")
-        rows.append({"wave": wave, "section": section, "angle_deg": ang, "measured": meas,
-                     "predicted": pred, "rel_err": err, "passed": bool(err <= tol)})
+        row = {"wave": wave, "section": section, "angle_deg": ang, "measured": meas,
+               "predicted": pred, "rel_err": err, "passed": bool(err <= tol)}
+        if wave in phase:
+            c = float(phase[wave])
+            disp = c / pred - 1 if math.isfinite(c) and pred > 0 else float("nan")
+            row["dispersion"] = disp if math.isfinite(disp) else None
+            om = profiles.get("omega", float("nan"))
+            if not math.isfinite(disp):
+                row["passed"] = None
+                row["note"] = (f"no check: the pulse's omega = {om:.4g} rad/s lies above the CFIS "
+                               f"{wave}-branch along {ang:g} deg")
+            elif abs(disp) > tol:
+                lo, hi = sorted((pred, c))
+                row["predicted_band"] = [lo, hi]
+                row["passed"] = bool(lo * (1 - tol) <= meas <= hi * (1 + tol))
+                row["note"] = (f"dispersive pulse: at its omega = {om:.4g} rad/s the CFIS {wave}-wave along "
+                               f"{ang:g} deg runs at {c:.6g} m/s, {disp:+.1%} off the long-wave {pred:.6g} m/s, "
+                               f"so the crest is judged against {lo:.6g} .. {hi:.6g} m/s (+/- {tol:.0%})")
+        rows.append(row)
     return rows
 
 
@@ -424,7 +470,9 @@ def verify_fronts(run_dir, tol: float = 0.02, *, plot: bool = True) -> list[dict
     u1/u2 pulse or with fewer than two snapshots gives [].
 
     Returns rows {"wave", "section", "angle_deg", "measured", "predicted",
-    "rel_err", "passed"}.  With ``plot`` (the default), the plot layer also draws
+    "rel_err", "passed", "dispersion", ["predicted_band", "note"]}
+    (:func:`front_rows`: a pulse too short for the long-wave speed alone is judged
+    against the band up to the phase speed at its omega).  With ``plot`` (the default), the plot layer also draws
     the sections into ``RUN_DIR/profiles.png`` (:func:`tibrick.plot.profiles.render_profiles`).
     """
     res = run_profiles(run_dir)

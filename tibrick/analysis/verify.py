@@ -8,10 +8,26 @@ into the run directory (``plot=True``; :func:`tibrick.plot.dispersion.plot_strip
 and returns the contract's structure::
 
     {"dispersion": [{"model", "branch", "strip", "median_rel_err",
-                     "xi_a_valid_max", "n_bins", "angle_deg", "component",
-                     "n_points"}, ...],
+                     "xi_a_valid_max", "xi_a_valid_theory", "max_dev", "passed",
+                     "n_bins", "angle_deg", "component", "n_points"}, ...],
      "wavefronts": [...],           # from tibrick.analysis.fronts (see below)
+     "periodic": {...} or None,     # tibrick.analysis.bloch, doubly periodic runs
+     "passed": bool,                # no row with "passed": false
      "strips": {name: {...}}, "figures": [...], "tol": 0.02, "run_dir": "..."}
+
+Pass or fail
+------------
+Each dispersion row is judged against the theory, bin by bin (bins of xi a_i,
+as for the ranges): the run's error of a form (``|omega_form - omega_ridge| /
+omega_ridge``) must equal the form's own error against the exact dispersion CFIS
+at the same wavenumbers (``|omega_form - omega_CFIS| / omega_CFIS``) to within
+``tol`` in every bin with data (``max_dev``, the largest difference, <= tol).
+For CFIS that is its error itself; for GEC and CFSTE it says that the run shows
+the form failing where, and as much as, theory says it fails
+(``xi_a_valid_theory`` beside the measured ``xi_a_valid_max``).  A row without a
+ridge (a branch the source does not send along that strip) has ``"passed":
+null``.  Wavefront rows have their own ``"passed"`` (:mod:`tibrick.analysis.fronts`).
+``tibrick verify`` exits with status 4 when any row has ``"passed": false``.
 
 Strip samples: ``RUN_DIR/strips.npz``
 -------------------------------------
@@ -150,7 +166,7 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
     info: dict[str, dict] = {}
     for name, s in strips.items():
         res = sp.analyse_strip(s, lattice, models, tol=tol, integrator_dt=dt_run, **analysis)
-        rows.extend(res.rows)
+        rows.extend(_judge(res, tol))
         w_top = float(np.nanmax(np.abs(np.concatenate(
             [lattice.branches(np.maximum(res.xi, 1e-9 * res.xi[1]), s.angle_deg, "cfis")[b]
              for b in sp.BRANCHES]))))
@@ -183,7 +199,34 @@ def verify_run(run_dir, *, models: Sequence[str] = sp.MODELS, plot: bool = True,
            "strips": info, "figures": figures, "tol": float(tol), "run_dir": str(run_dir)}
     from .bloch import verify_periodic
 
-    per = verify_periodic(run_dir)        # a doubly periodic run: every Bloch wave against CFIS
-    if per is not None:
-        out["periodic"] = per
+    # a doubly periodic run: every Bloch wave against CFIS; None (null) for any other run
+    out["periodic"] = verify_periodic(run_dir)
+    judged = rows + list(out["wavefronts"]) + ([out["periodic"]] if out["periodic"] else [])
+    out["passed"] = not any(r.get("passed") is False for r in judged)
+    recorded = [run_dir / f for f in figures] + [run_dir / "profiles.png"]
+    rundir.record(run_dir, [f for f in recorded if f.is_file()])     # --overwrite removes them
     return out
+
+
+def _judge(res: sp.StripAnalysis, tol: float) -> list[dict]:
+    """The rows of a strip with the theory's ranges and a verdict (module docstring)."""
+    rows = []
+    xa = res.xi_a
+    for row in res.rows:
+        m, b = row["model"], row["branch"]
+        ridge = res.ridges[b]
+        cfis = np.where(np.isfinite(ridge), res.model_branches["cfis"][b], np.nan)
+        cen, med_th, cnt = sp.branch_errors(xa, cfis, res.model_branches[m][b], res.bin_edges)
+        _, med, _ = res.binned[(m, b)]
+        have = cnt > 0
+        out = dict(row)
+        if have.any():
+            top = float(res.bin_edges[np.nonzero(have)[0][-1] + 1])
+            vr = sp.valid_range(cen, med_th, tol=tol, xi_a_max=top)
+            dev = float(np.nanmax(np.abs(med[have] - med_th[have])))
+            out.update(xi_a_valid_theory=vr if math.isfinite(vr) else None, max_dev=dev,
+                       passed=bool(dev <= tol))
+        else:
+            out.update(xi_a_valid_theory=None, max_dev=None, passed=None)
+        rows.append(out)
+    return rows
