@@ -6,7 +6,7 @@
 (310000000000.0, 105, 0.03)
 
 There is one dataclass per TOML section, its attribute names are the TOML keys
-(see ``/work/shared/interface.md`` and the README for every key, its default and
+(see ``docs/interface.md`` and the README for every key, its default and
 what it allows).  Every mistake -- unknown section or key, wrong type, value out
 of range, inconsistent combination, missing file, TOML syntax error, malformed
 ``--set`` string -- raises :class:`SceneError`, whose ``str()`` is one line::
@@ -563,8 +563,27 @@ def parse_override(text: str, file: str = "<--set>") -> tuple[list[str | int], A
         parsed = tomllib.loads(f"v = {raw_value}")
         value = parsed["v"] if set(parsed) == {"v"} else raw_value
     except tomllib.TOMLDecodeError:
+        if raw_value[:1] in ("[", "{"):        # a list or table meant, not a bare string
+            kind = "list" if raw_value[0] == "[" else "table"
+            example = ""
+            if kind == "list" and raw_value.endswith("]"):
+                items = [x.strip().strip("'\"") for x in raw_value[1:-1].split(",") if x.strip()]
+                quoted = ", ".join(x if _is_number(x) else json.dumps(x) for x in items)
+                example = f", e.g. --set '{_dotted(parts)}=[{quoted}]'"
+            raise SceneError(file, _dotted(parts), raw_value,
+                             f"not a TOML {kind}: text items need double quotes, and the whole "
+                             f"KEY=VALUE single quotes so that the shell keeps them{example}",
+                             from_set=True) from None
         value = raw_value
     return parts, value
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def apply_overrides(raw: dict, overrides: Iterable[str], file: str = "<--set>") -> list[str]:
