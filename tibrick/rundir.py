@@ -291,8 +291,13 @@ def record(run_dir, paths) -> None:
     new = [r for r in (_rel(run_dir, p) for p in paths) if r and r != MANIFEST_FILE]
     if not new:
         return
-    files = set(read_manifest(run_dir) or [])
-    if files.issuperset(new):
+    listed = read_manifest(run_dir)
+    if listed is None and (run_dir / SUMMARY_FILE).is_file():
+        # a finished run of an older tibrick, without a manifest (e.g. verify on it): keep
+        # its files in view, so that --overwrite still removes them
+        listed = [p.relative_to(run_dir).as_posix() for p in _legacy_files(run_dir)]
+    files = set(listed or [])
+    if listed is not None and files.issuperset(new):
         return
     files.update(new)
     text = json.dumps({"tibrick": 1, "files": sorted(files)}, indent=1) + "\n"
