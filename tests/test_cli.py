@@ -137,6 +137,14 @@ def test_readme_first_command_leaves_a_wave_image(capsys, tmp_path):
     assert len(pngs) == 2 and all(p.stat().st_size > 20_000 for p in pngs)
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["n_bodies"] == 39001 and summary["energy_max_rel_drift"] < 1e-3
+    # and it verifies: every row PASS, or n/a where the strip has no ridge of that branch
+    rc, out, err = cli(capsys, "verify", out_dir, "--json")
+    assert rc == 0 and err == "", err
+    res = json.loads(out)
+    assert res["passed"] is True
+    rows = res["dispersion"] + res["wavefronts"]
+    assert all(r["passed"] is True for r in rows if r.get("n_points", 1))
+    assert sum(r["passed"] is True for r in res["dispersion"]) == 6 and len(res["wavefronts"]) == 2
 
 
 def test_readme_dispersion_command_works(capsys, tmp_path):

@@ -287,3 +287,22 @@ def test_undersampled_strips_warn(tmp_path):
     assert res["strips"]["horizontal"]["aliased"] is True
     r = next(row for row in res["dispersion"] if row["branch"] == "r")
     assert r["n_points"] == 0 and r["xi_a_valid_max"] is None
+
+
+def test_rows_pass_when_the_run_follows_cfis_and_fail_when_it_does_not(run, tmp_path, strips):
+    """Every row of strips that follow CFIS passes (GEC and CFSTE too: they fail where
+    theory says they fail); the same strips 5 % off in frequency fail CFIS."""
+    _, res = run
+    assert res["passed"] is True and res["periodic"] is None
+    for r in res["dispersion"]:
+        assert r["passed"] is (None if r["n_points"] == 0 else True), r
+        assert r["max_dev"] is None or r["max_dev"] <= res["tol"]
+    rows = {(r["strip"], r["model"], r["branch"]): r for r in res["dispersion"]}
+    assert rows["horizontal", "cfste", "s"]["xi_a_valid_theory"] == pytest.approx(
+        rows["horizontal", "cfste", "s"]["xi_a_valid_max"], abs=0.1)
+    detuned = {n: sp.StripSamples(name=s.name, angle_deg=s.angle_deg, t=s.t * 1.05, x=s.x, u=s.u)
+               for n, s in strips.items()}                 # every frequency 5 % low
+    bad = vf.verify_run(_write_run(tmp_path / "bad", detuned), plot=False)
+    assert bad["passed"] is False
+    cfis = [r for r in bad["dispersion"] if r["model"] == "cfis" and r["n_points"]]
+    assert cfis and all(r["passed"] is False for r in cfis)
