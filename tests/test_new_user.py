@@ -61,6 +61,22 @@ def small(tmp_path, name="s.toml", *, t_end=4e-4, snaps="[1e-4, 2e-4, 4e-4]", pr
     return f
 
 
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    """One run of the small wall (pulse and probe off the grid), verified: (run dir, verify JSON, rc)."""
+    tmp = tmp_path_factory.mktemp("small")
+    f = small(tmp, probe="[0.01, 0.3]", at="[0.04, 0.0]", snaps="[9.6e-5, 2e-4, 4e-4]")
+    out = tmp / "run"
+    assert main(["run", str(f), "--out", str(out), "--quiet"]) == 0
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["verify", str(out), "--json"])
+    return out, json.loads(buf.getvalue()), rc
+
+
 def cli(capsys, *argv):
     rc = main([str(a) for a in argv])
     out, err = capsys.readouterr()
@@ -181,11 +197,8 @@ def test_verify_exit_status_and_result_column(capsys, tmp_path, monkeypatch):
     assert rc == 0 and err == "" and out.splitlines()[-1].startswith("result: PASS")
 
 
-def test_verify_json_has_periodic_on_an_ordinary_run(capsys, tmp_path):
-    out = tmp_path / "run"
-    assert cli(capsys, "run", small(tmp_path), "--out", out, "--quiet")[0] == 0
-    rc, text, err = cli(capsys, "verify", out, "--json")
-    d = json.loads(text)
+def test_verify_json_has_periodic_on_an_ordinary_run(small_run):
+    out, d, rc = small_run
     assert "periodic" in d and d["periodic"] is None
     assert isinstance(d["passed"], bool) and rc == (0 if d["passed"] else 4)
     for r in d["dispersion"]:
@@ -250,17 +263,18 @@ def test_points_outside_the_wall_exit_2(capsys, tmp_path, key, probe, at):
     assert f"tibrick run: error: {tmp_path / 's.toml'}: {key}: outside the wall; must lie in x in [-0.93, 0.93] m" in line
 
 
-def test_summary_records_where_points_act(tmp_path):
-    from tibrick.sim import run as simulate
-
-    res = simulate.run(small(tmp_path, probe="[0.01, 0.3]", at="[0.04, 0.0]"), tmp_path / "r")
-    summary = rundir.read_summary(tmp_path / "r")
+def test_summary_records_where_points_act(small_run):
+    out, _, _ = small_run
+    summary = rundir.read_summary(out)
     (exc,) = summary["excitation_points"]
     (probe,) = summary["probe_points"]
     assert exc["key"] == "excitation[0].at" and exc["at"] == [0.04, 0.0]
     assert exc["body"] == summary["source_body"] and exc["xy"] == summary["source_xy"]
+    x = rundir.read_snapshot(rundir.list_snapshots(out)[0][1])["x"]
+    np.testing.assert_allclose(exc["xy"], x[exc["body"]])
+    assert exc["xy"] != [0.04, 0.0] and exc["offset"] > 0                  # snapped, and says where
     assert probe["name"] == "A" and probe["key"] == "output.probe[0].at" and probe["at"] == [0.01, 0.3]
-    np.testing.assert_allclose(probe["xy"], res.model.x[probe["body"]])
+    np.testing.assert_allclose(probe["xy"], x[probe["body"]])
     assert probe["offset"] == pytest.approx(math.hypot(probe["xy"][0] - 0.01, probe["xy"][1] - 0.3))
 
 
@@ -385,19 +399,18 @@ def test_fronts_and_legend_agree_and_the_scale_is_absolute():
         assert "max|umag| = 0.0002 m" in ff.cb.ax.get_ylabel()
 
 
-def test_snapshot_names_share_one_format(tmp_path):
-    from tibrick.sim import run as simulate
-
-    res = simulate.run(small(tmp_path, snaps="[9.6e-5, 2e-4, 4e-4]"), tmp_path / "r")
-    snaps = sorted(p.name for p in (tmp_path / "r" / "snapshots").iterdir())
-    pngs = sorted(p.name for p in (tmp_path / "r").glob("umag_t*.png"))
-    times = res.summary["snapshot_times"]
-    assert len(times) == 3 and res.summary["dt"] > 1e-6                      # so six decimals
+def test_snapshot_names_share_one_format(small_run):
+    out, _, _ = small_run
+    summary = rundir.read_summary(out)
+    snaps = sorted(p.name for p in (out / "snapshots").iterdir())
+    pngs = sorted(p.name for p in out.glob("umag_t*.png"))
+    times = summary["snapshot_times"]
+    assert len(times) == 3 and summary["dt"] > 1e-6                          # so six decimals
     assert snaps == [f"t_{t:.6f}.npz" for t in times] and snaps[-1] == "t_0.000400.npz"
     assert pngs == [f"umag_t{t:.6f}.png" for t in times]
     assert all(re.fullmatch(r"t_0\.\d{6}\.npz", n) for n in snaps)
-    assert [d["file"] for d in res.summary["images"]] == pngs
-    assert all(d["max_abs"] > 0 and d["unit"] == "m" for d in res.summary["images"])
+    assert [d["file"] for d in summary["images"]] == pngs
+    assert all(d["max_abs"] > 0 and d["unit"] == "m" for d in summary["images"])
     assert rundir.snapshot_name(9.63879e-05) == "t_0.000096388.npz"
     assert "e" not in rundir.time_label(1.234e-7)
 

@@ -135,7 +135,7 @@ def test_thesis_ch4_scene():
     assert (s.mortar.k, s.mortar.h) == (5.12e11, 2.22e11)
     (p,) = s.pulses
     assert (p.at, p.dof, p.amplitude, p.omega) == ("center", "u2", 0.002, 1.57e4)
-    assert s.time.t_end == 2e-4
+    assert s.time.t_end == 2e-3 and s.time.t_end >= p.duration        # the thesis's 2 ms, past the pulse
 
 
 def test_scene_is_frozen():

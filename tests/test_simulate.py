@@ -162,7 +162,7 @@ def test_dt_above_dt_crit_exits_3(tmp_path):
     scene.write_text(
         '[scene]\nname = "unstable"\n[wall]\npattern = "running_bond"\nnx = 8\nny = 8\n'
         '[[excitation]]\nkind = "pulse"\ndof = "u2"\namplitude = 0.002\nomega = 4e4\n'
-        f'[time]\nt_end = 1e-4\ndt = 1e-5\n[output]\ndir = "{tmp_path / "out"}"\n')
+        f'[time]\nt_end = 4e-4\ndt = 1e-5\n[output]\ndir = "{tmp_path / "out"}"\n')
     r = subprocess.run([sys.executable, "-m", "tibrick", "run", str(scene), "--quiet"], capture_output=True,
                        text=True)
     assert r.returncode == 3

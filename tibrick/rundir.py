@@ -292,12 +292,13 @@ def record(run_dir, paths) -> None:
     if not new:
         return
     listed = read_manifest(run_dir)
-    if listed is None and (run_dir / SUMMARY_FILE).is_file():
+    had = listed is not None
+    if not had and (run_dir / SUMMARY_FILE).is_file():
         # a finished run of an older tibrick, without a manifest (e.g. verify on it): keep
         # its files in view, so that --overwrite still removes them
         listed = [p.relative_to(run_dir).as_posix() for p in _legacy_files(run_dir)]
     files = set(listed or [])
-    if listed is not None and files.issuperset(new):
+    if had and files.issuperset(new):
         return
     files.update(new)
     text = json.dumps({"tibrick": 1, "files": sorted(files)}, indent=1) + "\n"
