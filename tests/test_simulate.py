@@ -162,7 +162,7 @@ def test_dt_above_dt_crit_exits_3(tmp_path):
     scene.write_text(
         '[scene]\nname = "unstable"\n[wall]\npattern = "running_bond"\nnx = 8\nny = 8\n'
         '[[excitation]]\nkind = "pulse"\ndof = "u2"\namplitude = 0.002\nomega = 4e4\n'
-        f'[time]\nt_end = 1e-4\ndt = 1e-5\n[output]\ndir = "{tmp_path / "out"}"\n')
+        f'[time]\nt_end = 4e-4\ndt = 1e-5\n[output]\ndir = "{tmp_path / "out"}"\n')
     r = subprocess.run([sys.executable, "-m", "tibrick", "run", str(scene), "--quiet"], capture_output=True,
                        text=True)
     assert r.returncode == 3
@@ -196,8 +196,8 @@ def test_release_conserves_the_static_energy(tmp_path):
 
 def test_animation_on_request(tmp_path):
     sc = wall_scene("u2", nx=31, ny=41, t_end=2e-4)
-    sc = sc.replace(output={"animation": "gif", "frames": 4, "fields": ["umag"], "snapshots": [2e-4]},
-                    analysis=None)
+    sc = sc.replace(output={"animation": "gif", "frames": 4, "fields": ["umag"], "snapshots": [2e-4],
+                            "probe": [{"name": "A", "at": [0.0, 0.3]}]}, analysis=None)
     res = simulate.run(sc, tmp_path, render=True)
     assert (tmp_path / "umag.gif").is_file() and (tmp_path / "umag.gif").stat().st_size > 10_000
     assert any(p.endswith(".png") for p in map(str, res.images))

@@ -11,16 +11,32 @@ directory (``plot=True``; :func:`tibrick.plot.dispersion.plot_strip`) and
 returns the contract's structure::
 
     {"dispersion": [{"model", "branch", "strip", "median_rel_err",
-                     "xi_a_valid_max", "n_bins", "angle_deg", "component",
-                     "n_points", "reference"}, ...],
+                     "xi_a_valid_max", "xi_a_valid_theory", "max_dev", "passed",
+                     "n_bins", "angle_deg", "component", "n_points", "reference"}, ...],
      "wavefronts": [...],           # from tibrick.analysis.fronts (see below)
+     "periodic": {...} or None,     # tibrick.analysis.bloch, doubly periodic runs
+     "passed": bool,                # no row with "passed": false
      "strips": {name: {...}}, "figures": [...], "tol": 0.02, "run_dir": "...",
-     "method": "rbsm" | "pds", "reference": "cfis" | "pds",
-     "periodic": {...}}             # only for a doubly periodic run with field.npz
+     "method": "rbsm" | "pds", "reference": "cfis" | "pds"}
 
 Models judged by default: GEC, CFSTE, CFIS for an RBSM run; the same and PDS
 for a PDS run, whose CFSTE and CFIS rows are then the applicability ranges of
 PDS-FEM against those two forms (where the PDS data follow them within ``tol``).
+
+Pass or fail
+------------
+Each dispersion row is judged against the theory, bin by bin (bins of xi a_i,
+as for the ranges): the run's error of a form (``|omega_form - omega_ridge| /
+omega_ridge``) must equal the form's own error against the exact dispersion CFIS
+at the same wavenumbers (``|omega_form - omega_CFIS| / omega_CFIS``) to within
+``tol`` in every bin with data (``max_dev``, the largest difference, <= tol).
+For CFIS that is its error itself; for GEC and CFSTE it says that the run shows
+the form failing where, and as much as, theory says it fails (for a PDS run the
+exact dispersion is PDS's own, ``reference``)
+(``xi_a_valid_theory`` beside the measured ``xi_a_valid_max``).  A row without a
+ridge (a branch the source does not send along that strip) has ``"passed":
+null``.  Wavefront rows have their own ``"passed"`` (:mod:`tibrick.analysis.fronts`).
+``tibrick verify`` exits with status 4 when any row has ``"passed": false``.
 
 Strip samples: ``RUN_DIR/strips.npz``
 -------------------------------------
@@ -180,7 +196,7 @@ def verify_run(run_dir, *, models: Sequence[str] | None = None, plot: bool = Tru
     for name, s in strips.items():
         res = sp.analyse_strip(s, lattice, models, tol=tol, integrator_dt=dt_run, reference=reference,
                                **analysis)
-        rows.extend(res.rows)
+        rows.extend(_judge(res, tol, reference))
         xs = np.maximum(res.xi, 1e-9 * res.xi[1])
         w_cfis, w_top = (float(np.nanmax(np.abs(np.concatenate(
             [lattice.branches(xs, s.angle_deg, m)[b] for b in sp.BRANCHES])))) for m in ("cfis", reference))
@@ -215,7 +231,35 @@ def verify_run(run_dir, *, models: Sequence[str] | None = None, plot: bool = Tru
            "method": method, "reference": reference}
     from .bloch import verify_periodic
 
-    per = verify_periodic(run_dir)        # a doubly periodic run: every Bloch wave against the reference
-    if per is not None:
-        out["periodic"] = per
+    # a doubly periodic run: every Bloch wave against the reference; None (null) for any other run
+    out["periodic"] = verify_periodic(run_dir)
+    judged = rows + list(out["wavefronts"]) + ([out["periodic"]] if out["periodic"] else [])
+    out["passed"] = not any(r.get("passed") is False for r in judged)
+    recorded = [run_dir / f for f in figures] + [run_dir / "profiles.png"]
+    rundir.record(run_dir, [f for f in recorded if f.is_file()])     # --overwrite removes them
     return out
+
+
+def _judge(res: sp.StripAnalysis, tol: float, reference: str = "cfis") -> list[dict]:
+    """The rows of a strip with the theory's ranges and a verdict (module docstring); the
+    exact dispersion is the reference's (CFIS for RBSM runs, PDS's own for PDS runs)."""
+    rows = []
+    xa = res.xi_a
+    for row in res.rows:
+        m, b = row["model"], row["branch"]
+        ridge = res.ridges[b]
+        exact = np.where(np.isfinite(ridge), res.model_branches[reference][b], np.nan)
+        cen, med_th, cnt = sp.branch_errors(xa, exact, res.model_branches[m][b], res.bin_edges)
+        _, med, _ = res.binned[(m, b)]
+        have = cnt > 0
+        out = dict(row)
+        if have.any():
+            top = float(res.bin_edges[np.nonzero(have)[0][-1] + 1])
+            vr = sp.valid_range(cen, med_th, tol=tol, xi_a_max=top)
+            dev = float(np.nanmax(np.abs(med[have] - med_th[have])))
+            out.update(xi_a_valid_theory=vr if math.isfinite(vr) else None, max_dev=dev,
+                       passed=bool(dev <= tol))
+        else:
+            out.update(xi_a_valid_theory=None, max_dev=None, passed=None)
+        rows.append(out)
+    return rows
