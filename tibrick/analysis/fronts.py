@@ -446,15 +446,16 @@ def front_rows(profiles: dict, tol: float = 0.02) -> list[dict]:
             disp = c / pred - 1 if math.isfinite(c) and pred > 0 else float("nan")
             row["dispersion"] = disp if math.isfinite(disp) else None
             om = profiles.get("omega", float("nan"))
+            exact = str(profiles.get("exact_model", "cfis")).upper()
             if not math.isfinite(disp):
                 row["passed"] = None
-                row["note"] = (f"no check: the pulse's omega = {om:.4g} rad/s lies above the CFIS "
+                row["note"] = (f"no check: the pulse's omega = {om:.4g} rad/s lies above the {exact} "
                                f"{wave}-branch along {ang:g} deg")
             elif abs(disp) > tol:
                 lo, hi = sorted((pred, c))
                 row["predicted_band"] = [lo, hi]
                 row["passed"] = bool(lo * (1 - tol) <= meas <= hi * (1 + tol))
-                row["note"] = (f"dispersive pulse: at its omega = {om:.4g} rad/s the CFIS {wave}-wave along "
+                row["note"] = (f"dispersive pulse: at its omega = {om:.4g} rad/s the {exact} {wave}-wave along "
                                f"{ang:g} deg runs at {c:.6g} m/s, {disp:+.1%} off the long-wave {pred:.6g} m/s, "
                                f"so the crest is judged against {lo:.6g} .. {hi:.6g} m/s (+/- {tol:.0%})")
         rows.append(row)

@@ -248,15 +248,16 @@ class _FieldFigure:
     def __init__(self, raster: Raster, *, width_px, height_px, dpi, cmap, lo, hi, cbar_label,
                  background, xlabel="x (m)", ylabel="y (m)"):
         self.raster = raster
-        cm = self._frame(raster.extent, width_px, height_px, dpi, cmap, background)
+        cm = self._frame(raster.extent, width_px, height_px, dpi, cmap, background, lo, hi)
         empty = np.ma.masked_all(raster.index.shape)
         self.im = self.ax.imshow(empty, origin="lower", extent=raster.extent, cmap=cm,
                                  vmin=lo, vmax=hi, interpolation="nearest", aspect="equal")
         self._finish(self.im, cbar_label, xlabel, ylabel)
 
-    def _frame(self, extent, width_px, height_px, dpi, cmap, background):
+    def _frame(self, extent, width_px, height_px, dpi, cmap, background, lo, hi):
         """Figure, map axes and colour-bar axes of the layout of :func:`_layout`; the
-        colour map with ``background`` for NaN."""
+        colour map with ``background`` for NaN; the fronts' colours against the map's
+        zero on the scale [lo, hi]."""
         matplotlib, Figure, Canvas = _mpl()
         self.extent = tuple(extent)
         w, h, rect = _layout(extent, width_px, height_px)
@@ -446,7 +447,7 @@ class _TriangleFigure(_FieldFigure):
         from matplotlib.collections import PolyCollection
 
         self.raster = None
-        cm = self._frame(extent, width_px, height_px, dpi, cmap, background)
+        cm = self._frame(extent, width_px, height_px, dpi, cmap, background, lo, hi)
         self.coll = PolyCollection(np.asarray(verts, float), cmap=cm, edgecolors="none",
                                    linewidths=0.0, antialiaseds=False)
         self.coll.set_clim(lo, hi)
@@ -487,7 +488,7 @@ def render_triangles(path_png, verts, values, *, extent, title: str | None = Non
     data, lo, hi, signed, vmax = _scale(vals, normalise, signed, vmax)
     ff = _TriangleFigure(verts, extent, width_px=width_px, height_px=height_px, dpi=dpi,
                          cmap=cmap or _default_cmap(signed), lo=lo, hi=hi,
-                         cbar_label=_cbar_label(label, normalise),
+                         cbar_label=_cbar_label(label, normalise, vmax),
                          background=background or _default_background(signed))
     if source is not None:
         ff.ax.plot([source[0]], [source[1]], marker="+", color="k", markersize=9, mew=1.5)
