@@ -278,7 +278,7 @@ MISTAKES = [
     (BASE.replace('"running_bond"', '"stack_bond"') + '\n[scene]\nmethod = "pds"\n', 'scene.method = "pds"',
      'needs triangles of three mutually touching blocks'),
     (BASE + "\n[damping]\nomega0_ratio = 0.5\n", "damping.omega0_ratio = 0.5",
-     'is the rotation-induced C-hat damping of scene.method = "pds"'),
+     'belongs to scene.method = "pds" (the rotation-induced C-hat damping'),
     (BASE + "\n[damping]\nomega0_ratio = 0.99\n", "damping.omega0_ratio = 0.99", "must be in [0, 1) and at most 0.98"),
     (_with("t_end = 1.0e-4", "t_end = 1.0e-4\ndt = 1e-7\ndt_safety = 0.5"), "time.dt_safety = 0.5",
      'only used with time.dt = "auto"'),
@@ -342,7 +342,7 @@ def test_ignored_keys_keep_their_defaults_accepted():
 def test_ignored_keys_from_set_say_so():
     with pytest.raises(SceneError) as e:
         load(CH4, ["damping.omega0_ratio=0.3"])
-    assert str(e.value).startswith(f"{CH4}: damping.omega0_ratio = 0.3 (from --set): is the rotation-induced")
+    assert str(e.value).startswith(f"{CH4}: damping.omega0_ratio = 0.3 (from --set): belongs to scene.method")
     with pytest.raises(SceneError) as e:
         load(CH4, ["scene.method=pds", "damping.mortar_d=5"])
     assert str(e.value).startswith(f'{CH4}: damping.mortar_d = 5 (from --set): is a dashpot of the RBSM')

@@ -101,6 +101,7 @@ CASES = [
     ("damping.mortar_d", "wall", {"damping.mortar_d": 1e5}, E, None),
     ("damping.mortar_dbar", "wall", {"damping.mortar_dbar": 1e5}, E, None),
     ("damping.omega0_ratio", "wall", {"damping.omega0_ratio": 0.5}, R, "damping.omega0_ratio"),
+    ("damping.omega0_ratio", "wall", {"scene.method": "pds", "damping.omega0_ratio": 0.4}, E, None),
     ("damping.omega0_ratio", "spheres", {"damping.omega0_ratio": 0.99}, R, "damping.omega0_ratio"),
     ("analysis.strips", "analysis", {"analysis.strips": ["vertical"]}, E, None),
     ("analysis.strip_width", "analysis", {"analysis.strip_width": 1}, E, None),
@@ -128,7 +129,7 @@ CASES = [
     ("scene.precision", "wall", {"scene.precision": "f32"}, E, None),   # last: it restarts Taichi
 ]
 #: keys whose every non-default value is refused in this build
-ALWAYS_REFUSED = {"damping.omega0_ratio"}
+ALWAYS_REFUSED: set[str] = set()
 #: keys drawn into images: their runs render
 RENDERED = {"output.fields", "output.animation", "output.frames", "output.overlay_fronts"}
 #: summary.json entries that are timings, not results

@@ -40,11 +40,9 @@ __all__ = [
 # vocabulary
 
 from .vocab import (ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
-                    EDGES, EXCITATION_KINDS, FIELDS, METHODS, PATTERNS, PERIODIC_AXES, PRECISIONS,
+                    EDGES, EXCITATION_KINDS, FIELDS, METHODS, OMEGA0_RATIO_MAX, PATTERNS, PERIODIC_AXES, PRECISIONS,
                     STRIPS)
 
-#: damping.omega0_ratio must stay this far below 1 (C-hat is singular at omega0 = omega_spin)
-OMEGA0_RATIO_MAX = 0.98
 
 #: bodies per course / courses of a brick wall when neither nx/width nor ny/height is given
 DEFAULT_NX = 41
@@ -1006,9 +1004,15 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
             raise c.err("damping.omega0_ratio", td["omega0_ratio"],
                         f"must be in [0, 1) and at most {OMEGA0_RATIO_MAX:g} (C-hat is singular at "
                         f"omega0 = omega_spin)")
-        raise c.err("damping.omega0_ratio", td["omega0_ratio"],
-                    'is the rotation-induced C-hat damping of scene.method = "pds" at omega0 = ratio x '
-                    'omega_spin, which is not implemented in this build: use 0 or leave it out')
+        if info.method != "pds":
+            raise c.err("damping.omega0_ratio", td["omega0_ratio"],
+                        f'belongs to scene.method = "pds" (the rotation-induced C-hat damping at omega0 = '
+                        f'ratio x omega_spin); scene.method = "{info.method}" would ignore it: use 0 or '
+                        f'leave it out (RBSM damps rotation with rotational_zeta)')
+        if damping.rotational_zeta > 0:
+            raise c.err("damping.rotational_zeta", td["rotational_zeta"],
+                        "has nothing to act on with damping.omega0_ratio > 0: the C-hat model eliminates "
+                        "theta (thesis Sec. 6.1); use one of the two")
     if info.method == "pds":
         for key in ("mortar_d", "mortar_dbar"):
             if getattr(damping, key) > 0:

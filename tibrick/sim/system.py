@@ -70,16 +70,35 @@ class System:
             return sp.csr_matrix((self.model.n_dof, self.model.n_dof))
         return sum(mats[1:], mats[0]).tocsr()
 
+    def damping_matrix(self) -> sp.csr_matrix:
+        """C (3N, 3N): the sum of the explicit ("damping") terms' matrices."""
+        mats = [t.matrix() for t in self.terms if t.kind == "damping"]
+        if not mats:
+            return sp.csr_matrix((self.model.n_dof, self.model.n_dof))
+        return sum(mats[1:], mats[0]).tocsr()
+
     def dt_crit(self, tol: float = 1e-8) -> float:
-        """2 / omega_max of the stiffness terms on the free DOFs (s) (undamped Verlet).
+        """The critical step (s) of the integrator on the free DOFs.
+
+        Undamped velocity Verlet: 2 / omega_max, omega_max^2 the largest eigenvalue
+        of M^-1 K.  With explicit damping terms (mortar dashpots, C-hat) on the
+        lagged velocity, a mode (omega, c) steps as u_{n+1} = (2 - c dt - omega^2
+        dt^2) u_n - (1 - c dt) u_{n-1}, stable while omega^2 dt^2 + 2 c dt < 4
+        (Jury), so dt_crit = (sqrt(c^2 + 4 omega^2) - c) / omega^2 with c the largest
+        eigenvalue of M^-1 C (bounds taken separately: conservative).  "diagonal"
+        terms (the rotational damping) are implicit in the kick and set no bound.
 
         The model's own springs alone take the cached estimate of
         :func:`tibrick.operators.assemble.dt_crit`."""
         stiff = [t for t in self.terms if t.kind == "stiffness"]
-        if len(stiff) == 1 and getattr(stiff[0], "op", None) is rbsm.springs(self.model):
+        damp = [t for t in self.terms if t.kind == "damping"]
+        if not damp and len(stiff) == 1 and getattr(stiff[0], "op", None) is rbsm.springs(self.model):
             return assemble.dt_crit(self.model, tol)
         w = assemble.omega_max_of(self.stiffness_matrix(), self.model, tol)
-        return math.inf if w == 0.0 else 2.0 / w
+        c = assemble.omega_max_of(self.damping_matrix(), self.model, tol) ** 2 if damp else 0.0
+        if w == 0.0:
+            return math.inf if c == 0.0 else 2.0 / c
+        return (math.sqrt(c * c + 4.0 * w * w) - c) / (w * w)
 
 
 def rbsm_terms(model: Model, rotational_zeta: float = 0.0, mortar_d: float = 0.0, mortar_dbar: float = 0.0,
@@ -122,14 +141,23 @@ PDS_KERNELS = ("assembled", "triangles")
 
 
 def pds_terms(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0,
-              omega_spin_value: float | None = None, kernel: str = "assembled") -> tuple:
+              omega_spin_value: float | None = None, kernel: str = "assembled",
+              omega0_ratio: float = 0.0) -> tuple:
     """The PDS-FEM force terms: the triangles' strain energy (:mod:`tibrick.operators.pds`,
     CFSTE's tensors of ``lattice``), run as ``kernel`` (:data:`PDS_KERNELS`); spin
-    damping if zeta > 0 (omega_spin: the lattice's)."""
+    damping if zeta > 0 (omega_spin: the lattice's).
+
+    ``omega0_ratio`` > 0: the thesis's Ch. 6 model instead, theta eliminated
+    (:mod:`tibrick.operators.pds_damping`): the stiffness C(omega0) and the
+    rotation-induced damping C^(omega0) on the translations, omega0 = ratio x
+    omega_spin, as 3N x 3N blocks whose theta rows are zero (theta stays at its
+    initial value; :func:`from_scene` starts it at 0)."""
     if not (math.isfinite(rotational_zeta) and rotational_zeta >= 0):
         raise InputError(f"damping rotational_zeta must be a finite number >= 0, got {rotational_zeta!r}")
     if kernel not in PDS_KERNELS:
         raise InputError(f"PDS kernel {kernel!r}; allowed: {', '.join(PDS_KERNELS)}")
+    if omega0_ratio and omega0_ratio > 0:
+        return _chat_terms(model, lattice, float(omega0_ratio), kernel)
     disc = pds.build(model, lattice.tensors, lattice.cell.thickness)
     if kernel == "triangles":
         terms = [PDSTerm(disc, "pds")]
@@ -141,10 +169,28 @@ def pds_terms(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0,
     return tuple(terms)
 
 
+def _chat_terms(model: Model, lattice: LatticeModel, ratio: float, kernel: str) -> tuple:
+    """Translation-only PDS with C(omega0) and C^(omega0) (thesis Sec. 6.2.2)."""
+    from ..operators import pds_damping
+    from ..operators.blocksparse import from_matrix
+
+    if kernel != "assembled":
+        raise InputError(f"PDS kernel {kernel!r}: the C-hat model (omega0_ratio > 0) runs assembled only")
+    try:
+        dmp = pds_damping.build(model, lattice, ratio)
+    except ValueError as e:
+        raise InputError(f"damping.omega0_ratio = {ratio:g}: {e}") from None
+    stiff = BlockSparseTerm(from_matrix(dmp.stiffness_matrix(embed_theta=True)), "stiffness", "pds")
+    stiff.pds = dmp.pds                      # the triangles, for the per-triangle strain maps
+    return (stiff, BlockSparseTerm(from_matrix(dmp.damping_matrix(embed_theta=True)), "damping", "chat"))
+
+
 def pds_system(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0, pulses=(),
-               kernel: str = "assembled") -> System:
-    """The PDS-FEM of a model with the lattice's continuum tensors."""
-    return System(model, pds_terms(model, lattice, rotational_zeta, kernel=kernel), pulses)
+               kernel: str = "assembled", omega0_ratio: float = 0.0) -> System:
+    """The PDS-FEM of a model with the lattice's continuum tensors (``omega0_ratio`` > 0:
+    the C-hat model of Ch. 6, :func:`pds_terms`)."""
+    return System(model, pds_terms(model, lattice, rotational_zeta, kernel=kernel, omega0_ratio=omega0_ratio),
+                  pulses)
 
 
 # ---------------------------------------------------------------------------- scenes
@@ -201,7 +247,14 @@ def from_scene(scene) -> SceneSetup:
     lattice = LatticeModel.from_scene(scene)
     dmp = scene.damping
     if scene.method == "pds":
-        terms = pds_terms(model, lattice, dmp.rotational_zeta, lattice.omega_spin)
+        if dmp.omega0_ratio > 0:
+            from ..theory import damped
+
+            why = damped.refusal(lattice, dmp.omega0_ratio)
+            if why is not None:
+                raise InputError(f"{scene.path}: damping.omega0_ratio = {dmp.omega0_ratio:g}: {why}")
+        terms = pds_terms(model, lattice, dmp.rotational_zeta, lattice.omega_spin,
+                          omega0_ratio=dmp.omega0_ratio)
     else:
         terms = rbsm_terms(model, dmp.rotational_zeta, dmp.mortar_d, dmp.mortar_dbar, lattice.omega_spin)
     pulses, u0, stiff = [], None, None
@@ -214,7 +267,14 @@ def from_scene(scene) -> SceneSetup:
         else:
             if stiff is None and scene.method == "pds":
                 stiff = System(model, terms).stiffness_matrix()
+                if dmp.omega0_ratio > 0:         # no theta in the C-hat model: hold it in the static solve
+                    theta = np.zeros(model.n_dof)
+                    theta[2::3] = abs(stiff).max()
+                    stiff = (stiff + sp.diags(theta)).tocsr()
             u = release_state(model, ex.edge, ex.force, stiffness=stiff)
         u0 = u if u0 is None else u0 + u
+    if u0 is not None and scene.method == "pds" and dmp.omega0_ratio > 0:
+        u0 = u0.copy()
+        u0[:, 2] = 0.0                       # the C-hat model has no theta (eliminated, Sec. 6.1)
     source = pulses[0].body if pulses else model.center_body()
     return SceneSetup(System(model, terms, pulses), lattice, u0, source)

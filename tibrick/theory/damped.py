@@ -68,7 +68,7 @@ import math
 import numpy as np
 
 #: omega0 / omega_spin must stay below this (G, G' are singular at omega_spin)
-RATIO_MAX = 0.98
+from ..vocab import OMEGA0_RATIO_MAX as RATIO_MAX  # noqa: E402 - the one definition
 
 
 # ---------------------------------------------------------------------------- transfer function
