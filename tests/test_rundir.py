@@ -79,6 +79,27 @@ def test_probes_round_trip(tmp_path):
     for n in probes:
         assert pb[n].shape == (6, 3)
         np.testing.assert_array_equal(pb[n], _g10(probes[n]))
+    # with the accelerations: three more columns per probe, after all the displacements
+    accel = {n: v * 1e3 + 0.5 for n, v in probes.items()}
+    rundir.write_probes(tmp_path, t, probes, accel)
+    head = (tmp_path / "probes.csv").read_text().splitlines()[0]
+    assert head == ("t,A.u1,A.u2,A.theta3,top.left.u1,top.left.u2,top.left.theta3,"
+                    "A.a1,A.a2,A.alpha3,top.left.a1,top.left.a2,top.left.alpha3")
+    tb, pb = rundir.read_probes(tmp_path)                 # a reader of the displacements alone
+    assert list(pb) == ["A", "top.left"]
+    tb, pb, ab = rundir.read_probes(tmp_path, accelerations=True)
+    assert list(ab) == ["A", "top.left"]
+    for n in probes:
+        np.testing.assert_array_equal(pb[n], _g10(probes[n]))
+        np.testing.assert_array_equal(ab[n], _g10(accel[n]))
+    with pytest.raises(ValueError):
+        rundir.write_probes(tmp_path, t, probes, {"A": accel["A"]})
+    text = (tmp_path / "probes.csv").read_text().replace("top.left.a1", "B.a1", 1)
+    (tmp_path / "probes.csv").write_text(text)
+    with pytest.raises(InputError):
+        rundir.read_probes(tmp_path)
+    rundir.write_probes(tmp_path, t, probes)              # a file from before the accelerations
+    assert rundir.read_probes(tmp_path, accelerations=True)[2] == {}
     # no probes: the header "t" alone
     rundir.write_probes(tmp_path, [], {})
     assert (tmp_path / "probes.csv").read_text() == "t\n"

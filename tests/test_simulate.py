@@ -64,7 +64,7 @@ def test_run_directory_follows_the_contract(run_u2):
     assert summary["dt"] < summary["dt_crit"]
     assert summary["n_bodies"] == run_u2.model.n_bodies
     assert (out / "energy.csv").read_text().splitlines()[0] == "t,kinetic_u,kinetic_theta,potential,dissipated,total"
-    assert (out / "probes.csv").read_text().splitlines()[0] == "t,A.u1,A.u2,A.theta3"
+    assert (out / "probes.csv").read_text().splitlines()[0] == "t,A.u1,A.u2,A.theta3,A.a1,A.a2,A.alpha3"
     assert (out / "scene.toml").exists() and (out / "strips.npz").exists()
     snaps = list((out / "snapshots").glob("t_*.npz"))
     assert len(snaps) == 1
@@ -72,7 +72,7 @@ def test_run_directory_follows_the_contract(run_u2):
     assert z["x"].shape == (run_u2.model.n_bodies, 2) and z["u"].shape == z["v"].shape == (run_u2.model.n_bodies, 3)
     # undamped, after the pulse: the energy is conserved to the Verlet shadow-energy level
     assert summary["energy_max_rel_drift"] < 1e-3
-    assert summary["dissipated"] == {"rotational": 0.0, "dashpot": 0.0}
+    assert summary["dissipated"] == {"rotational": 0.0, "dashpot": 0.0, "chat": 0.0}
 
 
 def test_vertical_pulse_is_mirror_symmetric(run_u2):

@@ -26,8 +26,13 @@ so a reader never sees half a file.  N is the number of bodies.
 
 ``probes.csv``
     Header ``t,A.u1,A.u2,A.theta3,B.u1,...`` (three columns per probe, in
-    the order of ``[[output.probe]]``), one row per saved step, ``%.10g``;
-    only ``t`` (and no rows) without probes.
+    the order of ``[[output.probe]]``), then the accelerations
+    ``A.a1,A.a2,A.alpha3,B.a1,...`` (m/s^2, m/s^2, rad/s^2; three more per probe,
+    same order, after all the displacement columns), one row per saved step,
+    ``%.10g``; only ``t`` (and no rows) without probes.  The acceleration is the
+    integrator's a_n = M^-1 f(u_n, w_n) at that step
+    (:meth:`tibrick.sim.integrator.Integrator.accelerations`).  Files from before
+    the accelerations were added have only the displacement columns; both read.
     :func:`write_probes`, :func:`read_probes`.
 
 ``manifest.json``
@@ -130,7 +135,7 @@ from .vocab import DOFS, ENERGY_COLUMNS, FIELDS, MODELS, STRIPS
 
 __all__ = [
     "SUMMARY_FILE", "SCENE_FILE", "PROBES_FILE", "ENERGY_FILE", "SNAPSHOT_DIR", "STRIPS_FILE",
-    "FIELD_FILE", "MANIFEST_FILE", "DEFAULT_ANGLES", "CSV_FMT",
+    "FIELD_FILE", "MANIFEST_FILE", "DEFAULT_ANGLES", "CSV_FMT", "ACCELS",
     "prepare", "check_out_dir", "holds_files", "record", "read_manifest", "remove_recorded",
     "time_decimals", "time_label", "write_summary", "read_summary", "write_scene", "read_scene",
     "write_energy", "read_energy", "write_probes", "read_probes",
@@ -148,6 +153,7 @@ STRIPS_FILE = "strips.npz"
 FIELD_FILE = "field.npz"
 MANIFEST_FILE = "manifest.json"
 CSV_FMT = "%.10g"
+ACCELS = ("a1", "a2", "alpha3")          # probes.csv: the acceleration of each of DOFS, in order
 DEFAULT_ANGLES = {"horizontal": 0.0, "vertical": 90.0}
 _SNAP_RE = re.compile(r"^t_(.+)\.npz$")
 
@@ -419,30 +425,46 @@ def read_energy(run_dir) -> dict[str, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------- probes.csv
-def write_probes(run_dir, t, probes: Mapping[str, np.ndarray]) -> Path:
-    """``probes.csv`` from the times ``t`` (n_p,) and ``{name: (n_p, 3)}`` (u1, u2, theta3)."""
-    cols = ["t"] + [f"{n}.{d}" for n in probes for d in DOFS]
+def write_probes(run_dir, t, probes: Mapping[str, np.ndarray],
+                 accelerations: Mapping[str, np.ndarray] | None = None) -> Path:
+    """``probes.csv`` from the times ``t`` (n_p,), ``{name: (n_p, 3)}`` (u1, u2, theta3)
+    and, optionally, ``{name: (n_p, 3)}`` (a1, a2, alpha3) for the same names (the
+    acceleration columns follow all the displacement columns)."""
+    accel = dict(accelerations or {})
+    if accel and list(accel) != list(probes):
+        raise ValueError(f"accelerations for {list(accel)}, probes {list(probes)}: the same names in the same order")
+    cols = ["t"] + [f"{n}.{d}" for n in probes for d in DOFS] + [f"{n}.{d}" for n in accel for d in ACCELS]
     if probes:
-        data = np.column_stack([np.asarray(t, float)] + [np.asarray(probes[n], float) for n in probes])
+        data = np.column_stack([np.asarray(t, float)] + [np.asarray(probes[n], float) for n in probes]
+                               + [np.asarray(accel[n], float) for n in accel])
     else:
         data = np.zeros((0, 1))
     return _write_csv(Path(run_dir) / PROBES_FILE, data, cols)
 
 
-def read_probes(run_dir) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """``(t (n_p,), {name: (n_p, 3)})`` of ``probes.csv``, probes in file order."""
+def read_probes(run_dir, accelerations: bool = False):
+    """``(t (n_p,), {name: (n_p, 3)})`` of ``probes.csv``, probes in file order; with
+    ``accelerations``, ``(t, probes, accel)``, ``accel`` ``{name: (n_p, 3)}`` (a1, a2,
+    alpha3), empty for a file without acceleration columns."""
     path = _file(run_dir, PROBES_FILE)
     cols, data = _read_csv(path)
     if cols[0] != "t" or (len(cols) - 1) % len(DOFS):
-        raise _fail(path, "header must be t followed by <name>.u1,<name>.u2,<name>.theta3 per probe")
-    probes = {}
+        raise _fail(path, "header must be t followed by <name>.u1,<name>.u2,<name>.theta3 per probe, "
+                          "then optionally <name>.a1,<name>.a2,<name>.alpha3 per probe")
+    probes, accel = {}, {}
     for k in range(1, len(cols), len(DOFS)):
         names = [c.rsplit(".", 1) for c in cols[k:k + len(DOFS)]]
-        if any(len(nd) != 2 or nd[0] != names[0][0] or nd[1] != d for nd, d in zip(names, DOFS)):
-            raise _fail(path, f"columns {','.join(cols[k:k + len(DOFS)])}: expected "
-                              f"<name>.u1,<name>.u2,<name>.theta3")
-        probes[names[0][0]] = data[:, k:k + len(DOFS)].copy()
-    return data[:, 0].copy(), probes
+        suffix = tuple(nd[-1] for nd in names)
+        want = ACCELS if (accel or (probes and suffix == ACCELS)) else DOFS
+        if any(len(nd) != 2 or nd[0] != names[0][0] for nd in names) or suffix != want:
+            kind = "<name>." + ",<name>.".join(want)
+            raise _fail(path, f"columns {','.join(cols[k:k + len(DOFS)])}: expected {kind}")
+        (accel if want is ACCELS else probes)[names[0][0]] = data[:, k:k + len(DOFS)].copy()
+    if accel and list(accel) != list(probes):
+        raise _fail(path, f"acceleration columns for {','.join(accel)}: expected one block per probe, "
+                          f"in the order {','.join(probes)}")
+    t = data[:, 0].copy()
+    return (t, probes, accel) if accelerations else (t, probes)
 
 
 # ---------------------------------------------------------------------------- snapshots

@@ -8,7 +8,9 @@ produces the same u_n exactly:
     w_{n+1} = w_n + dt M^-1 f(u_n, w_n),    u_{n+1} = u_n + dt w_{n+1},
 
 where w_n = v_{n-1/2}; the full-step velocity is v_n = w_n + dt/2 M^-1 f(u_n)
-(computed only when asked: :meth:`Integrator.snapshot`, :meth:`Integrator.energy`).
+(computed only when asked: :meth:`Integrator.snapshot`, :meth:`Integrator.energy`),
+and a_n = M^-1 f(u_n, w_n) likewise (:meth:`Integrator.accelerations`, and per
+probe on the device, :meth:`Integrator.sample_accelerations`).
 One parallel loop per step reads u_n (ping-pong buffers of the
 :class:`~tibrick.sim.state.State`, so neighbours are read while the next u is
 written, race free) and needs no force array.
@@ -269,7 +271,56 @@ class Integrator:
         f = fk + self._sum([t.force(i, c, self.state.W, p) for t in ti.static(self.damp)])
         return f * self.cinvm[c], fk
 
+    @ti.func
+    def _accel_body(self, i, p, t):
+        """The acceleration a_n of body i at step n (time t, buffer p) that the
+        integrator uses: M^-1 f(u_n, w_n) of every stiffness and explicit damping term,
+        less rate_k w_n of the diagonal terms (so v_n = w_n + dt/2 a_n, as in
+        :meth:`_velocity`); zero on fixed bodies; on prescribed DOFs the leapfrog's
+        second difference (f(t + dt) - 2 f(t) + f(t - dt)) / dt^2.
+        Needs pass 1 (:meth:`_prepass`) of the current u first."""
+        c = self.state.tag[i]
+        fl = self.cflag[c]
+        a = ti.Vector.zero(self.ft, 3)
+        if fl & FIXED == 0:
+            a, fk = self._accel_tables(i, c, p)
+            w = self.state.w(i, p)
+            for k in ti.static(range(3)):
+                if ti.static(self.beta[k] != 0.0):
+                    a[k] -= 2.0 * ti.static(self.beta[k] / self.dt) * w[k]
+            if ti.static(self.pulses.n > 0):
+                if fl & PRESCRIBED:
+                    z = ti.Vector.zero(self.ft, 3)
+                    one = ti.Vector([1.0, 1.0, 1.0], self.ft)
+                    lo0 = self._prescribe(i, fl, z, t, 2)        # prescribed DOFs: (f(t) - f(t - dt)) / dt
+                    lo1 = self._prescribe(i, fl, one, t, 2)      # the others keep 0 and 1: a mask
+                    hi = self._prescribe(i, fl, z, t + ti.static(self.dt), 2)
+                    for k in ti.static(range(3)):
+                        if lo0[k] == lo1[k]:
+                            a[k] = (hi[k] - lo0[k]) / ti.static(self.dt)
+        return a
+
     # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def _k_accel(self, t: ti.f64, p: ti.i32, out: ti.types.ndarray()):
+        self._prepass(self.state.U, p)
+        for i in range(self.N):
+            a = self._accel_body(i, p, t)
+            for k in ti.static(range(3)):
+                out[i, k] = a[k]
+
+    @ti.kernel
+    def _k_accel_rows(self, t: ti.f64, p: ti.i32, s: ti.i32, indptr: ti.template(), col: ti.template(),
+                      wt: ti.template(), out: ti.template()):
+        """out[s, r] = sum_e wt[e] a_n(col[e]) over row r's entries (a CSR row per probe):
+        pass 1, if any, then only the sampled bodies."""
+        self._prepass(self.state.U, p)
+        for r in range(indptr.shape[0] - 1):
+            acc = ti.Vector.zero(self.ft, 3)
+            for e in range(indptr[r], indptr[r + 1]):
+                acc += wt[e] * self._accel_body(col[e], p, t)
+            out[s, r] = acc
+
     @ti.kernel
     def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
         """nsub steps, one top-level parallel loop each."""
@@ -499,6 +550,26 @@ class Integrator:
         out = np.empty((self.N, 3), self.npf)
         self._k_vel(self.t, self.state.parity, out)
         return out.astype(np.float64)
+
+    def accelerations(self) -> np.ndarray:
+        """(N, 3) the acceleration a_n of the current step as float64, the one of
+        v_n = w_n + dt/2 a_n (:meth:`velocities`): M^-1 f(u_n, w_n) of the stiffness and
+        explicit damping terms, less rate_k w_n of the diagonal ones (the rotational
+        damping); zero on fixed bodies; on prescribed DOFs the second difference of f(t).
+        Without diagonal terms it is the kick's (w_{n+1} - w_n) / dt exactly; with them
+        the trapezoidal kick divides by 1 + rate dt / 2, an O(dt) difference."""
+        self._check_live()
+        out = np.empty((self.N, 3), self.npf)
+        self._k_accel(self.t, self.state.parity, out)
+        return out.astype(np.float64)
+
+    def sample_accelerations(self, indptr, col, weights, out, slot: int) -> None:
+        """``out[slot, r] = sum_e weights[e] a_n(col[e])`` on the device for the CSR rows
+        (``indptr`` (R + 1,), ``col``, ``weights`` Taichi fields; ``out`` a (S, R) vec3
+        field), computing a_n (:meth:`accelerations`) only for those bodies after pass 1
+        of the terms that have one (:class:`~tibrick.sim.sampling.DeviceSampler`)."""
+        self._check_live()
+        self._k_accel_rows(self.t, self.state.parity, int(slot), indptr, col, weights, out)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
         """(u_n, v_n), each (N, 3) float64."""

@@ -43,6 +43,8 @@ class RunResult:
 
     energy: {column: (n_e,)} with the columns of energy.csv.
     probes: {name: (n_p, 3)} (u1, u2, theta3) at ``probe_t``.
+    probe_accel: {name: (n_p, 3)} (a1, a2, alpha3) at ``probe_t``: the integrator's
+      a_n = M^-1 f(u_n, w_n) of the probe's body (:meth:`Integrator.accelerations`).
     snapshots: {t: {"x": (N, 2), "u": (N, 3), "v": (N, 3)}}.
     strips: {name: {"x": (n_x,), "u": (n_t, n_x, 3)}} with ``strip_t``.
     """
@@ -53,6 +55,7 @@ class RunResult:
     energy: dict = field(default_factory=dict)
     probe_t: np.ndarray | None = None
     probes: dict = field(default_factory=dict)
+    probe_accel: dict = field(default_factory=dict)
     snapshots: dict = field(default_factory=dict)
     strip_t: np.ndarray | None = None
     strips: dict = field(default_factory=dict)
@@ -238,7 +241,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     if probe_ids:
         w_p = sparse.csr_matrix((np.ones(len(probe_ids)), (np.arange(len(probe_ids)), probe_ids)),
                                 shape=(len(probe_ids), model.n_bodies))
-        probe_sampler = DeviceSampler(w_p, sum(1 for ev in events if ev % e_every == 0))
+        probe_sampler = DeviceSampler(w_p, sum(1 for ev in events if ev % e_every == 0), accelerations=True)
     strip_sampler, strip_rows = None, {}
     if strips:
         mats, r0 = [], 0
@@ -274,7 +277,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
-            probe_sampler.sample(sim.state)
+            probe_sampler.sample(sim.state, sim)          # u_n and a_n of the probe bodies
         if strip_sampler is not None and ev % s_every == 0:
             strip_t.append(sim.t)
             strip_sampler.sample(sim.state)
@@ -340,6 +343,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     if probe_sampler is not None:
         P = probe_sampler.to_numpy()                                   # (n_t, n_probes, 3)
         res.probes = {n: P[:, i, :] for i, n in enumerate(probe_body)}
+        A = probe_sampler.accelerations()
+        res.probe_accel = {n: A[:, i, :] for i, n in enumerate(probe_body)}
     if strip_sampler is not None:
         S = strip_sampler.to_numpy()
         for name, (pos, _) in strips.items():
@@ -434,7 +439,7 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
     per triangle."""
     rundir.write_scene(out, scene)
     rundir.write_energy(out, res.energy)
-    rundir.write_probes(out, res.probe_t, res.probes)
+    rundir.write_probes(out, res.probe_t, res.probes, res.probe_accel)
     for t, s in res.snapshots.items():
         rundir.write_snapshot(out, t, s["x"], s["u"], s["v"], nbr=res.model.neighbours(), half=res.model.half,
                               decimals=decimals)

@@ -6,6 +6,11 @@ Strips (averages across the strip width at each position along it) and probes
 w[e] u[col[e]]`` over the row's few entries, reading the state's current
 displacement field in place, so the step loop never copies the state to the
 host; :meth:`DeviceSampler.to_numpy` fetches the whole record once at the end.
+
+With ``accelerations=True`` (probes) each sample also records ``W @ a_n``, the
+integrator's acceleration at that step (:meth:`tibrick.sim.integrator.Integrator.
+sample_accelerations`: one kernel, pass 1 of the terms that have one, then only
+the sampled bodies), fetched by :meth:`DeviceSampler.accelerations`.
 """
 
 import numpy as np
@@ -22,9 +27,10 @@ class DeviceSampler:
     Args:
       weights: (n_rows, N) scipy.sparse matrix (CSR after conversion).
       n_samples: capacity of the record.
+      accelerations: also record ``W @ a_n`` (then :meth:`sample` needs the integrator).
     """
 
-    def __init__(self, weights, n_samples: int):
+    def __init__(self, weights, n_samples: int, accelerations: bool = False):
         w = sparse.csr_matrix(weights)
         self.n_rows = int(w.shape[0])
         self.n_samples = int(n_samples)
@@ -35,6 +41,9 @@ class DeviceSampler:
         self.col = ti.field(ti.i32, shape=nnz)
         self.w = ti.field(ft, shape=nnz)
         self.buf = ti.Vector.field(3, ft, shape=(max(self.n_samples, 1), max(self.n_rows, 1)))
+        self.with_accel = bool(accelerations)
+        self.abuf = (ti.Vector.field(3, ft, shape=(max(self.n_samples, 1), max(self.n_rows, 1)))
+                     if self.with_accel else None)
         self.indptr.from_numpy(w.indptr.astype(np.int32))
         if w.nnz:
             self.col.from_numpy(w.indices.astype(np.int32))
@@ -48,12 +57,18 @@ class DeviceSampler:
                 acc += self.w[e] * U[self.col[e], p]
             self.buf[k, r] = acc
 
-    def sample(self, state) -> None:
-        """Record W @ u of the state's current step (no host copy)."""
+    def sample(self, state, integrator=None) -> None:
+        """Record W @ u of the state's current step (no host copy), and W @ a_n with
+        ``accelerations`` (``integrator``: the :class:`~tibrick.sim.integrator.Integrator`
+        that owns ``state``)."""
         if self.count >= self.n_samples:
             raise IndexError(f"sampler full ({self.n_samples} samples)")
+        if self.with_accel and (integrator is None or integrator.state is not state):
+            raise ValueError("an acceleration sampler needs the integrator of the state it samples")
         if self.n_rows:
             self._gather(self.count, state.u_field(), state.parity)
+            if self.with_accel:
+                integrator.sample_accelerations(self.indptr, self.col, self.w, self.abuf, self.count)
         self.count += 1
 
     def to_numpy(self) -> np.ndarray:
@@ -61,3 +76,11 @@ class DeviceSampler:
         if not self.n_rows:
             return np.zeros((self.count, 0, 3))
         return self.buf.to_numpy()[: self.count].astype(np.float64)
+
+    def accelerations(self) -> np.ndarray:
+        """(count, n_rows, 3) float64: the W @ a_n record so far (``accelerations=True``)."""
+        if not self.with_accel:
+            raise ValueError("this sampler records no accelerations (accelerations=False)")
+        if not self.n_rows:
+            return np.zeros((self.count, 0, 3))
+        return self.abuf.to_numpy()[: self.count].astype(np.float64)
