@@ -2,6 +2,7 @@
 Fig. 5.8): per-triangle strains, the maps a PDS run writes, ``tibrick compare`` and the
 acceptance case."""
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -29,7 +30,12 @@ BRICK = dict(a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
 # a tiny wall, two snapshots, the strain fields drawn; dt fixed so that both methods share it
 TINY = ["wall.nx=25", "wall.ny=31", "time.t_end=1.0e-4", "time.dt=5.0e-6",
         "output.snapshots=[5.0e-5, 1.0e-4]", 'output.fields=["umag", "hydrostatic", "max_shear"]',
-        "analysis.every=5"]
+        "analysis.every=5", "output.probe=[]"]      # the small scene's probes lie outside this wall
+
+
+def _snap(run_dir, t):
+    """The snapshot file of a run nearest to t (names carry the run's fixed decimals)."""
+    return min(rundir.list_snapshots(run_dir), key=lambda tf: abs(tf[0] - t))[1]
 
 
 def cli(capsys, *argv):
@@ -161,8 +167,8 @@ def test_compare_cli_json_and_files(tiny_runs, capsys, tmp_path):
     assert rc == 0, err
     d = json.loads(out)
     assert d["t"] == pytest.approx(1e-4) and d["same_dt"] and d["amplitude"] == 0.002
-    a = rundir.read_snapshot(tiny_runs["pds"] / "snapshots" / "t_0.0001.npz")
-    b = rundir.read_snapshot(tiny_runs["rbsm"] / "snapshots" / "t_0.0001.npz")
+    a = rundir.read_snapshot(_snap(tiny_runs["pds"], 1e-4))
+    b = rundir.read_snapshot(_snap(tiny_runs["rbsm"], 1e-4))
     e = 100 * np.hypot(*(a["u"][:, :2] - b["u"][:, :2]).T) / 0.002
     assert d["max_percent"] == pytest.approx(e.max(), rel=1e-12)
     assert d["max_body"] == int(np.argmax(e)) and d["max_xy"] == pytest.approx(list(b["x"][d["max_body"]]))
@@ -199,7 +205,7 @@ def test_compare_cli_refusals(tiny_runs, capsys, tmp_path):
     # other snapshot times
     other = _copy(r, tmp_path / "times")
     shutil.rmtree(other / "snapshots")
-    snap = rundir.read_snapshot(r / "snapshots" / "t_0.0001.npz")
+    snap = rundir.read_snapshot(_snap(r, 1e-4))
     rundir.write_snapshot(other, 1.05e-4, snap["x"], snap["u"], snap["v"])
     rc, _, err = cli(capsys, "compare", p, other)
     one_line(rc, err, "share no snapshot time", "time.dt")
@@ -263,7 +269,8 @@ def test_pds_against_rbsm_full_size(tmp_path, scene):
 def test_pds_vs_rbsm_tool_one_go(tmp_path):
     """tools/pds_vs_rbsm.py: both runs with one dt ("auto": the smaller dt_crit), then compare."""
     sets = ["--set", "wall.nx=21", "--set", "wall.ny=25", "--set", "time.t_end=6e-5",
-            "--set", "output.snapshots=[6e-5]", "--set", 'output.fields=["umag"]']
+            "--set", "output.snapshots=[6e-5]", "--set", 'output.fields=["umag"]',
+            "--set", "output.probe=[]"]
     cmd = [sys.executable, str(ROOT / "tools" / "pds_vs_rbsm.py"), str(SMALL), "--out", str(tmp_path),
            "--json", "--quiet", *sets]
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
@@ -272,7 +279,10 @@ def test_pds_vs_rbsm_tool_one_go(tmp_path):
     assert d["same_dt"] and Path(d["figure"]).exists() and (tmp_path / "pds" / "summary.json").exists()
     s = {m: rundir.read_summary(tmp_path / m) for m in ("rbsm", "pds")}
     assert s["pds"]["method"] == "pds" and s["rbsm"]["method"] == "rbsm"
-    assert d["dt"]["pds"] == pytest.approx(0.9 * min(s["pds"]["dt_crit"], s["rbsm"]["dt_crit"]), rel=1e-9)
+    # the step asked for: 0.9 x the smaller dt_crit; the step used ends the run exactly at t_end
+    assert s["pds"]["dt_requested"] == pytest.approx(0.9 * min(s["pds"]["dt_crit"], s["rbsm"]["dt_crit"]), rel=1e-9)
+    assert d["dt"]["pds"] == d["dt"]["rbsm"] == s["pds"]["dt"] == pytest.approx(
+        6e-5 / math.ceil(6e-5 / s["pds"]["dt_requested"]), rel=1e-12)
     # again into the same folder: refused without --overwrite, one line
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 2 and "--overwrite" in res.stderr and len(res.stderr.strip().splitlines()) == 1
