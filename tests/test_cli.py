@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tibrick import rundir
 from tibrick.cli import main
 from tibrick.theory.continuum import LatticeModel
 from tibrick.errors import InputError, NumericalError
@@ -135,6 +136,11 @@ def test_readme_first_command_leaves_a_wave_image(capsys, tmp_path):
     assert rc == 0, err
     pngs = sorted(out_dir.glob("umag_t*.png"))
     assert len(pngs) == 2 and all(p.stat().st_size > 20_000 for p in pngs)
+    # the time series of every run: energy.png and probes.png (the scene has probes A and B)
+    for name in ("energy.png", "probes.png"):
+        png = out_dir / name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000, name
+        assert name in rundir.read_manifest(out_dir)
     summary = json.loads((out_dir / "summary.json").read_text())
     assert summary["n_bodies"] == 39001 and summary["energy_max_rel_drift"] < 1e-3
     # and it verifies: every row PASS, or n/a where the strip has no ridge of that branch

@@ -108,12 +108,36 @@ so a reader never sees half a file.  N is the number of bodies.
     more keys as the comparison adds them; the PNG is the map of that error.
     :func:`comparison_name`, :func:`write_comparison`, :func:`read_comparison`.
 
+``energy.png`` and ``probes.png``
+    Offscreen time-series figures of every run (:mod:`tibrick.plot.series`): each
+    energy and the balance against time, and each probe's u1, u2, theta3.  Written
+    by the plot layer, recorded here (:func:`record`); names :data:`ENERGY_PLOT`,
+    :data:`PROBES_PLOT`.
+
+``vtk/t_<seconds>.vtu``, ``vtk/triangles_t_<seconds>.vtu`` and ``snapshots.pvd``
+    ParaView output of a scene with ``output.vtk = true`` (meshio's VTU writer,
+    binary, zlib): one unstructured grid per snapshot, same ``<seconds>`` as the
+    snapshot; the meshes are built by :mod:`tibrick.paraview` (what each array
+    holds is documented there).  ``snapshots.pvd`` is the VTK collection of the
+    time series (``<DataSet timestep= part= name= file=>``; part 0 "bodies", and
+    for a PDS-FEM run part 1 "triangles"), paths relative to the run directory.
+    :func:`write_vtu`, :func:`read_vtu`, :func:`write_pvd`, :func:`read_pvd`.
+
+``sweep.csv`` and ``sweep.json`` (a sweep directory, not a run directory)
+    Written by ``tibrick sweep`` into its ``--out DIR`` beside the points' run
+    directories, and listed in that directory's own ``manifest.json``.  CSV: a
+    header of column names, one row per point, empty cells for null.  JSON: one
+    object (``indent=1``) with ``points`` (one object per row) and the sweep's
+    bookkeeping (:mod:`tibrick.sweep`).  :func:`write_sweep`, :func:`read_sweep_csv`,
+    :func:`read_sweep_json`.
+
 Readers raise :class:`~tibrick.errors.InputError` (one line naming the file)
 for a missing or malformed file.  This module imports neither the simulator nor
 the plot layer.
 """
 from __future__ import annotations
 
+import csv
 import io
 import json
 import math
@@ -137,6 +161,9 @@ __all__ = [
     "snapshot_name", "snapshot_time", "write_snapshot", "list_snapshots", "read_snapshot",
     "write_strips", "read_strips", "write_field", "read_field",
     "comparison_name", "error_map_name", "write_comparison", "read_comparison",
+    "ENERGY_PLOT", "PROBES_PLOT", "VTK_DIR", "PVD_FILE", "SWEEP_CSV", "SWEEP_JSON",
+    "run_complete", "write_figure", "vtu_name", "write_vtu", "read_vtu", "write_pvd", "read_pvd",
+    "write_sweep", "read_sweep_csv", "read_sweep_json",
 ]
 
 SUMMARY_FILE = "summary.json"
@@ -147,6 +174,12 @@ SNAPSHOT_DIR = "snapshots"
 STRIPS_FILE = "strips.npz"
 FIELD_FILE = "field.npz"
 MANIFEST_FILE = "manifest.json"
+ENERGY_PLOT = "energy.png"
+PROBES_PLOT = "probes.png"
+VTK_DIR = "vtk"
+PVD_FILE = "snapshots.pvd"
+SWEEP_CSV = "sweep.csv"
+SWEEP_JSON = "sweep.json"
 CSV_FMT = "%.10g"
 DEFAULT_ANGLES = {"horizontal": 0.0, "vertical": 90.0}
 _SNAP_RE = re.compile(r"^t_(.+)\.npz$")
@@ -182,10 +215,37 @@ def _atomic(path, write: Callable[[Any], None], binary: bool, record_it: bool = 
     return path
 
 
+def _atomic_path(path, write: Callable[[Path], None]) -> Path:
+    """Like :func:`_atomic`, for writers that want a file name (``write(tmp_path)``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    record(_run_dir_of(path), path)
+    return path
+
+
 def _run_dir_of(path: Path) -> Path:
-    """The run directory a written file belongs to (``snapshots/`` files: its parent)."""
+    """The run directory a written file belongs to (``snapshots/`` and ``vtk/`` files:
+    its parent)."""
     parent = path.parent
-    return parent.parent if parent.name == SNAPSHOT_DIR else parent
+    return parent.parent if parent.name in (SNAPSHOT_DIR, VTK_DIR) else parent
+
+
+def write_figure(path, save: Callable[[Any], None]) -> Path:
+    """A picture through ``save(file)`` (e.g. ``lambda f: fig.savefig(f, format="png")``),
+    written atomically and added to its run directory's manifest."""
+    return _atomic(path, save, binary=True)
 
 
 def _write_text(path, text: str) -> Path:
@@ -361,6 +421,17 @@ def remove_recorded(run_dir) -> list[str]:
                 break
             d = d.parent
     return removed
+
+
+def run_complete(run_dir) -> bool:
+    """Whether ``run_dir`` holds a finished run: ``summary.json`` (written last) is there
+    and is listed in the manifest (a directory of an older tibrick without a manifest:
+    ``summary.json`` alone)."""
+    run_dir = Path(run_dir)
+    if not (run_dir / SUMMARY_FILE).is_file():
+        return False
+    files = read_manifest(run_dir)
+    return files is None or SUMMARY_FILE in files
 
 
 # ---------------------------------------------------------------------------- summary.json
@@ -642,4 +713,169 @@ def read_comparison(path) -> dict:
         raise _fail(path, f"cannot read the comparison ({type(exc).__name__}: {exc})") from None
     if not isinstance(d, dict) or "max_percent" not in d:
         raise _fail(path, "not a comparison (expected a JSON object with max_percent)")
+    return d
+
+
+# ---------------------------------------------------------------------------- ParaView: vtk/*.vtu, snapshots.pvd
+#: the parts of a run's .pvd collection: the bodies, and a PDS-FEM run's triangles
+VTU_PARTS = {"bodies": 0, "triangles": 1}
+
+
+def vtu_name(t: float, decimals: int | None = None, part: str = "bodies") -> str:
+    """``t_<seconds>.vtu`` (part "bodies") or ``triangles_t_<seconds>.vtu``: the
+    snapshot's ``<seconds>`` (:func:`time_label`)."""
+    if part not in VTU_PARTS:
+        raise ValueError(f"part {part!r}; allowed: {', '.join(VTU_PARTS)}")
+    stem = f"t_{time_label(t, decimals)}"
+    return f"{stem}.vtu" if part == "bodies" else f"{part}_{stem}.vtu"
+
+
+def write_vtu(run_dir, t: float, mesh: Mapping[str, Any], *, decimals: int | None = None,
+              part: str = "bodies") -> Path:
+    """``vtk/<vtu_name>`` from ``mesh`` = {"points": (P, 3), "cells": [(type, (C, k) int)],
+    "point_data": {name: (P,) or (P, 3)}, "cell_data": {name: [one array per cell block]}}
+    (meshio's names: "polygon", "triangle", "vertex"), binary and zlib-compressed."""
+    import meshio
+
+    m = meshio.Mesh(np.asarray(mesh["points"]), [(k, np.asarray(c)) for k, c in mesh["cells"]],
+                    point_data=dict(mesh.get("point_data") or {}),
+                    cell_data={k: [np.asarray(a) for a in v] for k, v in (mesh.get("cell_data") or {}).items()})
+    path = Path(run_dir) / VTK_DIR / vtu_name(t, decimals, part)
+    return _atomic_path(path, lambda tmp: meshio.write(tmp, m, file_format="vtu", binary=True,
+                                                       compression="zlib"))
+
+
+def read_vtu(path) -> dict:
+    """``{"points", "cells": [(type, array)], "point_data", "cell_data"}`` of one .vtu file."""
+    import meshio
+
+    path = Path(path)
+    if not path.is_file():
+        raise _fail(path, "no such file")
+    try:
+        m = meshio.read(path, file_format="vtu")
+    except Exception as exc:                                   # corrupt, not a vtu, ...
+        raise _fail(path, f"cannot read the VTU file ({type(exc).__name__}: {exc})") from None
+    return {"points": m.points, "cells": [(b.type, b.data) for b in m.cells],
+            "point_data": dict(m.point_data), "cell_data": {k: list(v) for k, v in m.cell_data.items()}}
+
+
+def write_pvd(run_dir, datasets) -> Path:
+    """``snapshots.pvd``: the VTK collection of ``datasets``, an iterable of
+    ``(t, part, path)`` (part "bodies" or "triangles"; ``path`` of the .vtu, inside
+    ``run_dir``), sorted by time and part."""
+    run_dir = Path(run_dir)
+    rows = []
+    for t, part, path in datasets:
+        rel = _rel(run_dir, path)            # path: absolute, or relative to the current directory
+        if rel is None:
+            raise ValueError(f"{path}: not inside {run_dir}")
+        rows.append((float(t), VTU_PARTS[part], part, rel))
+    rows.sort()
+    lines = ['<?xml version="1.0"?>',
+             '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
+             "  <Collection>"]
+    for t, k, part, rel in rows:
+        lines.append(f'    <DataSet timestep="{t!r}" group="" part="{k}" name="{part}" file="{rel}"/>')
+    lines += ["  </Collection>", "</VTKFile>"]
+    return _write_text(run_dir / PVD_FILE, "\n".join(lines) + "\n")
+
+
+def read_pvd(run_dir_or_file) -> list[dict]:
+    """``[{"t", "part", "name", "file"}]`` of ``snapshots.pvd`` (``file``: the .vtu's path)."""
+    import xml.etree.ElementTree as ET
+
+    path = _file(run_dir_or_file, PVD_FILE)
+    try:
+        root = ET.parse(path).getroot()
+    except FileNotFoundError:
+        raise _fail(path, "no such file") from None
+    except (OSError, ET.ParseError) as exc:
+        raise _fail(path, f"cannot read the collection ({exc})") from None
+    out = []
+    for ds in root.iter("DataSet"):
+        try:
+            out.append({"t": float(ds.get("timestep")), "part": int(ds.get("part", 0)),
+                        "name": ds.get("name"), "file": path.parent / ds.get("file")})
+        except (TypeError, ValueError):
+            raise _fail(path, f"malformed DataSet {ds.attrib}") from None
+    return out
+
+
+# ---------------------------------------------------------------------------- sweep.csv, sweep.json
+def _csv_cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, np.floating):
+        return _csv_cell(float(v))
+    return str(v)
+
+
+def write_sweep(out_dir, columns, rows, document: Mapping) -> tuple[Path, Path]:
+    """``sweep.csv`` (``columns``, one line per dict of ``rows``; null as an empty cell)
+    and ``sweep.json`` (``document``, which holds the rows as ``points``) in ``out_dir``."""
+    out_dir = Path(out_dir)
+
+    def w(f):
+        wr = csv.writer(f, lineterminator="\n")
+        wr.writerow(list(columns))
+        for r in rows:
+            wr.writerow([_csv_cell(r.get(c)) for c in columns])
+    p_csv = _atomic(out_dir / SWEEP_CSV, w, binary=False)
+    p_json = _write_text(out_dir / SWEEP_JSON, json.dumps(document, indent=1, allow_nan=False) + "\n")
+    return p_csv, p_json
+
+
+def _csv_value(text: str):
+    if text == "":
+        return None
+    if text in ("true", "false"):
+        return text == "true"
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_sweep_csv(out_dir_or_file) -> tuple[list[str], list[dict]]:
+    """``(columns, rows)`` of ``sweep.csv``: numbers as int or float, empty cells None."""
+    path = _file(out_dir_or_file, SWEEP_CSV)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise _fail(path, "no such file") from None
+    reader = csv.reader(io.StringIO(text))
+    try:
+        columns = next(reader)
+    except StopIteration:
+        raise _fail(path, "empty file (expected a header line)") from None
+    rows = []
+    for line in reader:
+        if len(line) != len(columns):
+            raise _fail(path, f"a row of {len(line)} cells, header has {len(columns)}")
+        rows.append({c: _csv_value(v) for c, v in zip(columns, line)})
+    return columns, rows
+
+
+def read_sweep_json(out_dir_or_file) -> dict:
+    """The dict of ``sweep.json``."""
+    path = _file(out_dir_or_file, SWEEP_JSON)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise _fail(path, "no such file") from None
+    except (OSError, ValueError) as exc:
+        raise _fail(path, f"cannot read the sweep table ({type(exc).__name__}: {exc})") from None
+    if not isinstance(d, dict) or "points" not in d:
+        raise _fail(path, "not a sweep table (expected a JSON object with points)")
     return d

@@ -70,7 +70,7 @@ _KEYS = {
     "analysis": ("strips", "strip_width", "every"),
     "time": ("t_end", "dt", "dt_safety"),
     "output": ("dir", "snapshots", "fields", "probe", "animation", "frames",
-               "overlay_fronts", "every"),
+               "overlay_fronts", "every", "vtk"),
 }
 _PULSE_KEYS = ("kind", "at", "dof", "amplitude", "omega")
 _RELEASE_KEYS = ("kind", "edge", "force")
@@ -330,6 +330,7 @@ class Output:
     frames: int = 40
     overlay_fronts: bool = True
     every: int = 10
+    vtk: bool = False          # ParaView: vtk/t_<seconds>.vtu per snapshot and snapshots.pvd
 
 
 @dataclass(frozen=True)
@@ -1071,6 +1072,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         frames=c.integer(to, "output", "frames", 40),
         overlay_fronts=c.boolean(to, "output", "overlay_fronts", True),
         every=c.integer(to, "output", "every", 10),
+        vtk=c.boolean(to, "output", "vtk", False),
     )
     # what is drawn: the PNGs of output.fields at each snapshot and the animation (frames of
     # output.fields[0]), both only when there is a snapshot; the fronts around a pulse source
@@ -1079,6 +1081,10 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         raise c.err("output.frames", to["frames"],
                     'only used with output.animation = "mp4" or "gif" (output.animation = "none")')
     if not output.snapshots:
+        if output.vtk:
+            raise c.err("output.vtk", to["vtk"],
+                        "writes one .vtu file per snapshot, and output.snapshots = [] has none: "
+                        "give at least one snapshot time")
         for k in ("animation", "fields", "overlay_fronts"):
             if getattr(output, k) != getattr(defaults, k):
                 raise c.err(f"output.{k}", to[k],

@@ -448,6 +448,18 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
         m = res.model           # what the Bloch check needs, so that it never rebuilds the model
         rundir.write_field(out, {**res.field, "nx": int(m.meta["nx"]), "ny": int(m.meta["ny"]),
                                  "mass_diag": m.mass_diag(), "xis": allowed_wavevectors(m)})
+    if scene.output.vtk and res.snapshots:         # ParaView: vtk/t_<seconds>.vtu and snapshots.pvd
+        from .. import paraview
+
+        shp = res.lattice.cell.shape
+        paraview.write_run_vtk(out, res.snapshots, shape_kind="sphere" if shp.kind == "sphere" else "box",
+                               half=res.model.half, radius=shp.radius or None, nbr=res.model.neighbours(),
+                               pds=pds, decimals=decimals)
+    if render:                                      # energy.png, probes.png
+        from ..plot.series import render_run_series
+
+        render_run_series(out, res.energy, res.probe_t, res.probes, pulse_end=res.summary.get("pulse_end"),
+                          probe_points=res.summary.get("probe_points") or (), name=scene.name)
     if not render or not res.snapshots:
         return
     from .. import plot as rnd

@@ -1,0 +1,64 @@
+"""Time-series pictures of every run (issue 13, item 3): energy.png and probes.png,
+drawn offscreen like the wave images."""
+from __future__ import annotations
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from tibrick import rundir
+from tibrick.plot import series
+from tibrick.scene import from_dict
+from tibrick.sim import run as simulate
+
+
+def _ink(png) -> float:
+    """The fraction of pixels that are not white."""
+    img = iio.imread(png)[..., :3]
+    return float((img < 250).any(-1).mean())
+
+
+def _energy(n=200):
+    t = np.linspace(0, 1e-3, n)
+    ku = 1.0 - np.exp(-t / 1e-4)
+    return {"t": t, "kinetic_u": ku, "kinetic_theta": 0.1 * ku, "potential": 0.9 * ku,
+            "dissipated": 0.0 * t, "total": 2.0 * ku}
+
+
+def test_energy_png_draws_each_energy_and_the_drift(tmp_path):
+    e = _energy()
+    p = series.render_energy(tmp_path / "energy.png", e, pulse_end=3e-4, title="x")
+    assert _ink(p) > 0.05
+    assert rundir.read_manifest(tmp_path) == ["energy.png"]
+    # a run that ends before its pulse: no drift curve, a note instead; less ink
+    q = series.render_energy(tmp_path / "e2.png", e, pulse_end=2e-3)
+    assert _ink(q) < _ink(p)
+
+
+def test_probes_png_has_a_panel_per_dof_and_one_for_acceleration(tmp_path):
+    t = np.linspace(0, 1e-3, 300)
+    u = np.column_stack([np.sin(2e4 * t), 1e-3 * np.cos(2e4 * t), 1e-2 * np.sin(1e4 * t)])
+    a = series.render_probes(tmp_path / "a.png", t, {"A": u, "B": -u})
+    b = series.render_probes(tmp_path / "b.png", t, {"A": u, "B": -u}, accel={"A": u[:, :2] * 4e8})
+    ha, hb = iio.imread(a).shape[0], iio.imread(b).shape[0]
+    assert hb > ha * 1.2                                        # the acceleration panel
+    with pytest.raises(ValueError):
+        series.render_probes(tmp_path / "c.png", t, {})
+
+
+def test_every_run_writes_them(tmp_path):
+    d = {"wall": {"nx": 6, "ny": 6},
+         "excitation": [{"kind": "pulse", "at": "center", "dof": "u2", "amplitude": 1e-4, "omega": 1e5}],
+         "time": {"t_end": 3e-4}, "output": {"snapshots": [], "every": 1,
+                                             "probe": [{"name": "P", "at": [0.06, 0.03]}]}}
+    res = simulate.run(from_dict(d), tmp_path / "r")
+    for name in ("energy.png", "probes.png"):
+        assert (tmp_path / "r" / name).is_file() and name in rundir.read_manifest(tmp_path / "r")
+        assert _ink(tmp_path / "r" / name) > 0.03
+    # no probes: no probes.png; render=False: neither
+    d["output"].pop("probe")
+    simulate.run(from_dict(d), tmp_path / "s")
+    assert (tmp_path / "s" / "energy.png").is_file() and not (tmp_path / "s" / "probes.png").exists()
+    simulate.run(from_dict(d), tmp_path / "n", render=False)
+    assert not (tmp_path / "n" / "energy.png").exists()
+    assert res.summary["images"] == []                          # the field maps' list, unchanged
