@@ -1,7 +1,8 @@
-"""The ``tibrick`` command line: run, speeds, dispersion, estimate, verify, bench.
+"""The ``tibrick`` command line: run, sweep, speeds, dispersion, estimate, verify, bench.
 
 Exit status: 0 success; 1 internal error; 2 bad input (scene, option, value);
-3 numerical failure; 4 ``tibrick verify``: a check failed; 130 interrupted.
+3 numerical failure; 4 ``tibrick verify``: a check failed; 5 ``tibrick sweep``: some
+points failed; 130 interrupted (143 a sweep terminated by SIGTERM).
 Every failure prints exactly one line on stderr and no traceback.  Standard
 output holds only what a command is asked for (with ``--json`` exactly the JSON
 document, with ``run --quiet`` exactly one line); progress, warnings and
@@ -306,6 +307,44 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """``tibrick sweep``: the points on Dask (:mod:`tibrick.sweep`); exit 5 when some failed."""
+    import signal
+
+    sweep = _import("tibrick.sweep", "the sweep module", "sweep")
+    axes = sweep.parse_axes(args.axes or [])
+    terminated = []
+
+    def on_term(signum, frame):               # SIGTERM: as Ctrl-C, the table is written first
+        terminated.append(signum)
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        table = sweep.run(args.scene, axes=axes, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                          overrides=args.set or (), arch=args.arch, precision=args.precision,
+                          threads=args.threads, overwrite=args.overwrite,
+                          progress=not (args.quiet or args.json), dashboard=args.dashboard)
+    except KeyboardInterrupt:
+        if terminated:
+            _err("tibrick sweep: terminated; the finished points are in "
+                 f"{Path(args.out) / 'sweep.csv'}, and a rerun goes on from there")
+            return 143
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    if args.json:
+        _print_json(table.document)
+    elif not args.quiet:
+        print(sweep.text_table(table, [k for a in axes for k in a.keys]))
+    line = sweep.summary_line(table)
+    if line:
+        _err(f"tibrick sweep: {line}")
+    if not args.json:
+        print(Path(args.out) / "sweep.csv")
+    return table.exit_status
+
+
 def cmd_verify(args) -> int:
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
@@ -425,7 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
                 description="Rigid-body-spring wave simulation of brick walls and sphere packings, "
                             "checked against lattice wave theory.",
                 epilog="Exit status: 0 success, 1 internal error, 2 bad input, 3 numerical failure, "
-                       "4 verification failed (tibrick verify), 130 interrupted.")
+                       "4 verification failed (tibrick verify), 5 some points failed (tibrick sweep), 130 interrupted.")
     p.add_argument("--version", action="version", version=f"tibrick {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -444,6 +483,32 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quiet", action="store_true", help="no progress output; print only the run directory")
     sp.add_argument("--json", action="store_true", help="print summary.json's content")
     sp.set_defaults(func=cmd_run)
+
+    sp = sub.add_parser("sweep", help="run a scene over a grid of overrides on Dask (a local cluster by "
+                                      "default); DIR/sweep.csv, DIR/sweep.json",
+                        epilog="Exit status: 0 every point ran, 2 bad input (before anything runs), "
+                               "5 some points failed (the count on stderr and in sweep.json), 130 interrupted.")
+    scene_args(sp)
+    sp.add_argument("--grid", dest="axes", action="append", type=lambda s: ("grid", s), metavar="KEY=V1,V2,...",
+                    help="one axis of the product: the values of one scene key (repeatable)")
+    sp.add_argument("--zip", dest="axes", action="append", type=lambda s: ("zip", s), metavar="KEY=V1,V2,...",
+                    help="keys that change together (repeatable, same number of values each): one more axis")
+    sp.add_argument("--out", required=True, metavar="DIR", help="the sweep directory: one run directory per point")
+    sp.add_argument("--workers", type=int, metavar="N",
+                    help="local Dask worker processes, single-threaded (default: one per point, at most the CPU "
+                         "count)")
+    sp.add_argument("--scheduler", metavar="ADDRESS",
+                    help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (dask-jobqueue, dask-ssh, ...)")
+    sp.add_argument("--dashboard", nargs="?", const="127.0.0.1:8787", metavar="ADDRESS",
+                    help="serve the local cluster's Dask dashboard (default off; ADDRESS default 127.0.0.1:8787)")
+    sp.add_argument("--threads", type=int, default=1, metavar="N", help="Taichi CPU threads per point (default 1)")
+    sp.add_argument("--arch", choices=ARCHS, default="auto", help="Taichi backend of each point (default auto)")
+    sp.add_argument("--precision", choices=PRECISIONS, help="override scene.precision")
+    sp.add_argument("--overwrite", action="store_true",
+                    help="rerun points whose directory holds a finished run of another scene")
+    sp.add_argument("--quiet", action="store_true", help="no progress bar or table; print only DIR/sweep.csv")
+    sp.add_argument("--json", action="store_true", help="print sweep.json's content")
+    sp.set_defaults(func=cmd_sweep)
 
     sp = sub.add_parser("speeds", help="long-wave p and s speeds per angle, and omega_spin")
     scene_args(sp)
