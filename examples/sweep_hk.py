@@ -1,76 +1,106 @@
-"""Sweep h/k on a small running-bond wall and plot the measured horizontal p-wave
-speed against the lattice prediction (Table 4.1: c_p(0) = sqrt(k a2 (eta + 4 zeta) /
-(2 rho zeta^2)), eta = h/k, zeta = a2/a1).
+"""Sweep h/k with `tibrick sweep` and plot the measured p- and s-wave speeds against the
+lattice theory.
 
-    python examples/sweep_hk.py [--out sweep_hk.png]
+    python examples/sweep_hk.py [--out sweeps/hk] [--workers 2] [--plot sweep_hk.png]
 
-Each run drives the centre brick horizontally (u1) and tracks the crest of u1 along
-the horizontal strip between two times.
+The scene (examples/sweep_hk.toml) drives the centre brick of a running-bond wall
+horizontally (u1).  `tibrick sweep` runs one point per h (k fixed) on a local Dask
+cluster and measures, in each run, the crest speed of the p-wave along the courses
+(P-P, 0 deg) and of the s-wave up the centre line (S-S, 90 deg) between the two
+snapshots: the columns p_speed and s_speed of DIR/sweep.csv.  This script only draws
+them, against
+
+* the long-wave front speeds of the lattice (solid; thesis Table 4.1: along the courses
+  c_p(0) = sqrt(k a2 (eta + 4 zeta) / (2 rho zeta^2)), eta = h/k, zeta = a2/a1), and
+* the CFIS phase speed at the pulse's omega (dashed): a pulse of frequencies up to
+  omega runs between the two where the lattice disperses.
+
+Rerunning the script reuses the finished points (the sweep is resumable).
 """
 import argparse
-import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 
-from tibrick.sim import run as simulate
-from tibrick.analysis.fronts import crest_position
-from tibrick.scene import from_dict
+from tibrick import rundir
+from tibrick.analysis.fronts import front_distance, phase_speed
+from tibrick.scene import load
+from tibrick.theory.continuum import LatticeModel
+
+SCENE = Path(__file__).with_name("sweep_hk.toml")
+RATIOS = (0.1, 0.2, 0.4336, 0.7, 1.0)          # h / k; 0.4336 is the thesis ch.4 wall
 
 
-def measured_p0(k, h, omega=4.0e4, t1=4.5e-4, t2=7.0e-4):
-    scene = from_dict({
-        "scene": {"name": f"sweep-{h / k:.3g}"},
-        "wall": {"pattern": "running_bond", "nx": 161, "ny": 81},
-        "mortar": {"k": k, "h": h},
-        "excitation": [{"kind": "pulse", "dof": "u1", "amplitude": 0.002, "omega": omega}],
-        "analysis": {"strips": ["horizontal"], "strip_width": 1, "every": 2},
-        "time": {"t_end": t2, "dt": 2.0e-6},
-        "output": {"snapshots": [t2], "fields": ["umag"]},
-    })
-    res = simulate.run(scene, write=False)
-    c = res.lattice.speeds([0])["p"][0]
-    s, t = res.strips["horizontal"], res.strip_t
-    one = s["x"] > 0
-    pos = []
-    for tt in (t1, t2):
-        i = int(np.argmin(np.abs(t - tt)))
-        near = c * (t[i] - 4 * math.pi / (3 * omega))
-        pos.append((t[i], crest_position(s["x"][one], s["u"][i, one, 0], near, 0.25 * near)))
-    (ta, da), (tb, db) = pos
-    return (db - da) / (tb - ta), c
+def run_sweep(out: Path, workers: int | None) -> int:
+    """`tibrick sweep SCENE --grid mortar.h=... --out DIR`: the command a user types."""
+    k = load(SCENE).mortar.k
+    grid = ",".join(f"{r * k:.6g}" for r in RATIOS)
+    cmd = [sys.executable, "-m", "tibrick", "sweep", str(SCENE), "--grid", f"mortar.h={grid}", "--out", str(out)]
+    if workers:
+        cmd += ["--workers", str(workers)]
+    print(" ".join(cmd[2:]), file=sys.stderr)
+    return subprocess.run(cmd).returncode
+
+
+def theory(scene, ratios):
+    """Long-wave front speeds along the sections, and the CFIS phase speeds at the pulse's omega."""
+    omega = scene.pulses[0].omega
+    out = {w: ([], []) for w in ("p", "s")}
+    for r in ratios:
+        lm = LatticeModel.from_scene(scene.replace(mortar={"h": r * scene.mortar.k}))
+        for w, ang in (("p", 0.0), ("s", 90.0)):
+            out[w][0].append(front_distance(lm, 1.0, ang, w))       # m in 1 s: the front speed
+            out[w][1].append(phase_speed(lm, omega, ang, w))
+    return {w: (np.array(a), np.array(b)) for w, (a, b) in out.items()}
+
+
+def plot(out: Path, png: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    scene = load(SCENE)
+    _, rows = rundir.read_sweep_csv(out)
+    rows = [r for r in rows if r["status"] == "ok"]
+    eta = np.array([r["mortar.h"] / scene.mortar.k for r in rows])
+    fine = np.linspace(0.05, 1.05, 60)
+    th = theory(scene, fine)
+    fig = Figure(figsize=(7, 4.5), dpi=120)
+    ax = fig.subplots()
+    for w, colour in (("p", "tab:blue"), ("s", "tab:red")):
+        section = "P-P, 0 deg" if w == "p" else "S-S, 90 deg"
+        ax.plot(fine, th[w][0], "-", color=colour, lw=1.5, label=f"{w}: long-wave front speed ({section})")
+        ax.plot(fine, th[w][1], "--", color=colour, lw=1.0, label=f"{w}: CFIS phase speed at the pulse's omega")
+        meas = np.array([r[f"{w}_speed"] if r[f"{w}_speed"] is not None else np.nan for r in rows])
+        ax.plot(eta, meas, "o", color=colour, ms=7, mfc="white", mew=1.8, label=f"{w}: RBSM crest (tibrick sweep)")
+    ax.set_xlabel("h / k")
+    ax.set_ylabel("wave speed (m/s)")
+    ax.set_title(f"{scene.name}: measured against the lattice theory ({len(rows)} points)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="center left")
+    fig.tight_layout()
+    fig.savefig(png)
+    for r, e in zip(rows, eta):
+        p, s = r["p_speed"], r["s_speed"]
+        print(f"h/k = {e:6.4f}: p = {p:8.1f} m/s ({p / r['p_speed_theory'] - 1:+.2%}), "
+              f"s = {s:8.1f} m/s ({s / r['s_speed_theory'] - 1:+.2%}) against the long-wave fronts")
+    print(png)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="sweep_hk.png")
+    ap.add_argument("--out", default="sweeps/hk", help="the sweep directory (default sweeps/hk)")
+    ap.add_argument("--workers", type=int, help="local Dask workers (default: one per core)")
+    ap.add_argument("--plot", default="sweep_hk.png", help="the figure (default sweep_hk.png)")
     args = ap.parse_args(argv)
-    k = 5.12e11
-    ratios = [0.1, 0.2, 0.4336, 0.7, 1.0]
-    rows = []
-    for r in ratios:
-        meas, pred = measured_p0(k, r * k)
-        rows.append((r, meas, pred))
-        print(f"h/k = {r:6.4f}: measured p(0) = {meas:8.1f} m/s, predicted {pred:8.1f} m/s "
-              f"({meas / pred - 1:+.2%})")
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    r, m, p = np.array(rows).T
-    eta = np.linspace(0.05, 1.05, 200)
-    a1, a2, rho = 0.03, 0.015, 1850.0
-    zeta = a2 / a1
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
-    ax.plot(eta, np.sqrt(k * a2 * (eta + 4 * zeta) / (2 * rho * zeta ** 2)), "k-", label="Table 4.1")
-    ax.plot(r, m, "o", color="tab:red", label="RBSM crest")
-    ax.set_xlabel("h / k")
-    ax.set_ylabel("p-wave speed at 0 deg (m/s)")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(args.out)
-    print(args.out)
+    rc = run_sweep(Path(args.out), args.workers)
+    if rc not in (0, 5):                       # 5: some points failed; draw the others
+        return rc
+    plot(Path(args.out), Path(args.plot))
+    return rc
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -344,7 +344,7 @@ def test_null_drift_is_explained(tmp_path):
 def test_readme_exit_statuses():
     text = README.read_text().split("## Exit status", 1)[1].split("\n## ", 1)[0]
     codes = re.findall(r"^\| (\d+) \|", text, re.M)
-    assert codes == ["0", "1", "2", "3", "4", "130"]
+    assert codes == ["0", "1", "2", "3", "4", "5", "130", "143"]
 
 
 def test_steps_per_second_leave_out_compilation():

@@ -215,15 +215,23 @@ def test_sweep_on_two_local_workers_gives_the_plain_runs(tiny, tmp_path, capsys,
 
 
 def test_a_failing_point_is_recorded_and_the_others_finish(tiny, tmp_path, capsys):
-    """mortar.k x 100 makes time.dt = 8 us unstable there: that point exits 3, the sweep
-    goes on and exits 5, with the count on stderr and in sweep.json."""
+    """On an existing scheduler (--scheduler): mortar.k x 100 makes time.dt = 8 us unstable
+    there: that point exits 3, the sweep goes on and exits 5, with the count on stderr and
+    in sweep.json."""
+    import logging
+
+    from dask.distributed import LocalCluster
+
     out = tmp_path / "sw"
-    rc, so, err = cli(capsys, "sweep", tiny, "--set", "time.dt=8e-6", "--grid", "mortar.k=5.12e11,5.12e13",
-                      "--out", out, "--workers", "2", "--json")
+    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                      silence_logs=logging.ERROR) as cluster:
+        rc, so, err = cli(capsys, "sweep", tiny, "--set", "time.dt=8e-6", "--grid", "mortar.k=5.12e11,5.12e13",
+                          "--out", out, "--scheduler", cluster.scheduler_address, "--json")
     assert rc == sweep.SOME_FAILED == 5, err
     doc = json.loads(so)                                        # stdout: exactly the one document
     assert doc == rundir.read_sweep_json(out) | {"wall_s": doc["wall_s"]}
     assert doc["n_failed"] == 1 and doc["n_ok"] == 1 and doc["exit_status"] == 5
+    assert doc["scheduler"] == cluster.scheduler_address and doc["workers"] is None
     ok, bad = doc["points"]
     assert ok["status"] == "ok" and rundir.run_complete(ok["run_dir"])
     assert bad["status"] == "failed" and bad["exit_status"] == 3 and "dt_crit" in bad["message"]
@@ -272,3 +280,42 @@ def test_a_killed_sweep_resumes_where_it_stopped(tiny, tmp_path):
 def sweep_names(n):
     axes = sweep.parse_axes([("grid", "excitation.0.omega=8e4,1e5,1.2e5")])
     return [sweep.point_name(i, n, c) for i, c in enumerate(sweep._combinations(axes))]
+
+
+# ------------------------------------------------------------------ examples/sweep_hk.py
+def _example():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("sweep_hk", ROOT / "examples" / "sweep_hk.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_example_runs_tibrick_sweep(monkeypatch, tmp_path):
+    """examples/sweep_hk.py is a `tibrick sweep` command over mortar.h (no loop of its own)."""
+    ex = _example()
+    calls = []
+    monkeypatch.setattr(ex.subprocess, "run", lambda cmd, **kw: calls.append(cmd) or
+                        subprocess.CompletedProcess(cmd, 0))
+    assert ex.run_sweep(tmp_path / "hk", 2) == 0
+    [cmd] = calls
+    assert cmd[:4] == [sys.executable, "-m", "tibrick", "sweep"] and cmd[cmd.index("--workers") + 1] == "2"
+    grid = cmd[cmd.index("--grid") + 1]
+    axes = sweep.parse_axes([("grid", grid)])
+    points = sweep.plan(cmd[4], axes, tmp_path / "hk")
+    k = points[0].scene.mortar.k
+    assert [p.scene.mortar.h / k for p in points] == pytest.approx(list(ex.RATIOS), rel=1e-5)
+    assert all(len(p.scene.output.snapshots) == 2 and p.scene.pulses[0].dof == "u1" for p in points)
+
+
+@pytest.mark.slow
+def test_the_example_measures_the_theory(tmp_path):
+    """The full example: 5 points, crest speeds within 3 % of the long-wave fronts."""
+    ex = _example()
+    assert ex.main(["--out", str(tmp_path / "hk"), "--workers", "2", "--plot", str(tmp_path / "hk.png")]) == 0
+    _, rows = rundir.read_sweep_csv(tmp_path / "hk")
+    assert len(rows) == 5 and (tmp_path / "hk.png").stat().st_size > 20_000
+    for r in rows:
+        assert r["p_speed"] == pytest.approx(r["p_speed_theory"], rel=0.03)
+        assert r["s_speed"] == pytest.approx(r["s_speed_theory"], rel=0.03)
