@@ -78,7 +78,9 @@ def test_grid_is_a_product_and_zip_one_axis_in_command_line_order():
     assert combos[3] == [("mortar.h", "1e11"), ("excitation.0.omega", "2e4"), ("excitation.0.amplitude", "2"),
                          ("wall.nx", "6")]
     assert sweep.point_name(3, 12, combos[3]) == "p003_mortar.h=1e11_excitation.0.omega=2e4_excitation.0.amplitude=2_wall.nx=6"
-    assert sweep.point_name(7, 2000, [("output.fields", '["umag"]')]) == "p0007_output.fields=-umag"
+    assert sweep.point_name(7, 2000, [("output.fields", '["umag"]')]) == "p0007_output.fields=umag"
+    assert sweep.point_name(1, 2, [("output.probe.0.at", "[-0.5, 0.25]")]) == "p001_output.probe.0.at=-0.5,0.25"
+    assert sweep.point_name(1, 2, [("scene.name", '"a/b c"')]) == "p001_scene.name=a-bc"
     for bad in ([("zip", "mortar.h=1,2"), ("zip", "mortar.k=1,2,3")],      # zipped lengths differ
                 [("grid", "mortar.h=1,2"), ("grid", "mortar.h=3")],        # a key twice
                 [("grid", "output.dir=a,b")],                              # the sweep sets it
@@ -239,6 +241,9 @@ def test_a_failing_point_is_recorded_and_the_others_finish(tiny, tmp_path, capsy
                               "message": bad["message"]}]
     assert not rundir.holds_files(bad["run_dir"])                # a failed run removes what it wrote
     assert "tibrick sweep: 1 of 2 point(s) failed" in err and bad["point"] in err and "Traceback" not in err
+    # the worker's warnings come back, one line each, naming the point (p-speed 4e4 m/s)
+    assert f"tibrick: warning: point {bad['point']}: {tiny}: mortar.k = 5.12e+13" in err
+    assert "DeprecationWarning" not in err and "locale" not in err
 
 
 def test_a_killed_sweep_resumes_where_it_stopped(tiny, tmp_path):

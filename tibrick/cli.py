@@ -324,7 +324,7 @@ def cmd_sweep(args) -> int:
         table = sweep.run(args.scene, axes=axes, out=args.out, workers=args.workers, scheduler=args.scheduler,
                           overrides=args.set or (), arch=args.arch, precision=args.precision,
                           threads=args.threads, overwrite=args.overwrite,
-                          progress=not (args.quiet or args.json), dashboard=args.dashboard)
+                          progress=not args.quiet, dashboard=args.dashboard)
     except KeyboardInterrupt:
         if terminated:
             _err("tibrick sweep: terminated; the finished points are in "

@@ -65,7 +65,8 @@ SOME_FAILED = 5
 BASE_COLUMNS = ("point", "run_dir", "status", "exit_status", "message", "resumed", "worker", "threads")
 #: keys a sweep sets itself
 _RESERVED = ("output.dir",)
-_NAME_BAD = re.compile(r"[^A-Za-z0-9._+=-]+")
+_NAME_DROP = re.compile(r"[\[\]{}\"'\s]+")
+_NAME_BAD = re.compile(r"[^A-Za-z0-9._+=,-]+")
 _WRITE_EVERY_S = 2.0
 
 
@@ -203,10 +204,12 @@ def _combinations(axes: Sequence[Axis]) -> list[list[tuple[str, str]]]:
 
 
 def point_name(index: int, n: int, overrides) -> str:
-    """``p003_mortar.h=2e11_wall.nx=11``: the index (zero-padded to the point count) and
-    the overrides, with characters other than letters, digits and ``._+=-`` as ``-``."""
+    """``p003_mortar.h=2e11_wall.nx=11``: the index (zero-padded to at least 3 digits) and
+    the overrides; brackets, braces, quotes and blanks dropped (``output.probe.0.at=0.5,0``),
+    other characters than letters, digits and ``._+=,-`` as ``-``; at most 96 characters
+    after the index (the index alone keeps names distinct)."""
     width = max(3, len(str(max(n - 1, 0))))
-    tail = "_".join(f"{k}={v}" for k, v in overrides)
+    tail = "_".join(f"{k}={_NAME_DROP.sub('', str(v))}" for k, v in overrides)
     tail = _NAME_BAD.sub("-", tail).strip("-")[:96]
     return f"p{index:0{width}d}" + (f"_{tail}" if tail else "")
 
@@ -254,9 +257,13 @@ def _run_point(spec: dict) -> dict:
     from . import runtime
 
     import socket
+    import warnings
 
     out = {"index": spec["index"], "status": "failed", "exit_status": 1, "message": None, "measures": {},
-           "worker": f"{socket.gethostname()}:{os.getpid()}", "threads": None}
+           "worker": f"{socket.gethostname()}:{os.getpid()}", "threads": None, "warnings": []}
+    caught = warnings.catch_warnings(record=True)        # back to the sweep, one line each
+    seen = caught.__enter__()
+    warnings.simplefilter("always")
     try:
         with runtime.stdout_to_stderr():                 # the worker's stdout is the sweep's
             scene = loads_scene(spec["toml"], source=spec["source"])
@@ -274,6 +281,10 @@ def _run_point(spec: dict) -> dict:
         out.update(exit_status=getattr(exc, "exit_status", 1), message=f"error: {_one_line(exc)}")
     except Exception as exc:  # noqa: BLE001 - one point's failure must not stop the sweep
         out.update(exit_status=1, message=f"internal error: {type(exc).__name__}: {_one_line(exc)}")
+    finally:
+        caught.__exit__(None, None, None)
+        out["warnings"] = list(dict.fromkeys(_one_line(w.message) for w in seen if not issubclass(
+            w.category, (DeprecationWarning, PendingDeprecationWarning, FutureWarning))))    # libraries' own
     if out["status"] == "ok":
         out["measures"], out["message"] = _measure(spec["run_dir"])
     return out
@@ -592,11 +603,13 @@ def _submit_all(todo, book, bar, arch, threads, scheduler, n_workers, dashboard,
                 book.set(i, res["status"], res["exit_status"], res["message"], res.get("measures") or {},
                          resumed=False, worker=res.get("worker"), threads=res.get("threads"))
                 book.write(force=False)
+                for w in res.get("warnings") or ():
+                    _say(bar, f"tibrick: warning: point {book.rows[i]['point']}: {w}")
+                if res["status"] == "failed":
+                    _say(bar, f"tibrick sweep: point {book.rows[i]['point']} failed (exit {res['exit_status']}): "
+                              f"{res['message']}")
                 if bar is not None:
                     bar.update(1)
-                    if res["status"] == "failed":
-                        bar.write(f"tibrick sweep: point {book.rows[i]['point']} failed (exit {res['exit_status']}): "
-                                  f"{res['message']}", file=sys.stderr)
     finally:
         if futures and client is not None:
             try:
@@ -613,6 +626,14 @@ def _submit_all(todo, book, bar, arch, threads, scheduler, n_workers, dashboard,
                 cluster.close()
             except Exception:  # noqa: BLE001
                 pass
+
+
+def _say(bar, line: str) -> None:
+    """One line on stderr (above the progress bar, when there is one)."""
+    if bar is not None:
+        bar.write(line, file=sys.stderr)
+    else:
+        sys.stderr.write(line + "\n")
 
 
 def summary_line(table: SweepTable) -> str | None:
