@@ -152,30 +152,12 @@ def test_damped_mechanical_energy_never_rises(damped_series):
         assert tot[-1] < tot[0] * (1 - 1e-4), (name, div)
 
 
-BALANCE_XFAIL = ("the balance total + dissipated that Integrator.energy() reports lags by half a kick "
-                 "of dissipation, -dt/2 v.C.v, an O(dt) term: over 0.01 s at dt_crit/10 (dt_crit/20) its "
-                 "error is 9.9e-6 (3.7e-6) of E0 for zeta = 0.05, 4.6e-5 (2.3e-5) for the dashpots, 8.5e-6 "
-                 "(3.5e-6) for C-hat r = 0.4: ratios 2.7, 2.0, 2.4, not 4; the centred balance closes "
-                 "(7.8e-6, 2.0e-7, 4.7e-6; ratios 4.00: next test)")
-
-
-@pytest.mark.xfail(strict=True, reason=BALANCE_XFAIL)
 def test_damped_balance_closes_and_is_second_order(damped_series):
-    """The issue's test on the reported balance: |balance - E0| <= 1e-5 E0 at dt_crit / 10,
-    and about 4x smaller at dt_crit / 20."""
+    """The balance total + dissipated: |balance - E0| <= 1e-5 E0 at dt_crit / 10, and about
+    4x smaller at dt_crit / 20.  (Integrator.energy() counts the first half of the current
+    kick's dissipation: without it the balance lags by -dt/2 v.C.v, an O(dt) term.)"""
     name, out = damped_series
     err = {div: np.max(np.abs(bal - bal[0])) / bal[0] for div, (_, bal, _) in out.items()}
-    assert err[10] <= 1e-5, (name, err)
-    assert err[10] / err[20] == pytest.approx(4.0, rel=0.15), (name, err)
-
-
-def test_centred_balance_closes_and_is_second_order(damped_series):
-    """The same with the dissipation centred on the full step: balance_n + dt/2 v_n.C.v_n
-    (the first half of the n-th kick's dissipation, which the sample at t_n leaves out).
-    The leapfrog keeps 1/2 w_{n+1}.M.w_{n+1} + 1/2 u_n.K.u_{n+1} + D_{n+1} exactly
-    constant; the reported E_n + D_n differs from it by -dt/2 w.C.w + O(dt^2)."""
-    name, out = damped_series
-    err = {div: np.max(np.abs(cen - cen[0])) / cen[0] for div, (_, _, cen) in out.items()}
     assert err[10] <= 1e-5, (name, err)
     assert err[10] / err[20] == pytest.approx(4.0, rel=0.15), (name, err)
 

@@ -139,6 +139,8 @@ class Integrator:
         self.acc = ti.field(ti.f64, shape=8)
         self.D = [ti.field(ti.f64, shape=n) for _ in self.dissipative]
         self.diss = ti.field(ti.f64, shape=max(len(self.dissipative), 1))
+        self.half = ti.field(ti.f64, shape=max(len(self.dissipative), 1))   # the current kick's first half
+        self._half0 = np.zeros(len(self.dissipative))                       # its value at set_state
         mass = model.mass_diag()[tab["rep"]]
         invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
         self._k_upload(tab["cls"], np.ascontiguousarray(model.x, dtype=self.npf), tab["flags"],
@@ -347,12 +349,27 @@ class Integrator:
     def _k_energy(self, t: ti.f64, p: ti.i32):
         for k in range(7):
             self.acc[k] = 0.0
+        for j in ti.static(range(len(self.dissipative))):
+            self.half[j] = 0.0
         self._prepass(self.state.U, p)
         for i in range(self.N):
             c = self.state.tag[i]
             u = self.state.U[i, p]
             a, fk = self._accel_tables(i, c, p)
             v = self._velocity(i, c, p, t, a)
+            if self.cflag[c] & FIXED == 0:
+                # the first half of kick n (t_n - dt/2 .. t_n in velocity Verlet's half kicks) has
+                # dissipated dt/2 P_n already; D (kicks 0 .. n-1) leaves it out: O(dt) otherwise
+                w = self.state.w(i, p)
+                for j in ti.static(range(len(self.damp))):
+                    fd = self.damp[j].force(i, c, self.state.W, p)
+                    self.half[j] += -0.25 * ti.static(self.dt) * ti.cast(fd.dot(w + v), ti.f64)
+                for j in ti.static(range(len(self.diag))):
+                    for k in ti.static(range(3)):
+                        if ti.static(self.diag_beta[j][k] != 0.0):
+                            vk = ti.cast(v[k], ti.f64)
+                            self.half[ti.static(len(self.damp) + j)] += ti.static(self.diag_beta[j][k]) \
+                                * ti.cast(self.cmass[c][k], ti.f64) * vk * vk
             m = self.cmass[c]
             x = self.X[i]
             m0 = ti.cast(m[0], ti.f64)
@@ -477,6 +494,10 @@ class Integrator:
         self._k_init_w(self.t, w)
         self._k_store_w(w)
         self._k_zero_diss()
+        self._half0 = np.zeros(len(self.D))
+        if self.D:                               # dissipated counts from t: no half kick before it
+            self._k_energy(self.t, self.state.parity)
+            self._half0 = self.half.to_numpy()[:len(self.D)]
         self._last_set = (u, v, float(t))
 
     def warm_up(self) -> float:
@@ -599,7 +620,7 @@ class Integrator:
         acc = self.acc.to_numpy()
         if self.D:
             self._k_sum_diss()
-        diss = self.diss.to_numpy()[:len(self.D)]
+        diss = self.diss.to_numpy()[:len(self.D)] + self.half.to_numpy()[:len(self.D)] - self._half0
         ku, kth, pot = float(acc[0]), float(acc[1]), float(acc[2])
         total = ku + kth + pot
         dis = float(diss.sum())
