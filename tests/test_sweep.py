@@ -246,44 +246,74 @@ def test_a_failing_point_is_recorded_and_the_others_finish(tiny, tmp_path, capsy
     assert "DeprecationWarning" not in err and "locale" not in err
 
 
-def test_a_killed_sweep_resumes_where_it_stopped(tiny, tmp_path):
-    """Kill the whole sweep (SIGKILL, workers included) once its first point is done;
-    the rerun skips the finished points and completes the table."""
-    out = tmp_path / "sw"
-    argv = ["sweep", str(tiny), "--grid", "excitation.0.omega=8e4,1e5,1.2e5", "--out", str(out),
-            "--workers", "1", "--quiet"]
+def _start(argv, cwd):
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.Popen([sys.executable, "-m", "tibrick", *argv], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    return subprocess.Popen([sys.executable, "-m", "tibrick", *argv], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True)
+
+
+def _finished(out):
+    return [p for p in sorted(out.glob("p*")) if rundir.run_complete(p)]
+
+
+def _wait_for(out, n, proc, timeout=240):
+    """Until n points are finished (or the sweep ends)."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None and len(_finished(out)) < n:
+        time.sleep(0.05)
+
+
+def test_a_killed_sweep_resumes_where_it_stopped(tiny, tmp_path):
+    """Stop the sweep once its first point is done, with SIGTERM (exit 143, the table
+    written, the rest pending), then again with SIGKILL of the whole process group
+    (workers included, no table written); the rerun skips the finished points and
+    completes the table."""
+    out = tmp_path / "sw"
+    grid = "excitation.0.omega=7e4,8e4,1e5,1.2e5"
+    argv = ["sweep", str(tiny), "--grid", grid, "--out", str(out), "--workers", "1", "--quiet"]
+    proc = _start(argv, tmp_path)
     try:
-        deadline = time.time() + 240
-        while time.time() < deadline and proc.poll() is None:
-            if any(rundir.run_complete(p) for p in out.glob("p*")):
-                break
-            time.sleep(0.05)
-        finished = [p for p in sorted(out.glob("p*")) if rundir.run_complete(p)]
+        _wait_for(out, 1, proc)
+        os.kill(proc.pid, signal.SIGTERM)
+        so, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 143, err.decode()[-2000:]
+    assert "terminated" in err.decode() and so == b""
+    doc = rundir.read_sweep_json(out)
+    first = _finished(out)
+    assert doc["exit_status"] == 143 and doc["complete"] is False and 1 <= len(first) < 4
+    assert {r["point"] for r in doc["points"] if r["status"] == "ok"} == {p.name for p in first}
+    assert doc["n_pending"] == 4 - len(first)
+
+    proc = _start(argv, tmp_path)
+    try:
+        _wait_for(out, len(first) + 1, proc)
+        finished = _finished(out)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(60)
     assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()[-2000:]
-    assert 1 <= len(finished) < 3
+    assert len(first) < len(finished) < 4
     stamps = {p.name: (p / "summary.json").stat().st_mtime_ns for p in finished}
     # a point killed in the middle of its run: what it wrote is in its manifest, no summary
-    pending = [p for p in (out / n for n in sweep_names(3)) if not rundir.run_complete(p)]
+    pending = [p for p in (out / n for n in sweep_names(grid, 4)) if not rundir.run_complete(p)]
     rundir.write_probes(pending[0], np.zeros(1), {"A": np.zeros((1, 3))})
     assert rundir.holds_files(pending[0]) and not rundir.run_complete(pending[0])
 
-    table = sweep.run(tiny, ["excitation.0.omega=8e4,1e5,1.2e5"], out=out, workers=1)
-    assert table.n_failed == 0 and table.n_pending == 0 and [r["status"] for r in table] == ["ok"] * 3
+    table = sweep.run(tiny, [grid], out=out, workers=1)
+    assert table.n_failed == 0 and table.n_pending == 0 and [r["status"] for r in table] == ["ok"] * 4
     assert {r["point"] for r in table if r["resumed"]} == set(stamps)
     assert {p.name: (p / "summary.json").stat().st_mtime_ns for p in finished} == stamps   # not run again
     assert all(rundir.run_complete(r["run_dir"]) for r in table)
     _, rows = rundir.read_sweep_csv(out)
-    assert len(rows) == 3 and all(r["status"] == "ok" and r["A.f_hz"] for r in rows)
+    assert len(rows) == 4 and all(r["status"] == "ok" and r["A.f_hz"] for r in rows)
+    assert rundir.read_sweep_json(out)["complete"] is True
 
 
-def sweep_names(n):
-    axes = sweep.parse_axes([("grid", "excitation.0.omega=8e4,1e5,1.2e5")])
+def sweep_names(grid, n):
+    axes = sweep.parse_axes([("grid", grid)])
     return [sweep.point_name(i, n, c) for i, c in enumerate(sweep._combinations(axes))]
 
 

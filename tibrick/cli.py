@@ -313,11 +313,8 @@ def cmd_sweep(args) -> int:
 
     sweep = _import("tibrick.sweep", "the sweep module", "sweep")
     axes = sweep.parse_axes(args.axes or [])
-    terminated = []
-
     def on_term(signum, frame):               # SIGTERM: as Ctrl-C, the table is written first
-        terminated.append(signum)
-        raise KeyboardInterrupt
+        raise sweep.Terminated
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
@@ -325,12 +322,10 @@ def cmd_sweep(args) -> int:
                           overrides=args.set or (), arch=args.arch, precision=args.precision,
                           threads=args.threads, overwrite=args.overwrite,
                           progress=not args.quiet, dashboard=args.dashboard)
-    except KeyboardInterrupt:
-        if terminated:
-            _err("tibrick sweep: terminated; the finished points are in "
-                 f"{Path(args.out) / 'sweep.csv'}, and a rerun goes on from there")
-            return 143
-        raise
+    except sweep.Terminated:
+        _err("tibrick sweep: terminated; the finished points are in "
+             f"{Path(args.out) / 'sweep.csv'}, and a rerun goes on from there")
+        return sweep.TERMINATED
     finally:
         signal.signal(signal.SIGTERM, old)
     if args.json:

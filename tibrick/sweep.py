@@ -57,10 +57,12 @@ from .errors import InputError, NumericalError, TibrickError
 from .scene import Scene, SceneError, load as load_scene, loads as loads_scene, parse_override, _toml_value
 
 __all__ = ["run", "SweepTable", "Axis", "Point", "parse_axes", "split_values", "plan", "SOME_FAILED",
-           "BASE_COLUMNS"]
+           "INTERRUPTED", "TERMINATED", "Terminated", "BASE_COLUMNS"]
 
 #: exit status of a sweep in which at least one point failed
 SOME_FAILED = 5
+#: exit status of a sweep interrupted by Ctrl-C, and by SIGTERM (:class:`Terminated`)
+INTERRUPTED, TERMINATED = 130, 143
 #: the first columns of every row
 BASE_COLUMNS = ("point", "run_dir", "status", "exit_status", "message", "resumed", "worker", "threads")
 #: keys a sweep sets itself
@@ -68,6 +70,10 @@ _RESERVED = ("output.dir",)
 _NAME_DROP = re.compile(r"[\[\]{}\"'\s]+")
 _NAME_BAD = re.compile(r"[^A-Za-z0-9._+=,-]+")
 _WRITE_EVERY_S = 2.0
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised (by the command line's SIGTERM handler) to stop a sweep as Ctrl-C does."""
 
 
 # ---------------------------------------------------------------------------- axes and points
@@ -502,6 +508,11 @@ def run(scene, grid=None, *, zip=None, out, workers: int | None = None, schedule
         raise InputError(f"--threads = {threads}: must be a positive integer")
     if client is None:
         _check_dask(scheduler, workers, dashboard)
+    if arch == "cuda" and scheduler is None and client is None:
+        from . import runtime
+
+        if not runtime._cuda_available():
+            raise InputError("--arch = \"cuda\": CUDA is not available on this machine; use cpu or auto")
     axes = list(axes) if axes is not None else _axes_from_api(grid, zip)
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -551,8 +562,13 @@ def run(scene, grid=None, *, zip=None, out, workers: int | None = None, schedule
     try:
         if todo:
             _submit_all(todo, book, bar, arch, threads, scheduler, n_workers, dashboard, client)
-    except KeyboardInterrupt:
-        book.write(exit_status=130)
+    except KeyboardInterrupt as exc:
+        # points whose run finished while their result was on its way count as done
+        for p in todo:
+            if book.rows[p.index]["status"] == "pending" and rundir.run_complete(p.run_dir):
+                measures, msg = _measure(p.run_dir)
+                book.set(p.index, "ok", 0, msg, measures, resumed=False)
+        book.write(exit_status=TERMINATED if isinstance(exc, Terminated) else INTERRUPTED)
         raise
     finally:
         if bar is not None:
