@@ -2,6 +2,7 @@
 run directory; checked up front, resumable, failures recorded; sweep.csv / sweep.json."""
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tibrick import rundir, sweep
+from tibrick import rundir, runtime, sweep
 from tibrick.analysis import measures
 from tibrick.cli import main
 from tibrick.errors import InputError
@@ -102,7 +103,10 @@ def test_a_bad_override_exits_2_before_anything_runs(tiny, tmp_path, capsys):
                  ["--grid", "wall.nx=6", "--workers", "0"],
                  ["--zip", "wall.nx=6,7", "--zip", "wall.ny=6"],
                  ["--grid", "wall.pattern=running_bond,hexagonal"],
-                 ["--grid", "no_such.key=1"]):
+                 ["--grid", "no_such.key=1"],
+                 ["--grid", "wall.nx=6", "--threads", "0"],
+                 *([["--grid", "wall.nx=6", "--dashboard"]] if importlib.util.find_spec("bokeh") is None else []),
+                 *([["--grid", "wall.nx=6", "--arch", "cuda"]] if not runtime._cuda_available() else [])):
         rc, so, err = cli(capsys, "sweep", tiny, *argv, "--out", out)
         assert rc == 2 and len(err.strip().splitlines()) == 1 and not out.exists(), (argv, err)
 

@@ -482,7 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("sweep", help="run a scene over a grid of overrides on Dask (a local cluster by "
                                       "default); DIR/sweep.csv, DIR/sweep.json",
                         epilog="Exit status: 0 every point ran, 2 bad input (before anything runs), "
-                               "5 some points failed (the count on stderr and in sweep.json), 130 interrupted.")
+                               "5 some points failed (the count on stderr and in sweep.json), 130 interrupted, "
+                               "143 terminated (SIGTERM); a rerun skips the finished points.")
     scene_args(sp)
     sp.add_argument("--grid", dest="axes", action="append", type=lambda s: ("grid", s), metavar="KEY=V1,V2,...",
                     help="one axis of the product: the values of one scene key (repeatable)")

@@ -35,9 +35,13 @@ string); commas inside ``[...]``, ``{...}`` or quotes do not split.
 * **Results**: ``DIR/sweep.csv`` and ``DIR/sweep.json`` (through :mod:`tibrick.rundir`,
   listed in ``DIR/manifest.json``), one row per point: ``point``, ``run_dir``,
   ``status`` ("ok", "failed", or "pending" when the sweep was interrupted first),
-  ``exit_status``, ``message``, ``resumed`` (finished by an earlier sweep), one column
-  per swept key, then the measured numbers of :mod:`tibrick.analysis.measures`. The
-  table is written when the sweep starts, as points finish, and at the end.
+  ``exit_status``, ``message``, ``resumed`` (finished by an earlier sweep), ``worker``
+  (host:pid) and ``threads`` (its Taichi CPU threads), one column per swept key, then
+  the measured numbers of :mod:`tibrick.analysis.measures`. The table is written when
+  the sweep starts, as points finish, and at the end (Ctrl-C: exit status 130, SIGTERM
+  through :class:`Terminated`: 143, both recorded in ``sweep.json``).
+* **Warnings** of a point's run come back from its worker and go to stderr, one line
+  each (``tibrick: warning: point <point>: ...``).
 """
 from __future__ import annotations
 
