@@ -555,7 +555,6 @@ def run(scene, grid=None, *, zip=None, out, workers: int | None = None, schedule
     for p in done:
         measures, msg = _measure(p.run_dir)
         book.set(p.index, "ok", 0, msg, measures, resumed=True)
-    book.write()
 
     bar = None
     if progress:
@@ -608,6 +607,7 @@ def _submit_all(todo, book, bar, arch, threads, scheduler, n_workers, dashboard,
                 else:
                     cluster = _local_cluster(n_workers, dashboard)
                     client = Client(cluster)
+            book.write()                    # the table as the points start (resumed ones filled in)
             token = os.urandom(4).hex()
             specs = _specs(todo, arch, threads)
             futures = [client.submit(_run_point, spec, key=f"tibrick-point-{spec['index']}-{token}", pure=False,
