@@ -30,13 +30,13 @@ from tibrick.scene import load
 from tibrick.theory.continuum import LatticeModel
 
 SCENE = Path(__file__).with_name("sweep_hk.toml")
-RATIOS = (0.1, 0.2, 0.4336, 0.7, 1.0)          # h / k; 0.4336 is the thesis ch.4 wall
+#: the swept mortar.h (N/m^3): h / k = 0.1, 0.2, 0.434 (the thesis ch.4 wall), 0.7, 1 with k = 5.12e11
+H_VALUES = ("5.12e10", "1.024e11", "2.22e11", "3.584e11", "5.12e11")
 
 
 def run_sweep(out: Path, workers: int | None) -> int:
     """`tibrick sweep SCENE --grid mortar.h=... --out DIR`: the command a user types."""
-    k = load(SCENE).mortar.k
-    grid = ",".join(f"{r * k:.6g}" for r in RATIOS)
+    grid = ",".join(H_VALUES)
     cmd = [sys.executable, "-m", "tibrick", "sweep", str(SCENE), "--grid", f"mortar.h={grid}", "--out", str(out)]
     if workers:
         cmd += ["--workers", str(workers)]
