@@ -313,11 +313,8 @@ def cmd_sweep(args) -> int:
 
     sweep = _import("tibrick.sweep", "the sweep module", "sweep")
     axes = sweep.parse_axes(args.axes or [])
-    terminated = []
-
     def on_term(signum, frame):               # SIGTERM: as Ctrl-C, the table is written first
-        terminated.append(signum)
-        raise KeyboardInterrupt
+        raise sweep.Terminated
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
@@ -325,12 +322,10 @@ def cmd_sweep(args) -> int:
                           overrides=args.set or (), arch=args.arch, precision=args.precision,
                           threads=args.threads, overwrite=args.overwrite,
                           progress=not args.quiet, dashboard=args.dashboard)
-    except KeyboardInterrupt:
-        if terminated:
-            _err("tibrick sweep: terminated; the finished points are in "
-                 f"{Path(args.out) / 'sweep.csv'}, and a rerun goes on from there")
-            return 143
-        raise
+    except sweep.Terminated:
+        _err("tibrick sweep: terminated; the finished points are in "
+             f"{Path(args.out) / 'sweep.csv'}, and a rerun goes on from there")
+        return sweep.TERMINATED
     finally:
         signal.signal(signal.SIGTERM, old)
     if args.json:
@@ -487,7 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("sweep", help="run a scene over a grid of overrides on Dask (a local cluster by "
                                       "default); DIR/sweep.csv, DIR/sweep.json",
                         epilog="Exit status: 0 every point ran, 2 bad input (before anything runs), "
-                               "5 some points failed (the count on stderr and in sweep.json), 130 interrupted.")
+                               "5 some points failed (the count on stderr and in sweep.json), 130 interrupted, "
+                               "143 terminated (SIGTERM); a rerun skips the finished points.")
     scene_args(sp)
     sp.add_argument("--grid", dest="axes", action="append", type=lambda s: ("grid", s), metavar="KEY=V1,V2,...",
                     help="one axis of the product: the values of one scene key (repeatable)")
