@@ -30,7 +30,7 @@ from .errors import InputError
 
 __all__ = [
     "SceneError", "Scene", "SceneInfo", "Wall", "Brick", "Particle", "Mortar",
-    "Boundary", "Excitation", "Damping", "Analysis", "Time", "Output", "Probe",
+    "Boundary", "Opening", "Excitation", "Damping", "Analysis", "Time", "Output", "Probe",
     "load", "loads", "from_dict", "apply_overrides", "parse_override",
     "SECTIONS", "PATTERNS", "BRICK_PATTERNS", "FIELDS", "DOFS", "EDGES",
     "DEFAULT_NX", "DEFAULT_NY",
@@ -39,7 +39,7 @@ __all__ = [
 # --------------------------------------------------------------------------
 # vocabulary
 
-from .vocab import (ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
+from .vocab import (ABSORBERS, ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
                     EDGES, EXCITATION_KINDS, FIELDS, METHODS, OMEGA0_RATIO_MAX, PATTERNS, PERIODIC_AXES, PRECISIONS,
                     STRIPS)
 
@@ -59,11 +59,11 @@ SECTIONS = ("scene", "wall", "brick", "particle", "mortar", "boundary", "excitat
 
 _KEYS = {
     "scene": ("name", "method", "precision"),
-    "wall": ("pattern", "nx", "ny", "width", "height", "edges", "shape", "radius"),
+    "wall": ("pattern", "nx", "ny", "width", "height", "edges", "shape", "radius", "opening"),
     "brick": ("length", "height", "thickness", "density"),
     "particle": ("radius", "density"),
     "mortar": ("k", "h"),
-    "boundary": ("bottom", "top", "left", "right", "periodic"),
+    "boundary": ("bottom", "top", "left", "right", "periodic", "absorber", "layer"),
     "damping": ("rotational_zeta", "mortar_d", "mortar_dbar", "omega0_ratio"),
     "analysis": ("strips", "strip_width", "every"),
     "time": ("t_end", "dt", "dt_safety"),
@@ -74,6 +74,9 @@ _PULSE_KEYS = ("kind", "at", "dof", "amplitude", "omega")
 _RELEASE_KEYS = ("kind", "edge", "force")
 _RANDOM_KEYS = ("kind", "amplitude", "seed")
 _PROBE_KEYS = ("name", "at")
+_OPENING_KEYS = ("at", "size")
+#: boundary.layer when not given: bodies of the graded absorbing layer (docs/boundaries.md)
+DEFAULT_LAYER = 20
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
 _PROBE_NAME_RE = re.compile(r"[A-Za-z0-9_-]+")
@@ -149,6 +152,15 @@ class SceneInfo:
 
 
 @dataclass(frozen=True)
+class Opening:
+    """One ``[[wall.opening]]``: a window or door, its centre ``at`` (x, y) and
+    ``size`` (w, h) in m; the bricks whose centres lie inside it are removed."""
+
+    at: tuple[float, float]
+    size: tuple[float, float]
+
+
+@dataclass(frozen=True)
 class Wall:
     """``[wall]``: the pattern and the size of the wall or packing.
 
@@ -166,6 +178,7 @@ class Wall:
     edges: str = "straight"
     shape: str | None = None
     radius: float | None = None
+    opening: tuple[Opening, ...] = ()
 
     @property
     def is_spheres(self) -> bool:
@@ -231,16 +244,23 @@ class Mortar:
 
 @dataclass(frozen=True)
 class Boundary:
-    """``[boundary]``: each edge "free" or "fixed"; ``periodic`` axes ("x", "y")."""
+    """``[boundary]``: each edge "free", "fixed" or "absorbing"; ``periodic`` axes
+    ("x", "y"); the absorbing edges' ``absorber`` ("layer" | "viscous") and
+    ``layer`` (bodies), None without an absorbing edge."""
 
     bottom: str = "free"
     top: str = "free"
     left: str = "free"
     right: str = "free"
     periodic: tuple[str, ...] = ()
+    absorber: str | None = None
+    layer: int | None = None
 
     def fixed_edges(self) -> tuple[str, ...]:
         return tuple(e for e in EDGES if getattr(self, e) == "fixed")
+
+    def absorbing_edges(self) -> tuple[str, ...]:
+        return tuple(e for e in EDGES if getattr(self, e) == "absorbing")
 
 
 @dataclass(frozen=True)
@@ -422,6 +442,9 @@ class Scene:
         d: dict[str, Any] = {}
         d["scene"] = _section_dict(self.scene)
         d["wall"] = _section_dict(self.wall)
+        d["wall"]["opening"] = [_section_dict(o) for o in self.wall.opening]
+        if not d["wall"]["opening"]:
+            del d["wall"]["opening"]
         if self.is_spheres:
             d["particle"] = _section_dict(self.particle)
         else:
@@ -456,10 +479,11 @@ class Scene:
                     lines += [f"{k} = {_toml_value(v)}" for k, v in exc.items()]
                 continue
             lines += ["", f"[{section}]"]
-            lines += [f"{k} = {_toml_value(v)}" for k, v in value.items() if k != "probe"]
-            for probe in value.get("probe", ()) if section == "output" else ():
-                lines += ["", "[[output.probe]]"]
-                lines += [f"{k} = {_toml_value(v)}" for k, v in probe.items()]
+            sub = {"output": "probe", "wall": "opening"}.get(section)
+            lines += [f"{k} = {_toml_value(v)}" for k, v in value.items() if k != sub]
+            for table in value.get(sub, ()) if sub else ():
+                lines += ["", f"[[{section}.{sub}]]"]
+                lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
         return "\n".join(lines) + "\n"
 
 
@@ -905,6 +929,9 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                 sizes[length] = None
         wall = Wall(pattern=pattern, edges=c.choice(tw, "wall", "edges", EDGE_STYLES, "straight"),
                     shape=None, radius=None, **sizes)
+    if "opening" in tw:
+        wall = Wall(**{**{f.name: getattr(wall, f.name) for f in fields(wall)},
+                       "opening": _openings(c, tw, wall, brick)})
 
     # [mortar]
     tm = c.table(raw, "mortar")
@@ -919,6 +946,40 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     c.known(tbd, "boundary", _KEYS["boundary"])
     edges = {e: c.choice(tbd, "boundary", e, BOUNDARY_KINDS, "free") for e in EDGES}
     periodic = c.subset(tbd, "boundary", "periodic", PERIODIC_AXES, ())
+    absorbing = [e for e in EDGES if edges[e] == "absorbing"]
+    absorber, layer = None, None
+    if absorbing:
+        absorber = c.choice(tbd, "boundary", "absorber", ABSORBERS, ABSORBERS[0])
+        if absorber == "layer":
+            layer = c.integer(tbd, "boundary", "layer", DEFAULT_LAYER)
+        elif "layer" in tbd:
+            raise c.err("boundary.layer", tbd["layer"],
+                        'only used with boundary.absorber = "layer" (the graded damping layer\'s bodies); '
+                        'boundary.absorber = "viscous" puts dashpots on the edge bodies alone')
+        where = None
+        if spheres or periodic:
+            where = ("a hex_spheres packing" if spheres else "a periodic box (boundary.periodic)")
+        if where:
+            raise c.err(f"boundary.{absorbing[0]}", tbd[absorbing[0]],
+                        f'absorbing edges are for brick walls without boundary.periodic, not {where}: '
+                        f'use "free" or "fixed"')
+        if layer is not None:
+            for e in absorbing:
+                count = wall.nx if e in ("left", "right") else wall.ny
+                if count is None:
+                    size = brick.length if e in ("left", "right") else brick.height
+                    length = wall.width if e in ("left", "right") else wall.height
+                    count = max(1, int(round(length / size)))
+                if 2 * layer > count:
+                    raise c.err("boundary.layer", tbd.get("layer", layer),
+                                f"must be at most half the bodies across the wall from boundary.{e} "
+                                f"({count} bodies): the layers of opposite edges must not cover the wall")
+    else:
+        for k in ("absorber", "layer"):
+            if k in tbd:
+                raise c.err(f"boundary.{k}", tbd[k],
+                            'only used with an absorbing edge (boundary.bottom, top, left or right = '
+                            '"absorbing")')
     for axis, pair in (("x", ("left", "right")), ("y", ("bottom", "top"))):
         if axis in periodic:
             for e in pair:
@@ -958,7 +1019,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                     'needs triangles of three mutually touching blocks; in stack bond four blocks meet at '
                     'each corner and diagonal blocks do not touch: use wall.pattern = "running_bond" or '
                     '"hex_spheres", or scene.method = "rbsm"')
-    boundary = Boundary(periodic=periodic, **edges)
+    boundary = Boundary(periodic=periodic, absorber=absorber, layer=layer, **edges)
 
     # [[excitation]]
     excitations = []
@@ -1107,6 +1168,45 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     return Scene(scene=info, wall=wall, brick=brick, particle=particle, mortar=mortar,
                  boundary=boundary, excitation=excitations, damping=damping, analysis=analysis,
                  time=time, output=output, path=file, _raw=raw_copy)
+
+
+def _wall_outline(wall: Wall, brick: Brick) -> tuple[float, float]:
+    """(width, height) of a brick wall's outline (m): nx blocks of brick.length (jagged
+    running bond: half a block more, its odd courses stick out), ny courses."""
+    nx = wall.nx if wall.nx is not None else max(1, int(round(wall.width / brick.length)))
+    ny = wall.ny if wall.ny is not None else max(1, int(round(wall.height / brick.height)))
+    width = nx * brick.length
+    if wall.pattern == "running_bond" and wall.edges == "jagged" and ny > 1:
+        width += 0.5 * brick.length
+    return width, ny * brick.height
+
+
+def _openings(c: _Checker, tw: dict, wall: Wall, brick: Brick) -> tuple[Opening, ...]:
+    """The [[wall.opening]] tables of a brick wall: inside its outline (they may touch
+    it: a door), none spanning the wall's whole width or height (that cuts the wall in
+    two or only makes it smaller).  Whether each removes a brick and leaves the wall
+    in one piece is checked when the wall is built (:mod:`tibrick.geometry.openings`)."""
+    width, height = _wall_outline(wall, brick)
+    tol = 1e-9 * max(width, height)
+    out = []
+    for prefix, to in _table_list(c, tw["opening"], "wall.opening"):
+        c.known(to, prefix, _OPENING_KEYS)
+        at = c.pair(to, prefix, "at", "[x, y]: the centre in m from the centre of the wall")
+        size = c.pair(to, prefix, "size", "[w, h]: two positive numbers, the width and height in m")
+        if min(size) <= 0:
+            raise c.err(f"{prefix}.size", to["size"], "must be [w, h]: two positive numbers (m)")
+        for axis, (half_wall, key) in enumerate(((0.5 * width, "x"), (0.5 * height, "y"))):
+            lo, hi = at[axis] - 0.5 * size[axis], at[axis] + 0.5 * size[axis]
+            if lo < -half_wall - tol or hi > half_wall + tol:
+                raise c.err(f"{prefix}.at", to["at"],
+                            f"with size = {_fmt(to['size'])} the opening leaves the wall: its {key} "
+                            f"runs from {lo:g} to {hi:g} m, the wall's from {-half_wall:g} to {half_wall:g} m")
+            if lo <= -half_wall + tol and hi >= half_wall - tol:
+                raise c.err(f"{prefix}.size", to["size"],
+                            f"spans the whole wall along {key} ({2 * half_wall:g} m): it would cut the wall "
+                            f"apart or only make it smaller (change wall.{'nx' if axis == 0 else 'ny'})")
+        out.append(Opening(at=at, size=size))
+    return tuple(out)
 
 
 def _table_list(c, value, key: str):

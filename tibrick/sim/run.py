@@ -34,7 +34,7 @@ from .integrator import Integrator
 from .sampling import DeviceSampler
 from .system import from_scene
 
-MECHANISMS = ("rotational", "dashpot", "chat")     # summary.json's "dissipated" always names these
+MECHANISMS = ("rotational", "dashpot", "chat", "absorbing")     # summary.json's "dissipated" always names these
 
 
 @dataclass

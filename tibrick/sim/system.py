@@ -221,8 +221,13 @@ def build_model(scene) -> Model:
         return build_box(w.pattern, nx, ny, shp, dens, scene.mortar.k, scene.mortar.h,
                          periodic=scene.boundary.periodic, damping=dash)
     fixed = [e for e in EDGES if getattr(scene.boundary, e) == "fixed"]
-    return builder.build_wall(w.pattern, nx, ny, a=tuple(shp.half), density=dens, k=scene.mortar.k,
-                              h=scene.mortar.h, edges=w.edges, fixed=fixed, damping=dash)
+    model = builder.build_wall(w.pattern, nx, ny, a=tuple(shp.half), density=dens, k=scene.mortar.k,
+                               h=scene.mortar.h, edges=w.edges, fixed=fixed, damping=dash)
+    if getattr(w, "opening", ()):
+        from ..geometry.openings import cut
+
+        model = cut(model, w.opening, scene.path)
+    return model
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,6 +262,12 @@ def from_scene(scene) -> SceneSetup:
                           omega0_ratio=dmp.omega0_ratio)
     else:
         terms = rbsm_terms(model, dmp.rotational_zeta, dmp.mortar_d, dmp.mortar_dbar, lattice.omega_spin)
+    absorbing = scene.boundary.absorbing_edges() if hasattr(scene.boundary, "absorbing_edges") else ()
+    if absorbing:
+        from .absorbing import absorbing_term
+
+        terms = tuple(terms) + (absorbing_term(model, lattice, absorbing, scene.boundary.absorber,
+                                               scene.boundary.layer or 0),)
     pulses, u0, stiff = [], None, None
     for ex in scene.excitation:
         if ex.kind == "pulse":
