@@ -929,6 +929,10 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                 sizes[length] = None
         wall = Wall(pattern=pattern, edges=c.choice(tw, "wall", "edges", EDGE_STYLES, "straight"),
                     shape=None, radius=None, **sizes)
+    if "opening" in tw and spheres:
+        raise c.err("wall.opening", tw["opening"],
+                    f'openings are cut from brick walls (wall.pattern = "running_bond" or "stack_bond"), '
+                    f'not from a hex_spheres packing')
     if "opening" in tw:
         wall = Wall(**{**{f.name: getattr(wall, f.name) for f in fields(wall)},
                        "opening": _openings(c, tw, wall, brick)})
@@ -946,6 +950,9 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     c.known(tbd, "boundary", _KEYS["boundary"])
     edges = {e: c.choice(tbd, "boundary", e, BOUNDARY_KINDS, "free") for e in EDGES}
     periodic = c.subset(tbd, "boundary", "periodic", PERIODIC_AXES, ())
+    if periodic and wall.opening:
+        raise c.err("boundary.periodic", tbd["periodic"],
+                    "must be empty for a wall with [[wall.opening]]: the openings are cut from a finite wall")
     absorbing = [e for e in EDGES if edges[e] == "absorbing"]
     absorber, layer = None, None
     if absorbing:
