@@ -75,7 +75,8 @@ _RELEASE_KEYS = ("kind", "edge", "force")
 _RANDOM_KEYS = ("kind", "amplitude", "seed")
 _PROBE_KEYS = ("name", "at")
 _OPENING_KEYS = ("at", "size")
-#: boundary.layer when not given: bodies of the graded absorbing layer (docs/boundaries.md)
+#: boundary.layer when not given: bodies of the graded absorbing layer (docs/boundaries.md), or a
+#: quarter of the bodies across the wall from an absorbing edge where that is fewer
 DEFAULT_LAYER = 20
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
@@ -957,8 +958,18 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     absorber, layer = None, None
     if absorbing:
         absorber = c.choice(tbd, "boundary", "absorber", ABSORBERS, ABSORBERS[0])
+        across = {}
+        for e in absorbing:                  # bodies across the wall from each absorbing edge
+            count = wall.nx if e in ("left", "right") else wall.ny
+            if count is None:
+                size = brick.length if e in ("left", "right") else brick.height
+                length = wall.width if e in ("left", "right") else wall.height
+                count = max(1, int(round(length / size))) if length is not None else None
+            across[e] = count
         if absorber == "layer":
-            layer = c.integer(tbd, "boundary", "layer", DEFAULT_LAYER)
+            known = [v for v in across.values() if v is not None]
+            default = min([DEFAULT_LAYER] + [max(1, v // 4) for v in known])
+            layer = c.integer(tbd, "boundary", "layer", default)
         elif "layer" in tbd:
             raise c.err("boundary.layer", tbd["layer"],
                         'only used with boundary.absorber = "layer" (the graded damping layer\'s bodies); '
@@ -972,12 +983,8 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                         f'use "free" or "fixed"')
         if layer is not None:
             for e in absorbing:
-                count = wall.nx if e in ("left", "right") else wall.ny
-                if count is None:
-                    size = brick.length if e in ("left", "right") else brick.height
-                    length = wall.width if e in ("left", "right") else wall.height
-                    count = max(1, int(round(length / size)))
-                if 2 * layer > count:
+                count = across[e]
+                if count is not None and 2 * layer > count:
                     raise c.err("boundary.layer", tbd.get("layer", layer),
                                 f"must be at most half the bodies across the wall from boundary.{e} "
                                 f"({count} bodies): the layers of opposite edges must not cover the wall")
