@@ -67,6 +67,13 @@ CASES = [
     ("wall.shape", "wall", {"wall.shape": "circle"}, R, "wall.shape"),
     ("wall.radius", "spheres", {"wall.radius": 0.7}, E, None),
     ("wall.radius", "wall", {"wall.radius": 0.7}, R, "wall.radius"),
+    ("wall.opening.at", "wall", {"wall.opening": [{"at": [0.0, 0.0], "size": [0.12, 0.06]}]}, E, None),
+    ("wall.opening.at", "wall", {"wall.opening": [{"at": [0.17, 0.0], "size": [0.12, 0.06]}]}, R,
+     "wall.opening[0].at"),                                                       # leaves the wall
+    ("wall.opening.at", "spheres", {"wall.opening": [{"at": [0.0, 0.0], "size": [0.2, 0.2]}]}, R, "wall.opening"),
+    ("wall.opening.size", "wall", {"wall.opening": [{"at": [0.0, 0.0], "size": [0.18, 0.06]}]}, E, None),
+    ("wall.opening.size", "wall", {"wall.opening": [{"at": [0.0, 0.0], "size": [0.36, 0.06]}]}, R,
+     "wall.opening[0].size"),                                                     # spans the wall
     ("brick.length", "wall", {"brick.length": 0.08}, E, None),
     ("brick.height", "wall", {"brick.height": 0.04}, E, None),
     ("brick.thickness", "wall", {"brick.thickness": 0.05}, E, None),
@@ -84,6 +91,13 @@ CASES = [
     ("boundary.left", "wall", {"boundary.left": "fixed"}, E, None),
     ("boundary.right", "wall", {"boundary.right": "fixed"}, E, None),
     ("boundary.periodic", "wall", {"boundary.periodic": ["x"]}, E, None),
+    ("boundary.left", "wall", {"boundary.left": "absorbing"}, E, None),
+    ("boundary.left", "spheres", {"boundary.left": "absorbing"}, R, "boundary.left"),
+    ("boundary.absorber", "wall", {"boundary.left": "absorbing", "boundary.absorber": "viscous"}, E, None),
+    ("boundary.absorber", "wall", {"boundary.absorber": "viscous"}, R, "boundary.absorber"),
+    ("boundary.layer", "wall", {"boundary.left": "absorbing", "boundary.layer": 2}, E, None),
+    ("boundary.layer", "wall", {"boundary.left": "absorbing", "boundary.absorber": "viscous",
+                                "boundary.layer": 2}, R, "boundary.layer"),
     ("boundary.periodic", "spheres", {"boundary.periodic": ["x"]}, R, "boundary.periodic"),
     ("excitation.pulse.kind", "wall", {"excitation": DEL}, E, None),
     ("excitation.pulse.at", "wall", {"excitation.0.at": [0.12, 0.06]}, E, None),
@@ -145,6 +159,8 @@ def accepted_keys() -> set[str]:
         for k in names:
             if (section, k) == ("output", "probe"):
                 keys |= {f"output.probe.{p}" for p in sc._PROBE_KEYS}
+            elif (section, k) == ("wall", "opening"):
+                keys |= {f"wall.opening.{p}" for p in sc._OPENING_KEYS}
             else:
                 keys.add(f"{section}.{k}")
     for kind in sc.EXCITATION_KINDS:

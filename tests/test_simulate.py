@@ -72,7 +72,7 @@ def test_run_directory_follows_the_contract(run_u2):
     assert z["x"].shape == (run_u2.model.n_bodies, 2) and z["u"].shape == z["v"].shape == (run_u2.model.n_bodies, 3)
     # undamped, after the pulse: the energy is conserved to the Verlet shadow-energy level
     assert summary["energy_max_rel_drift"] < 1e-3
-    assert summary["dissipated"] == {"rotational": 0.0, "dashpot": 0.0, "chat": 0.0}
+    assert summary["dissipated"] == {"rotational": 0.0, "dashpot": 0.0, "chat": 0.0, "absorbing": 0.0}
 
 
 def test_vertical_pulse_is_mirror_symmetric(run_u2):
