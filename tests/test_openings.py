@@ -151,7 +151,7 @@ def test_window_shadow():
     from tibrick.sim.run import run as simulate
 
     s = load("scenes/wall_with_window.toml")
-    r = simulate(s.replace(output={"snapshots": [], "fields": []}), write=False, render=False)
+    r = simulate(s.replace(output={"snapshots": [], "fields": None}), write=False, render=False)
     peak = {k: float(np.hypot(v[:, 0], v[:, 1]).max()) for k, v in r.probes.items()}
     # behind the window a third of what passes beside it, as far from the source (docs/boundaries.md:
     # 0.33; without the window the two probes see 0.94 of each other)

@@ -109,7 +109,8 @@ def measure(wave: str = "p", angle: float = 0.0, edge: str = "absorbing", absorb
     if edge == "absorbing":
         terms_t.append(absorbing_term(mt, lm, ("right",), absorber, layer, dashpots))
     st, sr = System(mt, terms_t), System(mr, rbsm_terms(mr))
-    dt_c = min(st.dt_crit(), sr.dt_crit())
+    crit = {"test": st.dt_crit(), "ref": sr.dt_crit()}      # each estimate once: they cost seconds
+    dt_c = min(crit.values())
     dt = dt_safety * dt_c if dt is None else float(dt)   # give one dt to share a reference between edges
     if dt > dt_c:
         raise ValueError(f"dt = {dt:.4g} s is above dt_crit = {dt_c:.4g} s")
@@ -128,7 +129,7 @@ def measure(wave: str = "p", angle: float = 0.0, edge: str = "absorbing", absorb
     else:
         runs.append(("ref", sr, xr))
     for name, sys_, x in runs:
-        sim = Integrator(sys_, dt, precision=precision, dt_crit=sys_.dt_crit())
+        sim = Integrator(sys_, dt, precision=precision, dt_crit=crit[name])
         r, dr = ricker(x @ n - s0, lam)
         u = np.zeros((len(x), 3))
         v = np.zeros((len(x), 3))
