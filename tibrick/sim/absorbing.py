@@ -23,8 +23,11 @@ dissipated energy is ``energy()["dissipated_absorbing"]`` and
   wave when it reaches the face leaves through them.  A corner body in two
   layers takes the larger rate.
 
-The rates are small next to the lattice's frequencies (eta_max ~ omega of a
-wave of 1.5 L), so dt_crit moves by a fraction of a percent.
+:meth:`~tibrick.sim.system.System.dt_crit` bounds the step with the largest rate
+of M^-1 C (the edge dashpots' c_p / (2 a1) plus eta_max) beside omega_max, taken
+separately and so conservatively: on the thesis ch.4 wall dt_crit goes from 8.86 us
+to 5.84 us with the default layer (8.87 us to 5.69 us with the viscous edges alone
+on scenes/wall_with_window.toml).
 """
 from __future__ import annotations
 
