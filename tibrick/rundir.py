@@ -21,7 +21,10 @@ so a reader never sees half a file.  N is the number of bodies.
     Header ``t,kinetic_u,kinetic_theta,potential,dissipated,total``
     (:data:`tibrick.vocab.ENERGY_COLUMNS`), one row per energy sample,
     comma separated, ``%.10g``.  ``total`` is the mechanical energy (kinetic +
-    potential); ``total + dissipated`` is the balance.
+    potential); ``total + dissipated`` is the balance.  With ground motion a last
+    column ``work_base``, the work of the base reactions (J), and the balance is
+    ``total + dissipated - work_base`` (constant); the energies are then in the
+    total frame (docs/ground.md).
     :func:`write_energy`, :func:`read_energy`.
 
 ``probes.csv``
@@ -155,7 +158,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .errors import InputError
-from .vocab import DOFS, ENERGY_COLUMNS, FIELDS, MODELS, STRIPS
+from .vocab import DOFS, ENERGY_COLUMNS, ENERGY_EXTRA, FIELDS, MODELS, STRIPS
 
 __all__ = [
     "SUMMARY_FILE", "SCENE_FILE", "PROBES_FILE", "ENERGY_FILE", "SNAPSHOT_DIR", "STRIPS_FILE",
@@ -480,9 +483,11 @@ def read_scene(run_dir):
 
 # ---------------------------------------------------------------------------- energy.csv
 def write_energy(run_dir, energy: Mapping[str, np.ndarray]) -> Path:
-    """``energy.csv`` from ``{column: (n_e,)}`` with the columns of ``ENERGY_COLUMNS``."""
-    data = np.column_stack([np.asarray(energy[c], float) for c in ENERGY_COLUMNS])
-    return _write_csv(Path(run_dir) / ENERGY_FILE, data, ENERGY_COLUMNS)
+    """``energy.csv`` from ``{column: (n_e,)}`` with the columns of ``ENERGY_COLUMNS``, then
+    those of ``ENERGY_EXTRA`` that ``energy`` has (``work_base``: ground motion)."""
+    cols = ENERGY_COLUMNS + tuple(c for c in ENERGY_EXTRA if c in energy)
+    data = np.column_stack([np.asarray(energy[c], float) for c in cols])
+    return _write_csv(Path(run_dir) / ENERGY_FILE, data, cols)
 
 
 def read_energy(run_dir) -> dict[str, np.ndarray]:

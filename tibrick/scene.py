@@ -42,6 +42,7 @@ __all__ = [
 from .vocab import (ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
                     EDGES, EXCITATION_KINDS, FIELDS, METHODS, OMEGA0_RATIO_MAX, PATTERNS, PERIODIC_AXES, PRECISIONS,
                     STRIPS)
+from .vocab import FRAMES, GROUND_DOFS  # noqa: E402  ([[excitation]] kind = "ground", output.frame)
 
 
 #: bodies per course / courses of a brick wall when neither nx/width nor ny/height is given
@@ -68,11 +69,12 @@ _KEYS = {
     "analysis": ("strips", "strip_width", "every"),
     "time": ("t_end", "dt", "dt_safety"),
     "output": ("dir", "snapshots", "fields", "probe", "animation", "frames",
-               "overlay_fronts", "every", "vtk"),
+               "overlay_fronts", "every", "vtk", "frame"),
 }
 _PULSE_KEYS = ("kind", "at", "dof", "amplitude", "omega")
 _RELEASE_KEYS = ("kind", "edge", "force")
 _RANDOM_KEYS = ("kind", "amplitude", "seed")
+_GROUND_KEYS = ("kind", "edge", "record", "scale", "dof")
 _PROBE_KEYS = ("name", "at")
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
@@ -255,6 +257,9 @@ class Excitation:
     theta3 ~ amplitude / a N(0, 1)), zero velocity, from ``seed``: excites every
     branch at once, for periodic supercells (``tibrick verify`` compares each
     Bloch wave with CFIS).
+    kind "ground": base motion of the fixed ``edge`` from ``record`` (the CSV
+    ``t,a1,a2`` in m/s^2, its absolute path), times ``scale``; ``dof`` "both",
+    "a1" or "a2" says which of the record's components drive (docs/ground.md).
     """
 
     kind: str
@@ -265,6 +270,8 @@ class Excitation:
     edge: str | None = None
     force: tuple[float, float] | None = None
     seed: int | None = None
+    record: str | None = None
+    scale: float | None = None
 
     @property
     def duration(self) -> float | None:
@@ -329,6 +336,7 @@ class Output:
     overlay_fronts: bool = True
     every: int = 10
     vtk: bool = False          # ParaView: vtk/t_<seconds>.vtu per snapshot and snapshots.pvd
+    frame: str = "relative"    # ground motion: outputs relative to the moving base, or "total"
 
 
 @dataclass(frozen=True)
@@ -981,6 +989,8 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                 amplitude=c.number(te, prefix, "amplitude", lo=0, lo_open=True,
                                    what="a positive number (m)"),
                 seed=c.integer(te, prefix, "seed", 0, lo=0)))
+        elif kind == "ground":
+            excitations.append(_ground(c, te, prefix, file, edges, excitations))
         else:
             c.known(te, prefix, _RELEASE_KEYS, 'for kind = "release"')
             edge = c.choice(te, prefix, "edge", EDGES)
@@ -995,6 +1005,11 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                             'the static load needs a fixed edge to rest on: set one of boundary.bottom, '
                             'top, left, right = "fixed" (a brick wall without boundary.periodic)')
     excitations = tuple(excitations)
+    if any(e.kind == "ground" for e in excitations) and any(e.kind == "pulse" for e in excitations):
+        i = next(j for j, e in enumerate(excitations) if e.kind == "pulse")
+        raise c.err(f"excitation[{i}].kind", "pulse",
+                    'cannot be combined with kind = "ground": the pulse would prescribe its DOF relative '
+                    'to the moving base; drive the wall by one or the other')
 
     # [damping]
     td = c.table(raw, "damping")
@@ -1044,6 +1059,9 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
             raise c.err("time.dt", tt["dt"], f"must be smaller than time.t_end = {t_end:g} s")
     time = Time(t_end=t_end, dt=dt,
                 dt_safety=c.number(tt, "time", "dt_safety", 0.9, lo=0, lo_open=True, hi=1))
+    for i, e in enumerate(excitations):
+        if e.kind == "ground":
+            _ground_covers(c, raw["excitation"], i, e, t_end)
     if dt != "auto" and time.dt_safety != Time.dt_safety:
         raise c.err("time.dt_safety", tt["dt_safety"],
                     f'only used with time.dt = "auto" (dt = dt_safety x dt_crit); time.dt = {dt:g} s is given')
@@ -1077,10 +1095,15 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         overlay_fronts=c.boolean(to, "output", "overlay_fronts", True),
         every=c.integer(to, "output", "every", 10),
         vtk=c.boolean(to, "output", "vtk", False),
+        frame=c.choice(to, "output", "frame", FRAMES, "relative"),
     )
     # what is drawn: the PNGs of output.fields at each snapshot and the animation (frames of
     # output.fields[0]), both only when there is a snapshot; the fronts around a pulse source
     defaults = Output(dir="", snapshots=())
+    if output.frame != defaults.frame and not any(e.kind == "ground" for e in excitations):
+        raise c.err("output.frame", to["frame"],
+                    'chooses between outputs relative to a moving base and total ones; this scene has no '
+                    '[[excitation]] kind = "ground", so both are the same: leave it out')
     if output.animation == "none" and output.frames != defaults.frames:
         raise c.err("output.frames", to["frames"],
                     'only used with output.animation = "mp4" or "gif" (output.animation = "none")')
@@ -1122,6 +1145,49 @@ def _table_list(c, value, key: str):
             raise c.err(prefix, table, f"must be a table ([[{key}]] section)")
         out.append((prefix, table))
     return out
+
+
+def _ground(c: _Checker, te: dict, prefix: str, file: str, edges: dict, done: list) -> Excitation:
+    """One ``[[excitation]] kind = "ground"``: keys checked, the record read and validated
+    (docs/ground.md); ``time.t_end`` inside the record is checked by :func:`_ground_covers`."""
+    from .ground import read_record
+
+    c.known(te, prefix, _GROUND_KEYS, 'for kind = "ground"')
+    if any(e.kind == "ground" for e in done):
+        raise c.err(f"{prefix}.kind", te["kind"], 'one [[excitation]] kind = "ground" per scene (one base)')
+    edge = c.choice(te, prefix, "edge", EDGES, "bottom")
+    if edges[edge] != "fixed":
+        raise c.err(f"{prefix}.edge", edge,
+                    f'the driven edge is the base and must be held: set boundary.{edge} = "fixed" '
+                    f'(boundary.{edge} = "{edges[edge]}")')
+    for e in EDGES:
+        if e != edge and edges[e] != "free":
+            raise c.err(f"boundary.{e}", edges[e],
+                        f'with ground motion at the {edge} edge every other edge must be "free": the base '
+                        f'is the one support, and it moves')
+    rec = c.string(te, prefix, "record", what='a CSV file "t,a1,a2" (s, m/s^2), relative to the scene file')
+    base = Path(file).parent if Path(file).is_file() else Path.cwd()
+    path = (base / rec).resolve() if not Path(rec).is_absolute() else Path(rec)
+    try:
+        read_record(path)
+    except InputError as exc:
+        raise c.err(f"{prefix}.record", rec, str(exc)) from None
+    return Excitation(kind="ground", edge=edge, record=str(path),
+                      scale=c.number(te, prefix, "scale", 1.0, lo=0, lo_open=True,
+                                     what="a positive number (the record's factor)"),
+                      dof=c.choice(te, prefix, "dof", GROUND_DOFS, "both"))
+
+
+def _ground_covers(c: _Checker, raw_exc, i: int, e: Excitation, t_end: float) -> None:
+    """time.t_end must lie inside the ground-motion record."""
+    from .ground import read_record
+
+    t, _, rows = read_record(e.record, rows=True)
+    if t[-1] < t_end * (1.0 - 1e-12):
+        te = raw_exc[i] if isinstance(raw_exc, list) else raw_exc
+        raise c.err(f"excitation[{i}].record", te["record"],
+                    f"{e.record}: row {rows[-1]}: the record ends at t = {t[-1]:.10g} s, before "
+                    f"time.t_end = {t_end:g} s; extend the record or shorten time.t_end")
 
 
 def _nonzero(c: _Checker, table, prefix, k):

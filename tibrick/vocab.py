@@ -15,7 +15,9 @@ DOMAIN_SHAPES = ("circle", "rectangle")         # wall.shape (hex_spheres)
 EDGES = ("bottom", "top", "left", "right")      # [boundary] keys, Model.edges
 BOUNDARY_KINDS = ("free", "fixed")
 PERIODIC_AXES = ("x", "y")
-EXCITATION_KINDS = ("pulse", "release", "random")
+EXCITATION_KINDS = ("pulse", "release", "random", "ground")
+GROUND_DOFS = ("both", "a1", "a2")              # [[excitation]] kind = "ground": the record's columns driven
+FRAMES = ("relative", "total")                  # output.frame: outputs relative to the moving base, or total
 DOFS = ("u1", "u2", "theta3")                   # per-body generalised coordinates, in this order
 STRIPS = ("horizontal", "vertical")             # [analysis] strips
 FIELDS = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")   # output.fields
@@ -29,5 +31,6 @@ EXACT_MODEL = {"rbsm": "cfis", "pds": "pds"}    # scene.method -> the model that
 BRANCHES = ("p", "s", "r")                      # dispersion branches (r: the rotational one)
 WAVES = ("p", "s")                              # wave types of speeds and fronts
 ENERGY_COLUMNS = ("t", "kinetic_u", "kinetic_theta", "potential", "dissipated", "total")   # energy.csv
+ENERGY_EXTRA = ("work_base",)                   # energy.csv columns written only when they apply (ground motion)
 LAYOUTS = ("aos", "soa", "vec")                 # device storage of the per-body state
 OMEGA0_RATIO_MAX = 0.98      # damping.omega0_ratio at most this: G(omega0) is singular at omega_spin (Ch. 6)

@@ -71,13 +71,25 @@ def render_energy(path_png, energy: Mapping[str, np.ndarray], *, pulse_end: floa
             ax.plot(tm, np.asarray(energy[col], float), style, color=colors[k], lw=1.3, label=label, marker=mk,
                     ms=3)
     balance = np.asarray(energy["total"], float) + np.asarray(energy["dissipated"], float)
-    ax.plot(tm, balance, ":", color="k", lw=1.8, label="balance (total + dissipated)")
+    work = energy.get("work_base")           # ground motion: the base's work enters the balance
+    if work is not None:
+        work = np.asarray(work, float)
+        ax.plot(tm, work, "--", color=colors[5], lw=1.3, label="work by the base", marker=mk, ms=3)
+        balance = balance - work
+        ax.plot(tm, balance, ":", color="k", lw=1.8, label="balance (total + dissipated - work)")
+    else:
+        ax.plot(tm, balance, ":", color="k", lw=1.8, label="balance (total + dissipated)")
     ax.set_ylabel("energy (J)")
     ax.grid(alpha=0.3)
     _legend(ax)
     after = np.ones(len(t), bool) if pulse_end is None else t >= pulse_end - 1e-12 * max(abs(pulse_end), 1.0)
     ref = balance[after][0] if after.any() else 0.0
-    if after.sum() >= 2 and ref > 0:
+    big = max(float(np.max(np.abs(work))), float(np.max(np.abs(energy["total"])))) if work is not None else 0.0
+    if work is not None and len(t) >= 2 and big > 0:
+        ax2.plot(tm, (balance - balance[0]) / big, "-", color="k", lw=1.2, marker=mk, ms=3)
+        ax2.set_ylabel("balance error\n(B - B_0) / max|W, E|")
+        ax2.axhline(0.0, color="0.6", lw=0.6)
+    elif after.sum() >= 2 and ref > 0:
         ax2.plot(tm[after], (balance[after] - ref) / ref, "-", color="k", lw=1.2, marker=mk, ms=3)
         ax2.set_ylabel("balance drift\n(B - B_ref) / B_ref")
         ax2.axhline(0.0, color="0.6", lw=0.6)

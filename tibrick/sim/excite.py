@@ -10,6 +10,8 @@
   supercells).
 * :class:`PulseTable`: the pulses on the device, for the integrator.
 * Fixed edges are part of the model (:attr:`tibrick.geometry.model.Model.fixed`).
+* :class:`GroundTable`: a ground-motion record (:class:`tibrick.ground.GroundMotion`)
+  tabled per step on the device, for the integrator.
 """
 
 from dataclasses import dataclass
@@ -20,6 +22,7 @@ import taichi as ti
 
 from ..errors import InputError
 from ..geometry.model import Model, dof_index
+from ..ground import GroundMotion, read_record  # noqa: F401  (the record and its integrals: numpy only)
 
 PULSE_SCALE = 4.0 / (3.0 * math.sqrt(3.0))   # makes max f = A
 
@@ -190,3 +193,33 @@ class PulseTable:
                         if self.dof[k] == d:
                             out[d] = ti.cast(val, self.ft)
         return out
+
+
+@ti.data_oriented
+class GroundTable:
+    """The base acceleration a_g(n dt), n = 0 .. n_max, on the device (``ag``, a vec3
+    field with zero third component, float type ``ft``): the step loop reads one entry
+    per step instead of searching the record.  n_max = ceil(t_max / dt) + 9 (a margin for
+    :meth:`~tibrick.sim.integrator.Integrator.warm_up`'s steps); after the record's end
+    the acceleration is zero (the base coasts, :meth:`~tibrick.ground.GroundMotion.motion`).
+    ``t_end``: the last time the table covers."""
+
+    def __init__(self, ground: GroundMotion, dt: float, ft, t_max: float | None = None):
+        self.ground = ground
+        self.dt = float(dt)
+        t_max = ground.t_last if t_max is None else min(float(t_max), ground.t_last)
+        self.t_max = t_max
+        self.n = int(math.ceil(t_max / self.dt - 1e-9)) + 10
+        self.t_end = (self.n - 1) * self.dt
+        acc = ground.acceleration(np.arange(self.n) * self.dt)
+        tab = np.zeros((self.n, 3))
+        tab[:, :2] = acc
+        self.ag = ti.Vector.field(3, ft, shape=self.n)
+        self.ag.from_numpy(tab.astype(np.float64 if ft == ti.f64 else np.float32))
+
+    @ti.func
+    def at(self, t):
+        """a_g at the step nearest t (zero before 0, the last entry's beyond the table)."""
+        k = ti.cast(ti.floor(t * ti.static(1.0 / self.dt) + 0.5), ti.i32)
+        k = ti.min(ti.max(k, 0), ti.static(self.n - 1))
+        return self.ag[k]

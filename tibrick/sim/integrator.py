@@ -34,6 +34,17 @@ Bodies are compressed into classes (:mod:`tibrick.sim.classes`); the dominant
 class's blocks are compiled in as constants.  Prescribed DOFs
 (:class:`tibrick.sim.excite.PulseTable`) are set to f(t) every step; fixed
 bodies are never updated and stay at zero.
+
+Ground motion (:class:`tibrick.sim.excite.GroundMotion`, ``system.ground``)
+---------------------------------------------------------------------------
+The state is then the displacement relative to the moving base, y = u - r u_g(t)
+(r: the rigid translation; the fixed bodies are the base, y = 0 there), and every
+free body feels the inertial load -m a_g(t_n) (its acceleration gets -a_g, read from
+a per-step table on the device, :class:`~tibrick.sim.excite.GroundTable`).  The
+work of that load is accounted like the dissipations (per body, f64, the kick's
+mid velocity).  :meth:`Integrator.energy` reports the energies in the total frame
+(v = y' + r v_g) and ``work_base``, the work of the base reactions on the wall:
+E(t) - E(0) + dissipated = work_base (docs/ground.md derives it).
 """
 
 import copy
@@ -46,7 +57,7 @@ import taichi as ti
 from .. import runtime
 from ..errors import InputError, NumericalError
 from .classes import FAST, FIXED, PRESCRIBED, body_classes, dominant
-from .excite import PulseTable
+from .excite import GroundTable, PulseTable
 from .state import State
 from .terms import Context
 
@@ -71,12 +82,14 @@ class Integrator:
       serial: run the steps in one serial kernel (default: below SERIAL_BELOW bodies).
       fast: compile the dominant class's blocks in as constants.
       block_dim: Taichi block_dim of the step loop (0: Taichi's default).
+      t_max: with ground motion, the latest time the run reaches (default: the
+        record's end); the device table of a_g covers [0, t_max].
     """
 
     def __init__(self, system, dt: float, precision: str | None = None, arch: str | None = None,
                  dt_crit: float | None = None, allow_unstable: bool = False, layout: str = DEFAULT_LAYOUT,
                  block: int = DEFAULT_BLOCK, serial: bool | None = None, threads: int | None = None,
-                 fast: bool = True, block_dim: int = 0):
+                 fast: bool = True, block_dim: int = 0, t_max: float | None = None):
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be a positive number, got {dt!r}")
         if block < 2 or block % 2:
@@ -126,6 +139,19 @@ class Integrator:
 
         self.state = State(n, self.dt, self.ft, self.npf, two_w=bool(self.damp), layout=layout)
         self.pulses = PulseTable(system.pulses, self.dt, self.ft)
+        ground = getattr(system, "ground", None)
+        self.ground = None if ground is None else GroundTable(ground, self.dt, self.ft, t_max)
+        self.has_ground = self.ground is not None
+        if self.has_ground:
+            if system.pulses:
+                raise InputError("ground motion and pulses together are not supported: a pulse's DOF "
+                                 "would be prescribed relative to the moving base")
+            self.base = ground.base_bodies(model)
+            self.m_total = float(model.mass_diag()[:, 0].sum())
+        self.WG = ti.field(ti.f64, shape=n if self.has_ground else 1)   # per body: work of -m a_g
+        self.gw = ti.field(ti.f64, shape=2)                  # [0] the sum of WG, [1] the current half kick
+        self._gw0 = 0.0                                      # the half kick's value at set_state
+        self._gref = (0.0, np.zeros(2), np.zeros(2))         # (t, v_g, P_rel) at set_state
         ctx = Context(n=n, ft=self.ft, npf=self.npf, cls=tab["cls"], rep=tab["rep"], fast_rep=fast_rep,
                       static_off=static_off)
         for t in terms:
@@ -205,6 +231,14 @@ class Integrator:
         return out
 
     @ti.func
+    def _ground_acc(self, t):
+        """(a_g1, a_g2, 0) at the step of time t; zero without ground motion."""
+        g = ti.Vector.zero(self.ft, 3)
+        if ti.static(self.has_ground):
+            g = self.ground.at(t)
+        return g
+
+    @ti.func
     def _velocity(self, i, c, p, t, a):
         """v_n = w_n + dt/2 a_n given a_n (all explicit terms); the diagonal terms'
         share -rate w_n; zero on fixed bodies, f'(t) on prescribed DOFs."""
@@ -212,7 +246,7 @@ class Integrator:
         v = ti.Vector.zero(self.ft, 3)
         if fl & FIXED == 0:
             w = self.state.w(i, p)
-            acc = a
+            acc = a - self._ground_acc(t)
             for k in ti.static(range(3)):
                 if ti.static(self.beta[k] != 0.0):
                     acc[k] -= 2.0 * ti.static(self.beta[k] / self.dt) * w[k]
@@ -248,6 +282,8 @@ class Integrator:
         else:
             a = f * self.cinvm[c]
         dt = ti.static(self.dt)
+        if ti.static(self.has_ground):
+            a -= self.ground.at(t_new - dt)
         wi = self.state.w(i, p)
         wn = wi + dt * a
         for k in ti.static(range(3)):
@@ -262,6 +298,11 @@ class Integrator:
                     om = ti.cast(0.5 * (wi[k] + wn[k]), ti.f64)
                     self.D[ti.static(len(self.damp) + m)][i] += 2.0 * ti.static(self.diag_beta[m][k]) \
                         * ti.cast(self.cmass[c][k], ti.f64) * om * om
+        if ti.static(self.has_ground):          # the work of the inertial load -m a_g over the kick
+            g = self.ground.at(t_new - dt)
+            m0 = ti.cast(self.cmass[c][0], ti.f64)
+            self.WG[i] += -dt * m0 * (ti.cast(g[0], ti.f64) * ti.cast(0.5 * (wi[0] + wn[0]), ti.f64)
+                                      + ti.cast(g[1], ti.f64) * ti.cast(0.5 * (wi[1] + wn[1]), ti.f64))
         un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
         self.state.set_w(i, q, self._prescribe(i, fl, wn, t_new, 2))
         self.state.U[i, q] = un
@@ -286,6 +327,7 @@ class Integrator:
         a = ti.Vector.zero(self.ft, 3)
         if fl & FIXED == 0:
             a, fk = self._accel_tables(i, c, p)
+            a -= self._ground_acc(t)
             w = self.state.w(i, p)
             for k in ti.static(range(3)):
                 if ti.static(self.beta[k] != 0.0):
@@ -351,12 +393,19 @@ class Integrator:
             self.acc[k] = 0.0
         for j in ti.static(range(len(self.dissipative))):
             self.half[j] = 0.0
+        self.gw[1] = 0.0
         self._prepass(self.state.U, p)
         for i in range(self.N):
             c = self.state.tag[i]
             u = self.state.U[i, p]
             a, fk = self._accel_tables(i, c, p)
             v = self._velocity(i, c, p, t, a)
+            if ti.static(self.has_ground):
+                if self.cflag[c] & FIXED == 0:
+                    g = self.ground.at(t)
+                    wv = self.state.w(i, p) + v
+                    self.gw[1] += -0.25 * ti.static(self.dt) * ti.cast(self.cmass[c][0], ti.f64) * (
+                        ti.cast(g[0] * wv[0], ti.f64) + ti.cast(g[1] * wv[1], ti.f64))
             if self.cflag[c] & FIXED == 0:
                 # the first half of kick n (t_n - dt/2 .. t_n in velocity Verlet's half kicks) has
                 # dissipated dt/2 P_n already; D (kicks 0 .. n-1) leaves it out: O(dt) otherwise
@@ -392,6 +441,17 @@ class Integrator:
     @ti.kernel
     def _k_zero_diss(self):
         self._zero_diss()
+
+    @ti.kernel
+    def _k_zero_ground(self):
+        for i in range(self.WG.shape[0]):
+            self.WG[i] = 0.0
+
+    @ti.kernel
+    def _k_sum_ground(self):
+        self.gw[0] = 0.0
+        for i in range(self.WG.shape[0]):
+            self.gw[0] += self.WG[i]
 
     @ti.kernel
     def _k_sum_diss(self):
@@ -439,6 +499,7 @@ class Integrator:
             w = ti.Vector.zero(self.ft, 3)
             if fl & FIXED == 0:
                 a, fk = self._accel_tables(i, c, 0)
+                a -= self._ground_acc(t)
                 v = self.state.w(i, 0)
                 for k in ti.static(range(3)):
                     if ti.static(self.beta[k] != 0.0):
@@ -495,9 +556,14 @@ class Integrator:
         self._k_store_w(w)
         self._k_zero_diss()
         self._half0 = np.zeros(len(self.D))
-        if self.D:                               # dissipated counts from t: no half kick before it
+        if self.has_ground:
+            self._k_zero_ground()
+        if self.D or self.has_ground:            # dissipated counts from t: no half kick before it
             self._k_energy(self.t, self.state.parity)
             self._half0 = self.half.to_numpy()[:len(self.D)]
+            if self.has_ground:
+                self._gw0 = float(self.gw[1])
+                self._gref = self._ground_cross(self.t, np.array([self.acc[3], self.acc[4]]))
         self._last_set = (u, v, float(t))
 
     def warm_up(self) -> float:
@@ -523,6 +589,10 @@ class Integrator:
         if n_steps < 0:
             raise InputError(f"n_steps must be >= 0, got {n_steps}")
         st = self.state
+        if self.has_ground and n_steps and self.t + n_steps * self.dt > self.ground.t_end + 1e-6 * self.dt:
+            raise InputError(f"the ground-motion record ({self.system.ground.source or 'given'}) is tabled "
+                             f"to t = {self.ground.t_end:.6g} s (Integrator t_max); advancing {n_steps} steps from "
+                             f"t = {self.t:.6g} s would pass it")
         t0 = time.perf_counter()
         if self.serial:
             if n_steps:
@@ -630,7 +700,53 @@ class Integrator:
                    finite=bool(math.isfinite(acc[6])))
         for term, d in zip(self.dissipative, diss):
             out[f"dissipated_{term.name}"] = float(d)
+        if self.has_ground:
+            self._ground_energy(out, acc)
         return out
+
+    # ------------------------------------------------------------------ ground motion
+    def base_motion(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u_g, v_g, a_g) of the base at time t (default now), each (3,) (u1, u2, theta3
+        components; theta3 zero); zeros without ground motion."""
+        if not self.has_ground:
+            return np.zeros(3), np.zeros(3), np.zeros(3)
+        g = self.system.ground.motion(self.t if t is None else float(t))
+        return tuple(np.array([x[0], x[1], 0.0]) for x in g)
+
+    def total(self, u=None, v=None, t: float | None = None):
+        """The state in the total frame: u + r u_g(t), v + r v_g(t) (every body, the base
+        included; (N, 3) each, None passes through).  ``u``, ``v``: relative (what
+        :meth:`snapshot` returns); without ground motion they are returned as given."""
+        ug, vg, _ = self.base_motion(t)
+        return (None if u is None else np.asarray(u, float) + ug,
+                None if v is None else np.asarray(v, float) + vg)
+
+    def _ground_cross(self, t: float, p_rel: np.ndarray) -> float:
+        """v_g . P_rel + m_tot |v_g|^2 / 2: total minus relative kinetic energy."""
+        vg = self.system.ground.velocity(t)
+        return float(vg @ p_rel + 0.5 * self.m_total * (vg @ vg))
+
+    def _ground_energy(self, out: dict, acc: np.ndarray) -> None:
+        """Turn energy()'s relative-frame numbers into the total frame and add work_base.
+
+        With v = y' + r v_g and K r = 0 (a rigid translation strains nothing, C r = 0
+        likewise): T = T_rel + v_g . P_rel + m_tot |v_g|^2 / 2, V unchanged, and
+        E - E0 + D = W_rel + [v_g . P_rel + m_tot |v_g|^2 / 2] from t0, W_rel the work of
+        the inertial loads -m a_g on y' (accounted per kick like the dissipations)."""
+        t = self.t
+        p_rel = np.array([acc[3], acc[4]], float)
+        cross = self._ground_cross(t, p_rel)
+        self._k_sum_ground()
+        w_rel = float(self.gw[0]) + float(self.gw[1]) - self._gw0
+        vg = self.system.ground.velocity(t)
+        mx = self.model.mass_diag()[:, 0] @ self.model.x
+        out["kinetic_u"] += cross
+        out["total"] += cross
+        out["balance"] = out["total"] + out["dissipated"]
+        out["momentum"] = tuple(float(v) for v in p_rel + self.m_total * vg)
+        out["angular_momentum"] += float(mx[0] * vg[1] - mx[1] * vg[0])
+        out["work_base"] = w_rel + cross - self._gref
+        out["work_inertial_relative"] = w_rel
 
     @property
     def body_steps_per_s(self) -> float:

@@ -29,7 +29,7 @@ from ..errors import InputError, NumericalError
 from ..geometry.model import Model
 from ..scene import Scene, load as load_scene
 from ..theory.continuum import LatticeModel
-from ..vocab import ENERGY_COLUMNS
+from ..vocab import ENERGY_COLUMNS, ENERGY_EXTRA
 from .integrator import Integrator
 from .sampling import DeviceSampler
 from .system import from_scene
@@ -201,7 +201,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                                  "or dt = \"auto\"")
     n_steps, dt = time_steps(scene.time.t_end, dt_req)     # ends exactly at t_end, dt <= dt_req
     dt_adjusted = abs(dt - dt_req) > 1e-12 * dt_req
-    sim = Integrator(setup.system, dt, dt_crit=dtc)
+    ground = setup.system.ground
+    sim = Integrator(setup.system, dt, dt_crit=dtc, t_max=scene.time.t_end)
     sim.set_state(setup.u0)
     warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
@@ -251,6 +252,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             mats.append(mat)
         strip_sampler = DeviceSampler(sparse.vstack(mats).tocsr(), sum(1 for ev in events if ev % s_every == 0))
 
+    e_cols = ENERGY_COLUMNS + (ENERGY_EXTRA if ground is not None else ())
+    total_frame = ground is not None and scene.output.frame == "total"
     energy_rows, probe_t, last_diss = [], [], {}
     strip_t = []
     snaps, frames = {}, []
@@ -273,7 +276,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             if not e["finite"]:
                 raise NumericalError(f"{scene.path}: non-finite state at t = {sim.t:.6g} s: "
                                      f"dt = {dt:.6g} s, dt_crit = {dtc:.6g} s")
-            energy_rows.append(tuple(e[c] for c in ENERGY_COLUMNS))
+            energy_rows.append(tuple(e[c] for c in e_cols))
             last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
@@ -286,6 +289,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                 u, v = sim.snapshot()
             else:
                 u, v = sim.displacements(), None
+            if total_frame:                   # output.frame = "total": add the base's rigid motion
+                u, v = sim.total(u, v)
             if full_field and ev % s_every == 0:
                 field_t.append(sim.t)
                 field_u.append(u.astype(np.float32 if settings["precision"] == "f32" else np.float64))
@@ -299,11 +304,32 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
 
     # ---- energy bookkeeping
     E = np.array(energy_rows)
-    energy = {c: E[:, i] for i, c in enumerate(ENERGY_COLUMNS)}
+    energy = {c: E[:, i] for i, c in enumerate(e_cols)}
     balance = energy["total"] + energy["dissipated"]
     after = energy["t"] >= t_pulse_end - 1e-12 * max(dt, 1.0)
     drift, drift_note = None, None
-    if after.sum() >= 2:
+    ground_summary = None
+    if ground is not None:
+        # the balance E(t) - E(0) + dissipated = work_base, measured against the largest work
+        # or energy of the run (the wall starts at rest: E(0) may be 0)
+        resid = balance - energy["work_base"] - (balance[0] - energy["work_base"][0])
+        scale = max(float(np.max(np.abs(energy["work_base"]))), float(np.max(np.abs(energy["total"]))))
+        if scale > 0:
+            drift = float(np.max(np.abs(resid)) / scale)
+        else:
+            drift_note = "null: the base did no work and the wall holds no energy"
+        ug, vg, ag = ground.motion(energy["t"])
+        ground_summary = {
+            "record": ground.source, "edge": ground.edge, "dof": ground.dof, "scale": ground.scale,
+            "frame": scene.output.frame, "base_bodies": int(len(ground.base_bodies(model))),
+            "record_t_end": ground.t_last,
+            "peak_acceleration": [float(v) for v in np.max(np.abs(ground.a), 0)],
+            "base_displacement_final": [float(v) for v in ug[-1]],
+            "base_velocity_final": [float(v) for v in vg[-1]],
+            "work_base_final": float(energy["work_base"][-1]),
+            "balance_note": "energy_max_rel_drift is max |E - E0 + dissipated - work_base| / max(|work_base|, E)",
+        }
+    elif after.sum() >= 2:
         ref = balance[after][0]
         if ref > 0:
             drift = float(np.max(np.abs(balance[after] - ref)) / ref)
@@ -338,15 +364,26 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         "excitation_points": points["excitations"], "probe_points": points["probes"],
         "images": [],
     }
+    if ground_summary is not None:
+        summary["ground"] = ground_summary
     res = RunResult(summary=summary, model=model, lattice=lattice, energy=energy,
                     probe_t=np.array(probe_t), snapshots=snaps, strip_t=np.array(strip_t), out_dir=out)
     if probe_sampler is not None:
         P = probe_sampler.to_numpy()                                   # (n_t, n_probes, 3)
-        res.probes = {n: P[:, i, :] for i, n in enumerate(probe_body)}
         A = probe_sampler.accelerations()
+        if total_frame:                      # the probes are single bodies: add the base's motion
+            ug, _, ag = ground.motion(np.array(probe_t))
+            P = P.copy()
+            P[:, :, :2] += ug[:, None, :]
+            A = A.copy()
+            A[:, :, :2] += ag[:, None, :]
+        res.probes = {n: P[:, i, :] for i, n in enumerate(probe_body)}
         res.probe_accel = {n: A[:, i, :] for i, n in enumerate(probe_body)}
     if strip_sampler is not None:
         S = strip_sampler.to_numpy()
+        if total_frame:                      # strip samples are weighted means (weights sum to 1)
+            S = S.copy()
+            S[:, :, :2] += ground.displacement(np.array(strip_t))[:, None, :]
         for name, (pos, _) in strips.items():
             a, b = strip_rows[name]
             res.strips[name] = {"x": pos, "u": S[:, a:b, :]}

@@ -26,7 +26,7 @@ from ..geometry.model import Model
 from ..operators import assemble, pds, rbsm
 from ..theory.continuum import LatticeModel
 from ..vocab import EDGES
-from .excite import Pulse, random_state, release_state
+from .excite import GroundMotion, Pulse, random_state, release_state
 from .terms import BlockSparseTerm, PDSAssembled, PDSTerm, spin_damping
 
 
@@ -38,11 +38,14 @@ class System:
       model: the bodies (positions, masses, fixed flags, edges) and their contacts.
       terms: force terms (:mod:`tibrick.sim.terms`), summed by the integrator.
       pulses: prescribed DOFs (:class:`tibrick.sim.excite.Pulse`).
+      ground: base motion of the fixed bodies (:class:`tibrick.sim.excite.GroundMotion`)
+        or None; the integrator then runs relative to the base (docs/ground.md).
     """
 
     model: Model
     terms: tuple
     pulses: tuple = ()
+    ground: GroundMotion | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "terms", tuple(self.terms))
@@ -55,6 +58,13 @@ class System:
                 raise InputError(f"pulse body {p.body} out of range (0..{n - 1})")
             if self.model.fixed[p.body]:
                 raise InputError(f"pulse body {p.body} is fixed")
+        if self.ground is not None:
+            if not isinstance(self.ground, GroundMotion):
+                raise InputError(f"ground must be tibrick.sim.excite.GroundMotion, got {type(self.ground).__name__}")
+            if self.pulses:
+                raise InputError("ground motion and pulses together are not supported: a pulse's DOF "
+                                 "would be prescribed relative to the moving base")
+            self.ground.base_bodies(self.model)
 
     def term(self, name: str):
         """The term called ``name``."""
@@ -257,10 +267,13 @@ def from_scene(scene) -> SceneSetup:
                           omega0_ratio=dmp.omega0_ratio)
     else:
         terms = rbsm_terms(model, dmp.rotational_zeta, dmp.mortar_d, dmp.mortar_dbar, lattice.omega_spin)
-    pulses, u0, stiff = [], None, None
+    pulses, u0, stiff, ground = [], None, None, None
     for ex in scene.excitation:
         if ex.kind == "pulse":
             pulses.append(Pulse.at(model, ex.at, ex.dof, ex.amplitude, ex.omega))
+            continue
+        if ex.kind == "ground":
+            ground = GroundMotion.from_file(ex.record, ex.edge, ex.scale, ex.dof)
             continue
         if ex.kind == "random":
             u = random_state(model, ex.amplitude, ex.seed or 0)
@@ -277,4 +290,4 @@ def from_scene(scene) -> SceneSetup:
         u0 = u0.copy()
         u0[:, 2] = 0.0                       # the C-hat model has no theta (eliminated, Sec. 6.1)
     source = pulses[0].body if pulses else model.center_body()
-    return SceneSetup(System(model, terms, pulses), lattice, u0, source)
+    return SceneSetup(System(model, terms, pulses, ground), lattice, u0, source)
