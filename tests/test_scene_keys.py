@@ -35,6 +35,10 @@ SPHERES = {"wall": {"pattern": "hex_spheres", "radius": 0.5},
            "time": {"t_end": 5e-2},
            "output": {"every": 1, "snapshots": []}}
 DRAWN = {**WALL, "output": {"every": 1, "snapshots": [4e-4], "fields": ["umag"]}}
+RECORDS = Path(__file__).parent / "data"
+GROUND = {**WALL, "boundary": {"bottom": "fixed"},
+          "excitation": [{"kind": "ground", "edge": "bottom", "record": str(RECORDS / "ground_record.csv")}],
+          "output": {"every": 1, "snapshots": [], "probe": [{"name": "A", "at": [0.06, 0.03]}]}}
 BASES = {
     "wall": WALL,
     "spheres": SPHERES,
@@ -45,6 +49,7 @@ BASES = {
     "drawn": DRAWN,
     "anim": {**DRAWN, "output": {**DRAWN["output"], "animation": "gif", "frames": 3}},
     "probe": {**WALL, "output": {**WALL["output"], "probe": [{"name": "A", "at": [0.06, 0.03]}]}},
+    "ground": GROUND,
 }
 
 # (key, base, {dotted path: new value or DEL}, "effect" | "refused", key named by the error)
@@ -97,6 +102,20 @@ CASES = [
     ("excitation.random.kind", "random", {"excitation": DEL}, E, None),
     ("excitation.random.amplitude", "random", {"excitation.0.amplitude": 2e-6}, E, None),
     ("excitation.random.seed", "random", {"excitation.0.seed": 2}, E, None),
+    ("excitation.ground.kind", "ground", {"excitation": DEL}, E, None),
+    ("excitation.ground.kind", "ground", {"excitation": GROUND["excitation"] + [PULSE]}, R, "excitation[1].kind"),
+    ("excitation.ground.edge", "ground", {"excitation.0.edge": "top", "boundary.bottom": DEL,
+                                          "boundary.top": "fixed"}, E, None),
+    ("excitation.ground.edge", "ground", {"boundary.bottom": DEL}, R, "excitation[0].edge"),
+    ("excitation.ground.edge", "ground", {"boundary.left": "fixed"}, R, "boundary.left"),
+    ("excitation.ground.record", "ground", {"excitation.0.record": str(RECORDS / "ground_record_b.csv")}, E, None),
+    ("excitation.ground.record", "ground", {"excitation.0.record": str(RECORDS / "missing.csv")}, R,
+     "excitation[0].record"),
+    ("excitation.ground.record", "ground", {"time.t_end": 2e-3}, R, "excitation[0].record"),   # ends at 1 ms
+    ("excitation.ground.scale", "ground", {"excitation.0.scale": 2.0}, E, None),
+    ("excitation.ground.scale", "ground", {"excitation.0.scale": 0.0}, R, "excitation[0].scale"),
+    ("excitation.ground.dof", "ground", {"excitation.0.dof": "a2"}, E, None),
+    ("excitation.ground.dof", "ground", {"excitation.0.dof": "u2"}, R, "excitation[0].dof"),
     ("damping.rotational_zeta", "wall", {"damping.rotational_zeta": 0.1}, E, None),
     ("damping.mortar_d", "wall", {"damping.mortar_d": 1e5}, E, None),
     ("damping.mortar_dbar", "wall", {"damping.mortar_dbar": 1e5}, E, None),
@@ -126,6 +145,9 @@ CASES = [
     ("output.overlay_fronts", "drawn", {"output.overlay_fronts": False, "output.fields": []}, R,
      "output.overlay_fronts"),
     ("output.every", "wall", {"output.every": 2}, E, None),
+    ("output.frame", "ground", {"output.frame": "total"}, E, None),
+    ("output.frame", "wall", {"output.frame": "total"}, R, "output.frame"),     # no ground motion
+    ("output.frame", "ground", {"output.frame": "base"}, R, "output.frame"),
     ("output.vtk", "drawn", {"output.vtk": True}, E, None),
     ("output.vtk", "wall", {"output.vtk": True}, R, "output.vtk"),      # no snapshots to write
     ("scene.precision", "wall", {"scene.precision": "f32"}, E, None),   # last: it restarts Taichi
