@@ -35,8 +35,7 @@ def write_record(path, t, a1, a2=None):
     a2 = np.zeros_like(t) if a2 is None else a2
     with open(path, "w") as fh:
         fh.write("t,a1,a2\n")
-        for row in zip(t, a1, a2):
-            fh.write(",".join(f"{v:.17g}" for v in row) + "\n")
+        fh.writelines(",".join(f"{v:.17g}" for v in row) + "\n" for row in zip(t, a1, a2))
     return path
 
 
@@ -176,7 +175,7 @@ def test_resonant_record_grows_as_the_modal_solution(tmp_path, method):
                                             ("pds", "rotational_zeta = 0.02\n")])
 def test_work_base_is_the_work_of_the_base_reactions(tmp_path, method, damping):
     """work_base(t) = int_0^t sum_b R_b . v_g, R_b = m_b a_g + (K u + C v)_b (total frame)."""
-    w1, _, _, setup = first_mode(method)
+    w1 = first_mode(method)[0]
     T1 = 2 * math.pi / w1
     t = np.linspace(0.0, 4 * T1, 401)
     x = (math.pi * (w1 / (2 * math.pi)) * (t - 1.5 * T1)) ** 2
@@ -312,7 +311,7 @@ def test_cli_bad_record_exits_2(tmp_path):
     p = tmp_path / "scene.toml"
     p.write_text(scene_text())
     r = subprocess.run([sys.executable, "-m", "tibrick", "run", str(p), "--out", str(tmp_path / "out")],
-                       capture_output=True, text=True)
+                       capture_output=True, text=True, check=False)
     assert r.returncode == 2, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip() and "ticache" not in ln]
     assert len(lines) == 1 and "rec.csv" in lines[0] and "row 4" in lines[0], r.stderr
@@ -321,5 +320,5 @@ def test_cli_bad_record_exits_2(tmp_path):
 def test_read_record_rows_skip_comments(tmp_path):
     p = write_record(tmp_path / "r.csv", np.array([0.0, 1.0]), np.array([1.0, 2.0]))
     p.write_text("# a comment\n" + p.read_text() + "\n")
-    t, a, rows = read_record(p, rows=True)
+    _, a, rows = read_record(p, rows=True)
     assert list(rows) == [3, 4] and np.allclose(a[:, 0], [1, 2])

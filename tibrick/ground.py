@@ -11,7 +11,6 @@ import numpy as np
 
 from .errors import InputError
 
-
 GROUND_HEADER = ("t", "a1", "a2")
 
 

@@ -42,7 +42,7 @@ __all__ = [
 from .vocab import (ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
                     EDGES, EXCITATION_KINDS, FIELDS, METHODS, OMEGA0_RATIO_MAX, PATTERNS, PERIODIC_AXES, PRECISIONS,
                     STRIPS)
-from .vocab import FRAMES, GROUND_DOFS  # noqa: E402  ([[excitation]] kind = "ground", output.frame)
+from .vocab import FRAMES, GROUND_DOFS  # [[excitation]] kind = "ground", output.frame
 
 
 #: bodies per course / courses of a brick wall when neither nx/width nor ny/height is given

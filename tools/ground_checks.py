@@ -55,8 +55,7 @@ def first_mode(method):
 def scene(d: Path, t, a1, a2, method, **kw):
     with open(d / "rec.csv", "w") as fh:
         fh.write("t,a1,a2\n")
-        for row in zip(t, a1, a2):
-            fh.write(",".join(f"{v:.17g}" for v in row) + "\n")
+        fh.writelines(",".join(f"{v:.17g}" for v in row) + "\n" for row in zip(t, a1, a2))
     (d / "s.toml").write_text(text(method, "rec.csv", **kw))
     return load(d / "s.toml")
 

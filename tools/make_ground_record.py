@@ -38,8 +38,7 @@ def main(argv=None) -> None:
     t, a = record()
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write("t,a1,a2\n")
-        for ti_, (x, y) in zip(t, a):
-            fh.write(f"{ti_:.10g},{x:.10g},{y:.10g}\n")
+        fh.writelines(f"{s:.10g},{x:.10g},{y:.10g}\n" for s, (x, y) in zip(t, a))
     print(args.out)
 
 

@@ -209,7 +209,7 @@ class GroundTable:
         self.dt = float(dt)
         t_max = ground.t_last if t_max is None else min(float(t_max), ground.t_last)
         self.t_max = t_max
-        self.n = int(math.ceil(t_max / self.dt - 1e-9)) + 10
+        self.n = math.ceil(t_max / self.dt - 1e-9) + 10
         self.t_end = (self.n - 1) * self.dt
         acc = ground.acceleration(np.arange(self.n) * self.dt)
         tab = np.zeros((self.n, 3))

@@ -35,8 +35,8 @@ class's blocks are compiled in as constants.  Prescribed DOFs
 (:class:`tibrick.sim.excite.PulseTable`) are set to f(t) every step; fixed
 bodies are never updated and stay at zero.
 
-Ground motion (:class:`tibrick.sim.excite.GroundMotion`, ``system.ground``)
----------------------------------------------------------------------------
+Ground motion (:class:`tibrick.ground.GroundMotion`, ``system.ground``)
+-----------------------------------------------------------------------
 The state is then the displacement relative to the moving base, y = u - r u_g(t)
 (r: the rigid translation; the fixed bodies are the base, y = 0 there), and every
 free body feels the inertial load -m a_g(t_n) (its acceleration gets -a_g, read from
@@ -151,7 +151,7 @@ class Integrator:
         self.WG = ti.field(ti.f64, shape=n if self.has_ground else 1)   # per body: work of -m a_g
         self.gw = ti.field(ti.f64, shape=2)                  # [0] the sum of WG, [1] the current half kick
         self._gw0 = 0.0                                      # the half kick's value at set_state
-        self._gref = (0.0, np.zeros(2), np.zeros(2))         # (t, v_g, P_rel) at set_state
+        self._gref = 0.0                                     # v_g . P_rel + m_tot |v_g|^2 / 2 at set_state
         ctx = Context(n=n, ft=self.ft, npf=self.npf, cls=tab["cls"], rep=tab["rep"], fast_rep=fast_rep,
                       static_off=static_off)
         for t in terms:

@@ -321,7 +321,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         ug, vg, ag = ground.motion(energy["t"])
         ground_summary = {
             "record": ground.source, "edge": ground.edge, "dof": ground.dof, "scale": ground.scale,
-            "frame": scene.output.frame, "base_bodies": int(len(ground.base_bodies(model))),
+            "frame": scene.output.frame, "base_bodies": len(ground.base_bodies(model)),
             "record_t_end": ground.t_last,
             "peak_acceleration": [float(v) for v in np.max(np.abs(ground.a), 0)],
             "base_displacement_final": [float(v) for v in ug[-1]],
