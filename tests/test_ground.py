@@ -108,6 +108,23 @@ def test_record_integrals_exact_for_piecewise_linear(tmp_path):
     assert np.all(only.motion(s)[2][:, 1] == 0)
 
 
+@pytest.mark.parametrize("method,damping", [("rbsm", "mortar_d = 2e6\nmortar_dbar = 1e6\n"), ("pds", ""),
+                                            ("pds", "omega0_ratio = 0.4\n")])
+def test_rigid_translation_strains_nothing(method, damping):
+    """The relative formulation needs K r = 0 and C r = 0 (docs/ground.md): every method's
+    stiffness and damping leave a rigid translation of the whole wall alone."""
+    from tibrick.sim.system import from_scene
+
+    s = from_scene(loads(scene_text(method=method, damping=damping, ground=False))).system
+    K, C = s.stiffness_matrix(), s.damping_matrix()
+    for k in (0, 1):
+        r = np.zeros(K.shape[0])
+        r[k::3] = 1.0
+        assert abs(K @ r).max() < 1e-14 * abs(K).max()
+        if C.nnz:
+            assert abs(C @ r).max() < 1e-14 * abs(C).max()
+
+
 # ---------------------------------------------------------------------------- (a) rigid
 @pytest.mark.parametrize("method,precision", [("rbsm", "f64"), ("pds", "f32")])
 def test_slow_base_motion_is_rigid(tmp_path, method, precision):
