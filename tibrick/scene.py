@@ -521,7 +521,7 @@ def _key_parts(key: str) -> list[str | int] | None:
     parts: list[str | int] = []
     for seg in key.split("."):
         seg = seg.strip()
-        if seg.isdigit():
+        if seg.isascii() and seg.isdigit():        # not "²": isdigit() alone takes it, int() does not
             parts.append(int(seg))
             continue
         m = _SEG_RE.fullmatch(seg)
@@ -559,6 +559,9 @@ def parse_override(text: str, file: str = "<--set>") -> tuple[list[str | int], A
     try:
         parsed = tomllib.loads(f"v = {raw_value}")
         value = parsed["v"] if set(parsed) == {"v"} else raw_value
+    except RecursionError:                      # tomllib recurses once per nesting level
+        raise SceneError(file, _dotted(parts), raw_value, "nested too deeply to read as a TOML value",
+                         from_set=True) from None
     except tomllib.TOMLDecodeError:
         if raw_value[:1] in ("[", "{"):        # a list or table meant, not a bare string
             kind = "list" if raw_value[0] == "[" else "table"
@@ -660,6 +663,9 @@ def loads(text: str, overrides: Iterable[str] = (), source: str = "<string>") ->
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(source, allowed=f"TOML syntax error: {exc}") from None
+    except RecursionError:                      # tomllib recurses once per nesting level
+        raise SceneError(source, allowed="TOML nested too deeply to read (arrays or inline tables "
+                                         "inside one another)") from None
     done = apply_overrides(raw, overrides, file=source)
     return _build(raw, source, overridden=done)
 
@@ -668,6 +674,7 @@ def from_dict(d: Mapping, source: str = "<dict>", overrides: Iterable[str] = ())
     """Validate a scene given as a dict shaped like the TOML file."""
     if not isinstance(d, Mapping):
         raise SceneError(source, allowed=f"a scene must be a dict of sections, not {type(d).__name__}")
+    _check_depth(d, source)
     raw = _plain(copy.deepcopy(dict(d)))
     done = apply_overrides(raw, overrides, file=source)
     return _build(raw, source, overridden=done)
@@ -813,8 +820,29 @@ def _default_name(source: str) -> str:
     return stem if _NAME_RE.fullmatch(stem) else "scene_" + stem
 
 
+#: nesting deeper than this (lists and tables inside one another) is refused before
+#: anything recurses over it; a scene needs 3 ([[output.probe]] at = [x, y])
+MAX_DEPTH = 32
+
+
+def _check_depth(raw, file: str) -> None:
+    """SceneError naming the first value nested more than MAX_DEPTH deep (no recursion)."""
+    stack = [((), raw, 0)]
+    while stack:
+        path, node, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            key = _dotted(path) if path and isinstance(path[0], str) else None
+            raise SceneError(file, key, "[...]" if key else MISSING,
+                             f"nested more than {MAX_DEPTH} levels deep (lists and tables inside one another)")
+        if isinstance(node, Mapping):
+            stack.extend((path + (str(k),), v, depth + 1) for k, v in node.items())
+        elif isinstance(node, (list, tuple)):
+            stack.extend((path + (i,), v, depth + 1) for i, v in enumerate(node))
+
+
 def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     c = _Checker(file, overridden)
+    _check_depth(raw, file)
     raw_copy = copy.deepcopy(raw)
     for name, value in raw.items():
         if name not in SECTIONS:
