@@ -1,4 +1,5 @@
 """Contact operators: derived from the energy, checked by independent routes."""
+import functools
 import math
 
 import numpy as np
@@ -49,7 +50,17 @@ def test_lattice_cells_match_thesis_tables():
     assert len(brick_cell("stack_bond").contacts) == 2
 
 
-@pytest.mark.parametrize("idx", range(7))
+N_CONTACTS = 10          # 3 running bond, 2 stack bond, 3 hex spheres, 2 half-brick (off-centre)
+HALF_BRICK = (8, 9)
+
+
+def test_all_contacts_count():
+    assert len(all_contacts()) == N_CONTACTS
+    for i in HALF_BRICK:                                 # the two off-centre ones are where they should be
+        assert not np.allclose(all_contacts()[i][0].arm_a, -all_contacts()[i][0].arm_b)
+
+
+@pytest.mark.parametrize("idx", range(N_CONTACTS))
 def test_pair_operator_symmetric_psd_and_null_space(idx):
     c, kn, kt = all_contacts()[idx]
     for plane in (False, True):
@@ -85,7 +96,7 @@ def _energy_eq42(c, kn, kt, qa, qb):
     return val
 
 
-@pytest.mark.parametrize("idx", [0, 1, 4, 5, 6])
+@pytest.mark.parametrize("idx", [0, 1, 4, 5, 6, *HALF_BRICK])
 def test_energy_and_forces_against_direct_integration(idx):
     c, kn, kt = all_contacts()[idx]
     rng = np.random.default_rng(idx)
@@ -176,3 +187,56 @@ def test_touching_rejects_corner_and_gap():
     s = L.sphere(0.1)
     assert L.touching(s, [0, 0], s, [0.2, 0.0]) is not None
     assert L.touching(s, [0, 0], s, [0.2 * math.cos(0.3), 0.2 * math.sin(0.3) + 1e-3]) is None
+
+
+def test_straight_wall_half_bricks_against_the_energy():
+    """A straight-edged running bond wall (half blocks close its odd courses, off-centre
+    contacts on both sides): the assembled K's energy 1/2 u.K.u and forces -K u equal
+    the direct integration of Eq. 4.2 over every contact face of the built model, and
+    -K u equals the central finite difference of that energy."""
+    from tibrick.geometry.builder import build_wall
+    from tibrick.operators import assemble
+
+    m = build_wall("running_bond", 3, 4, a=(0.03, 0.015, 0.02), k=K_BR, h=H_BR, edges="straight")
+    halves = np.flatnonzero(np.isclose(m.half[:, 0], 0.015))
+    assert len(halves) == 4                              # 2 per odd course
+    off = [c for c in m.type_contacts if not np.allclose(c.arm_a, -c.arm_b)]
+    assert len(off) >= 2
+    K = assemble.stiffness_matrix(m).toarray()
+    rng = np.random.default_rng(3)
+    u = rng.standard_normal((m.n_bodies, 3)) * np.array([1e-4, 1e-4, 1e-3])
+
+    def energy(u, rule=None):
+        """Eq. 4.2 summed over the contacts: scipy.dblquad (rule None) or a 3 x 3 Gauss rule
+        (exact for the quadratic density, and not the 2 x 2 rule of the code under test)."""
+        tot = 0.0
+        for a, b, t in zip(m.contact_a, m.contact_b, m.contact_type):
+            c = m.type_contacts[t]
+            qa, qb = np.zeros(6), np.zeros(6)
+            qa[[0, 1, 5]], qb[[0, 1, 5]] = u[a], u[b]
+            if rule is None:
+                tot += _energy_eq42(c, K_BR, H_BR, qa, qb)
+                continue
+            xg, wg = rule
+            for xt, wt in zip(xg * c.half_t, wg * c.half_t):
+                for xs, ws in zip(xg * c.half_s, wg * c.half_s):
+                    rho = xt * c.t + xs * c.s
+                    lv = qb[:3] + np.cross(qb[3:], c.arm_b + rho) - qa[:3] - np.cross(qa[3:], c.arm_a + rho)
+                    tot += wt * ws * 0.5 * (K_BR * (c.n @ lv) ** 2 + H_BR * ((c.t @ lv) ** 2 + (c.s @ lv) ** 2))
+        return tot
+
+    q = u.reshape(-1)
+    e_ref = energy(u)
+    assert 0.5 * q @ K @ q == pytest.approx(e_ref, rel=1e-10)
+    gauss3 = np.polynomial.legendre.leggauss(3)
+    assert energy(u, gauss3) == pytest.approx(e_ref, rel=1e-10)
+    energy = functools.partial(energy, rule=gauss3)
+    # the generalised forces on a half block and on a full block beside it, by FD of the energy
+    for body in (int(halves[0]), int(halves[0]) + 1):
+        for d in range(3):
+            hstep = 1e-6 * (1e-3 if d == 2 else 1e-4)
+            up, um = u.copy(), u.copy()
+            up[body, d] += hstep
+            um[body, d] -= hstep
+            fd = -(energy(up) - energy(um)) / (2 * hstep)
+            assert (-K @ q)[3 * body + d] == pytest.approx(fd, rel=1e-6, abs=1e-9 * np.abs(K @ q).max())
