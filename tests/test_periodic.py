@@ -58,7 +58,6 @@ def test_periodic_supercell_matches_cfis(tmp_path, wall, t_end):
     res = verify_periodic(tmp_path)
     assert res["model"] == "cfis" and all(r["omega_model"] == r["omega_cfis"] for r in res["modes"])
     assert res["n_wavevectors"] >= 20 and res["n_modes"] >= 60
-    print("periodic max_rel_err", wall["pattern"], res["max_rel_err"], res["median_rel_err"])
     assert res["max_rel_err"] < 1e-6            # exact discrete test: measured 2.5e-8 (issue 9: was 5e-3)
     assert res["passed"]
 

@@ -208,9 +208,19 @@ def test_animation_gif_and_mp4(tmp_path):
     assert not np.array_equal(imgs[0], imgs[2])
     mp4 = R.render_animation(tmp_path / "a.mp4", frames, x, shape_kind="box", half=(A1, A2),
                              width_px=320, fps=4)
-    assert mp4.endswith((".mp4", ".gif"))
-    from pathlib import Path
-    assert Path(mp4).stat().st_size > 500
+    # a real MP4 (imageio-ffmpeg is a dependency): the ISO base media 'ftyp' box, H.264, 3 frames
+    # that ffmpeg reads back with the size written
+    assert mp4 == str(tmp_path / "a.mp4")
+    head = (tmp_path / "a.mp4").read_bytes()[:64]
+    assert head[4:8] == b"ftyp"
+    import imageio.v2 as iio2
+    with iio2.get_reader(mp4, format="FFMPEG") as rd:
+        meta = rd.get_meta_data()
+        back = [im for im in rd]
+    assert meta["codec"].startswith("h264") and meta["fps"] == pytest.approx(4)
+    assert len(back) == 3 and back[0].shape == imgs[0].shape[:2] + (3,)
+    assert back[0].std() > 10                                  # a picture, not a blank frame
+    assert not np.array_equal(back[0], back[2])
 
 
 def test_profiles(tmp_path):
@@ -252,16 +262,38 @@ def test_profiles_from_snapshots(tmp_path):
     assert (tmp_path / "pp.png").stat().st_size > 1000
 
 
-def test_mp4_falls_back_to_gif(tmp_path, monkeypatch):
+def test_mp4_never_falls_back_to_gif(tmp_path, monkeypatch):
+    """Asked for an MP4, ffmpeg failing: a one-line InputError (exit 2), and no file, GIF or MP4."""
     import imageio.v2 as iio2
+    from tibrick.errors import InputError
 
     def broken(*a, **k):
-        raise RuntimeError("no ffmpeg here")
+        raise RuntimeError("no ffmpeg\nhere")
 
     monkeypatch.setattr(iio2, "get_writer", broken)
     x = wall(20, 16)
     frames = [(t, np.hypot(*x.T) * t) for t in (1.0, 2.0)]
-    out = R.render_animation(tmp_path / "b.mp4", frames, x, shape_kind="box", half=(A1, A2),
-                             width_px=240)
-    assert out == str(tmp_path / "b.gif")
-    assert (tmp_path / "b.gif").stat().st_size > 500 and not (tmp_path / "b.mp4").exists()
+    with pytest.raises(InputError, match="cannot write the MP4 animation: ffmpeg failed: no ffmpeg here") as exc:
+        R.render_animation(tmp_path / "b.mp4", frames, x, shape_kind="box", half=(A1, A2), width_px=240)
+    assert "\n" not in str(exc.value) and '"gif"' in str(exc.value)
+    assert not (tmp_path / "b.gif").exists() and not (tmp_path / "b.mp4").exists()
+
+
+def test_mp4_without_ffmpeg_exits_2_before_the_run(tmp_path):
+    """tibrick run with output.animation = "mp4" and no ffmpeg: exit 2, one line, before any
+    step is taken (nothing written), never a GIF in its place."""
+    import os
+    import subprocess
+    import sys
+
+    scene = tmp_path / "s.toml"
+    scene.write_text('[wall]\nnx = 4\nny = 4\n[[excitation]]\nkind = "pulse"\ndof = "u2"\namplitude = 1e-4\n'
+                     'omega = 4e4\n[time]\nt_end = 4e-4\n[output]\nsnapshots = [4e-4]\nanimation = "mp4"\n'
+                     'frames = 2\n')
+    env = {**os.environ, "IMAGEIO_FFMPEG_EXE": str(tmp_path / "no-such-ffmpeg")}
+    r = subprocess.run([sys.executable, "-m", "tibrick", "run", str(scene), "--out", str(tmp_path / "out"),
+                        "--quiet"], capture_output=True, text=True, env=env)
+    lines = [ln for ln in r.stderr.splitlines() if "ticache.lock" not in ln]
+    assert r.returncode == 2, r.stderr
+    assert len(lines) == 1 and 'output.animation = "mp4"' in lines[0] and "ffmpeg" in lines[0], lines
+    assert not (tmp_path / "out").exists()

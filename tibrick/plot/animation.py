@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import rundir
+from ..errors import InputError
 from ..analysis import fields as _fields
 from .maps import _field_figure, _scale, _title, default_overlays
 
@@ -24,6 +25,19 @@ def _write_gif(path, frames, fps):
     iio.imwrite(path, np.stack(frames), extension=".gif", duration=int(round(1000 / fps)), loop=0)
 
 
+def mp4_problem() -> str | None:
+    """Why an MP4 cannot be written here (no ffmpeg), or None when it can."""
+    try:
+        import imageio_ffmpeg
+
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
+    except Exception as exc:  # noqa: BLE001 - any failure means: no ffmpeg
+        return f"no ffmpeg for MP4 (imageio-ffmpeg: {' '.join(str(exc).split()) or type(exc).__name__})"
+    if not exe or not Path(exe).is_file():
+        return f"no ffmpeg for MP4 (imageio-ffmpeg found none at {exe!r})"
+    return None
+
+
 def render_animation(path, frames, x, *, shape_kind: str, half=None, radius=None,
                      fps: float = 10.0, title: str | None = None, label: str | None = None,
                      normalise: bool = True, signed: bool | None = None, vmax: float | None = None,
@@ -33,8 +47,9 @@ def render_animation(path, frames, x, *, shape_kind: str, half=None, radius=None
     """An animation of a per-body field; returns the path written.
 
     Args:
-      path: ``.mp4`` (imageio-ffmpeg, libx264; falls back to a ``.gif`` next to it
-        when ffmpeg fails) or ``.gif``.
+      path: ``.mp4`` (imageio-ffmpeg, libx264) or ``.gif``.  An MP4 is an MP4 or an
+        :class:`~tibrick.errors.InputError` (one line: no ffmpeg, or ffmpeg failed),
+        never a GIF in its place; nothing is left under the name.
       frames: [(t, values (N,)), ...].
       x, shape_kind, half, radius: the bodies (fixed geometry).
       overlays: None, a list (the same every frame), or a callable t -> list
@@ -75,14 +90,14 @@ def render_animation(path, frames, x, *, shape_kind: str, half=None, radius=None
         if path.stat().st_size == 0:
             raise OSError("ffmpeg wrote an empty file")
         return str(path)
-    except Exception:
+    except Exception as exc:  # noqa: BLE001 - ffmpeg's failures come in many types
         try:
             path.unlink()
         except OSError:
             pass
-        gif = path.with_suffix(".gif")
-        _write_gif(gif, images, fps)
-        return str(gif)
+        why = mp4_problem() or f"ffmpeg failed: {' '.join(str(exc).split())[:200] or type(exc).__name__}"
+        raise InputError(f'{path}: cannot write the MP4 animation: {why}; ask for output.animation = "gif" '
+                         f'instead') from None
 
 
 def animate_snapshots(run_dir, field: str, out_path, lm=None, source_xy="center", *,

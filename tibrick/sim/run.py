@@ -139,6 +139,12 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     if not isinstance(scene, Scene):
         scene = load_scene(scene, list(overrides))
     plausible.warn(plausible.scene_problems(scene))      # one line each on stderr; the run goes on
+    if render and write and scene.output.animation == "mp4" and scene.output.snapshots:
+        from ..plot.animation import mp4_problem
+
+        why = mp4_problem()                 # before the run, not after it: an MP4 or exit 2, never a GIF
+        if why:
+            raise InputError(f'{scene.path}: output.animation = "mp4": {why}; use "gif" or install imageio-ffmpeg')
     prec = precision or scene.precision
     settings = runtime.ensure(arch, prec)
     out = Path(out_dir if out_dir is not None else scene.output.dir)
