@@ -254,16 +254,20 @@ class Integrator:
             if ti.static(self.beta[k] != 0.0):
                 b = ti.static(self.beta[k])
                 wn[k] = (wi[k] * (1.0 - b) + dt * a[k]) / (1.0 + b)
+        # the work of the dissipative forces over the step, at the velocity the body really has:
+        # on a prescribed DOF that is the pulse's (f(t_new) - f(t)) / dt, not the kick's wn (a DOF
+        # held at zero after its pulse does no work; counting dt a there made the balance O(dt))
+        wq = self._prescribe(i, fl, wn, t_new, 2)
         for m in ti.static(range(len(self.damp))):
-            self.D[m][i] += -dt * ti.cast(fd[m].dot(0.5 * (wi + wn)), ti.f64)
+            self.D[m][i] += -dt * ti.cast(fd[m].dot(0.5 * (wi + wq)), ti.f64)
         for m in ti.static(range(len(self.diag))):
             for k in ti.static(range(3)):
                 if ti.static(self.diag_beta[m][k] != 0.0):
-                    om = ti.cast(0.5 * (wi[k] + wn[k]), ti.f64)
+                    om = ti.cast(0.5 * (wi[k] + wq[k]), ti.f64)
                     self.D[ti.static(len(self.damp) + m)][i] += 2.0 * ti.static(self.diag_beta[m][k]) \
                         * ti.cast(self.cmass[c][k], ti.f64) * om * om
         un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
-        self.state.set_w(i, q, self._prescribe(i, fl, wn, t_new, 2))
+        self.state.set_w(i, q, wq)
         self.state.U[i, q] = un
 
     @ti.func
