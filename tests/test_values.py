@@ -114,9 +114,11 @@ def test_two_bricks_probes_hold_the_analytic_values(two_bricks):
     w0 = math.sqrt(ka / mass)
     sol = solve_ivp(lambda s, y: [y[1], w0 ** 2 * (eq330(s, AMP, OMEGA_P) - y[0])], (0, T_END), [0.0, 0.0],
                     t_eval=t, rtol=1e-11, atol=1e-14 * AMP, method="DOP853", max_step=0.01 / w0)
-    # velocity Verlet's phase error (w0 dt)^2 / 24 per radian over w0 T_END radians, plus slack
-    tol = 3 * (w0 * DT) ** 2 / 24 * w0 * T_END * AMP + 1e-9 * AMP
+    # velocity Verlet's error is O((w0 dt)^2) of the amplitude (1.8e-4 here; measured 3.4e-6: the slow
+    # pulse, w / w0 = 0.3, is followed nearly statically)
+    tol = (w0 * DT) ** 2 * AMP
     err = np.abs(R[:, 0] - sol.y[0]).max()
+    print(f"\nVALUES two bricks: max |u - u_scipy| / A = {err / AMP:.3g} (tol {tol / AMP:.3g})")
     assert err < tol, (err, tol)
     assert np.abs(R[:, 0]).max() > 0.3 * AMP                      # it moved: the test has something to see
     np.testing.assert_allclose(R[:, 1:], 0.0, atol=1e-15 * AMP)
@@ -205,6 +207,7 @@ def test_damping_end_to_end_dissipates_and_balances(damped):
     assert e["total"][-1] < 0.7 * e["total"][after][0]
     # the centred balance closes to O(dt^2): measured 1.7e-6 at dt = dt_crit / 10 (1.9e-3 before the
     # integrator counted the held pulse DOF's dissipation at its real velocity, see test_hard_cases)
+    print(f"\nVALUES damping: balance error {np.abs(bal / bal[0] - 1).max():.3g}, dissipated {d}")
     assert np.abs(bal / bal[0] - 1).max() < 1e-5
     assert s["energy_max_rel_drift"] < 1e-5
     # the snapshot's energies by numpy
@@ -242,6 +245,9 @@ def test_damping_and_f32_through_the_command_line(damped, tmp_path):
     p64 = damped.probes["P"]
     np.testing.assert_allclose(t, damped.probe_t, rtol=1e-9)
     scale = np.abs(p64).max()                   # one scale: u1 and theta3 there are zero but for round-off
+    print(f"\nVALUES f32 CLI: max |p32 - p64| / max |p64| = {np.abs(p32['P'] - p64).max() / scale:.3g} "
+          f"(tol {tol:.3g}); dissipated f32/f64 - 1 = "
+          f"{s32['dissipated']['dashpot'] / s64['dissipated']['dashpot'] - 1:.3g}")
     assert scale > 0 and np.abs(p32["P"] - p64).max() <= tol * scale
     e32 = rundir.read_energy(tmp_path / "out")
     np.testing.assert_allclose(e32["dissipated"], damped.energy["dissipated"], rtol=tol,

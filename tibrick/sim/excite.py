@@ -73,7 +73,9 @@ class Pulse:
         """The contract's ``[[excitation]] kind = "pulse"``: ``at`` "center" or (x, y) m."""
         body = model.center_body() if isinstance(at, str) and at == "center" else model.nearest_body(at)
         if model.fixed[body]:
-            raise InputError(f"the pulse body {body} at {tuple(model.x[body])} is on a fixed edge")
+            x, y = (float(v) for v in model.x[body])
+            raise InputError(f"the pulse body {body} at ({x:.6g}, {y:.6g}) m is on a fixed edge: move the "
+                             f"pulse (excitation.at) to a free body, or free that edge")
         return cls(body, dof_index(dof), float(amplitude), float(omega), float(t0))
 
     @property
