@@ -280,6 +280,21 @@ def test_cli_speeds_with_fuzzed_file(tmp_path_factory, d):
     _assert_clean(rc, lines, d)
 
 
+@settings(FUZZ, max_examples=40)
+@given(d=mutated_scenes(), sets=st.lists(set_strings, max_size=2))
+def test_cli_run_validates_before_it_runs(tmp_path_factory, d, sets):
+    """``tibrick run`` on a fuzzed scene whose --out is an existing file: exit 2 with one line,
+    always (the scene's mistake, or the file in the way), and never a simulation started."""
+    base = tmp_path_factory.mktemp("r", numbered=True)
+    f, blocker = base / "s.toml", base / "taken"
+    f.write_text(to_toml(d), encoding="utf-8")
+    blocker.write_text("not a directory")
+    argv = ["run", str(f), "--out", str(blocker), "--quiet"] + [a for s in sets for a in ("--set", s)]
+    rc, out, lines = _cli(argv)
+    _assert_clean(rc, lines, argv)
+    assert rc == 2 and out == ""
+
+
 def test_cli_bad_files(tmp_path):
     (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00[scene]")
     (tmp_path / "dir.toml").mkdir()

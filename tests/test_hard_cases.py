@@ -133,7 +133,7 @@ def test_brick_aspect(method, length, height):
 
 # ---------------------------------------------------------------------------- the stone wall
 
-@pytest.mark.parametrize("name", ["stone_wall_rbsm.toml", "stone_wall_pds.toml"])
+@pytest.mark.parametrize("name", cases(("stone_wall_rbsm.toml",), ("stone_wall_pds.toml",)))
 def test_stone_wall(name):
     """omega_spin = 1.26e4 rad/s beside a 154 m/s s-wave (k/h = 43): the theory gives the
     thesis's numbers; the released wall, undamped, at dt = 0.9 dt_crit (the auto step) keeps
