@@ -32,7 +32,9 @@ SLOW = pytest.mark.slow
 
 
 def cases(*params, fast=0):
-    """pytest params, all but the first ``fast + 1`` marked slow (the CI suite runs one of each)."""
+    """pytest params, all but the first ``fast + 1`` marked slow (the CI suite runs one of most cases;
+    ``fast=-1``: all slow, for the cases whose point another CI test already makes: bricks of other
+    shapes, and exactly still fixed bodies, which test_all_edges_fixed_nothing_moves checks)."""
     return [pytest.param(*p, marks=() if i <= fast else SLOW) for i, p in enumerate(params)]
 
 
@@ -123,7 +125,7 @@ def test_h_over_k(method, ratio):
 # ---------------------------------------------------------------------------- brick aspect
 
 @pytest.mark.parametrize("length,height,method", cases((0.30, 0.03, "rbsm"), (0.03, 0.03, "pds"),
-                                                      (0.30, 0.03, "pds"), (0.03, 0.03, "rbsm"), fast=0))
+                                                      (0.30, 0.03, "pds"), (0.03, 0.03, "rbsm"), fast=-1))
 def test_brick_aspect(method, length, height):
     """Bricks 10:1 and 1:1 (the default is 2:1): stable at dt_crit / 2, energy bounded."""
     sc = scene(method, brick={"length": length, "height": height})
@@ -186,7 +188,7 @@ def test_pds_single_course_exits_2(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("method", cases(("pds",), ("rbsm",)))
+@pytest.mark.parametrize("method", cases(("pds",), ("rbsm",), fast=-1))
 def test_one_fixed_edge(method):
     """A cantilever (bottom fixed): the fixed course stays exactly still (u = v = 0.0, bit
     for bit) and the energy is bounded."""
