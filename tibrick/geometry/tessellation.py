@@ -122,9 +122,12 @@ def require_triangles(model: Model, where: str = "method = \"pds\"") -> Triangle
     covered[tri.corners.reshape(-1)] = True
     if tri.n == 0 or not covered[~model.fixed].all():
         lost = int((~covered & ~model.fixed).sum())
+        why = ("stack bond: four blocks meet at each corner and diagonal blocks do not touch; PDS needs "
+               "running_bond or hex_spheres" if model.pattern == "stack_bond" else
+               "a single course or row, a lone body or too small a domain has none: PDS needs bodies "
+               "touching across courses (rows), e.g. wall.ny >= 2 or a larger wall.radius")
         raise InputError(f"{where}: the {model.pattern} packing has {lost} free bodies that are a corner of "
-                         "no triangle of three mutually touching blocks (stack bond: four blocks meet at "
-                         "each corner and diagonal blocks do not touch); PDS needs running_bond or hex_spheres")
+                         f"no triangle of three mutually touching blocks ({why})")
     return tri
 
 
