@@ -24,7 +24,7 @@ from ..errors import InputError
 from ..operators import contact as _contact
 from ..vocab import BRICK_PATTERNS as WALL_PATTERNS, EDGE_STYLES as EDGE_KINDS, EDGES as EDGE_NAMES
 from .lattice import Contact, Shape, box, sphere, touching
-from .model import Model
+from .model import Model, unique_rows
 
 
 # ---------------------------------------------------------------------------- contacts
@@ -70,9 +70,7 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
     pa, pb = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
     d = x[pb] - x[pa]
     quantum = rtol * scale
-    key = np.column_stack([shape_id[pa], shape_id[pb], np.rint(d / quantum).astype(np.int64)])
-    classes, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    classes, first, inverse = unique_rows([shape_id[pa], shape_id[pb], np.rint(d / quantum).astype(np.int64)])
 
     type_of_class = np.full(len(classes), -1, dtype=np.int32)
     type_contacts: list[Contact] = []

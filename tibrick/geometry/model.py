@@ -50,6 +50,53 @@ def pair_slots(n: int, a: np.ndarray, b: np.ndarray):
     return body, np.arange(len(body)) - start[body], order, width
 
 
+def unique_rows(a, return_counts: bool = False):
+    """``np.unique(a, axis=0, return_index=True, return_inverse=True)`` of a 2-D numeric
+    array, by 1-D sorts: (rows, first, inverse[, counts]) in the same (lexicographic) order.
+
+    ``a`` may also be a list of (N,) or (N, k) arrays, taken as the columns of one
+    array side by side (not stacked in memory).  ``np.unique`` with ``axis=0`` sorts
+    the rows as structured records, 10 to 20 times slower than a sort of int64 keys;
+    at 1e7 bodies it was most of the build.  Here each column becomes order-preserving
+    integer codes (its offset from the minimum when its range is small, else its
+    rank), the codes are packed column by column into one int64 key (``key * range +
+    code``; re-ranked whenever the next product could overflow), and one 1-D
+    ``np.unique`` of the key gives the result.
+    """
+    parts = [np.asarray(a)] if not isinstance(a, (list, tuple)) else [np.asarray(p) for p in a]
+    cols = [c for p in parts for c in (p.reshape(len(p), -1).T if p.ndim != 1 else [p])]
+    n = len(parts[0])
+    if n == 0 or not cols:
+        rows = np.zeros((0 if n == 0 else 1, len(cols)))
+        first = np.zeros(0 if n == 0 else 1, np.int64)
+        out = (rows, first, np.zeros(n, np.int64))
+        return out + ((np.full(len(first), n, np.int64),) if return_counts else ())
+    key = np.zeros(n, np.int64)
+    bound = 1                                      # key < bound
+    limit = 1 << 62
+    for col in cols:
+        code = None
+        if np.issubdtype(col.dtype, np.integer):
+            lo, hi = int(col.min()), int(col.max())
+            if hi - lo < 4 * n + 16:
+                code, m = col.astype(np.int64) - lo, hi - lo + 1
+        if code is None:
+            _, code = np.unique(col, return_inverse=True)
+            code = code.reshape(-1).astype(np.int64)
+            m = int(code.max()) + 1
+        if bound * m >= limit:                     # compress the key to its ranks first
+            _, key = np.unique(key, return_inverse=True)
+            key = key.reshape(-1).astype(np.int64)
+            bound = int(key.max()) + 1
+        key = key * m + code
+        bound *= m
+    res = np.unique(key, return_index=True, return_inverse=True, return_counts=return_counts)
+    first, inverse = res[1], res[2].reshape(-1)
+    rows = np.column_stack([c[first] for c in cols]) if isinstance(a, (list, tuple)) else parts[0][first]
+    out = (rows, first, inverse)
+    return out + ((res[3],) if return_counts else ())
+
+
 @dataclass(eq=False)
 class Model:
     """A finite packing of rigid bodies joined by contacts (see module docstring).

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry.model import pair_slots
+from ..geometry.model import pair_slots, unique_rows
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,7 +110,7 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
     cross_id[body, slot] = np.concatenate([2 * ptype, 2 * ptype + 1])[order]
     cross = np.stack([ops[:, :3, 3:], ops[:, 3:, :3]], axis=1).reshape(-1, 3, 3)      # P_AB, P_BA
     selfb = np.stack([ops[:, :3, :3], ops[:, 3:, 3:]], axis=1).reshape(-1, 3, 3)      # P_AA, P_BB
-    sig, diag_id = np.unique(cross_id, axis=0, return_inverse=True)
+    sig, _, diag_id = unique_rows(cross_id)
     diag = np.zeros((len(sig), 3, 3))
     for s in range(ns):                       # in slot order: the same sums as a gather would make
         o = sig[:, s]

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry.model import unique_rows
+
 FIXED = 1          # class flags
 PRESCRIBED = 2
 FAST = 4           # a free class of the dominant signature (blocks compiled in)
@@ -36,12 +38,9 @@ def body_classes(flags: np.ndarray, mass_diag: np.ndarray, signatures) -> dict:
     mass_id (N,)).
     """
     n = len(flags)
-    _, mass_id = np.unique(np.asarray(mass_diag, float), axis=0, return_inverse=True)
-    mass_id = mass_id.reshape(-1)
-    key = np.column_stack([np.asarray(flags, np.int64), mass_id.astype(np.int64)]
-                          + [np.asarray(s, np.int64).reshape(n, -1) for s in signatures])
-    _, rep, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    inv = inv.reshape(-1)
+    _, _, mass_id = unique_rows(np.asarray(mass_diag, float))
+    _, rep, inv = unique_rows([np.asarray(flags, np.int64), mass_id]
+                              + [np.asarray(s).reshape(n, -1) for s in signatures])
     return dict(cls=inv.astype(np.int32), flags=np.asarray(flags, np.int32)[rep].copy(), rep=rep,
                 mass_id=mass_id)
 

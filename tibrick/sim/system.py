@@ -89,10 +89,16 @@ class System:
         terms (the rotational damping) are implicit in the kick and set no bound.
 
         The model's own springs alone take the cached estimate of
-        :func:`tibrick.operators.assemble.dt_crit`."""
+        :func:`tibrick.operators.assemble.dt_crit`, or above
+        :data:`tibrick.sim.spectrum.MATRIX_FREE_ABOVE` bodies the same Lanczos run
+        matrix-free (:func:`tibrick.sim.spectrum.dt_crit`: no CSR copy, f64)."""
         stiff = [t for t in self.terms if t.kind == "stiffness"]
         damp = [t for t in self.terms if t.kind == "damping"]
         if not damp and len(stiff) == 1 and getattr(stiff[0], "op", None) is rbsm.springs(self.model):
+            from . import spectrum
+
+            if self.model.n_bodies > spectrum.MATRIX_FREE_ABOVE:
+                return spectrum.dt_crit(self.model, stiff[0].op, tol)
             return assemble.dt_crit(self.model, tol)
         w = assemble.omega_max_of(self.stiffness_matrix(), self.model, tol)
         c = assemble.omega_max_of(self.damping_matrix(), self.model, tol) ** 2 if damp else 0.0
