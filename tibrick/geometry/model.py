@@ -64,7 +64,7 @@ def unique_rows(a, return_counts: bool = False):
     ``np.unique`` of the key gives the result.
     """
     parts = [np.asarray(a)] if not isinstance(a, (list, tuple)) else [np.asarray(p) for p in a]
-    cols = [c for p in parts for c in (p.reshape(len(p), -1).T if p.ndim != 1 else [p])]
+    cols = [c for p in parts for c in (p.reshape(len(p), int(np.prod(p.shape[1:]))).T if p.ndim != 1 else [p])]
     n = len(parts[0])
     if n == 0 or not cols:
         rows = np.zeros((0 if n == 0 else 1, len(cols)))

@@ -55,22 +55,22 @@ class BlockMatvec:
         self.calls = 0
 
     @ti.kernel
-    def _k_apply(self, q: ti.types.ndarray(dtype=ti.f64, ndim=2), out: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    def _k_apply(self, y: ti.types.ndarray(dtype=ti.f64, ndim=2), out: ti.types.ndarray(dtype=ti.f64, ndim=2),
                  s: ti.types.ndarray(dtype=ti.f64, ndim=2), col: ti.types.ndarray(dtype=ti.i32, ndim=2),
                  cid: ti.types.ndarray(dtype=ti.i32, ndim=2), did: ti.types.ndarray(dtype=ti.i32, ndim=1),
                  cross: ti.types.ndarray(dtype=ti.f64, ndim=3), diag: ti.types.ndarray(dtype=ti.f64, ndim=3)):
-        for i in range(q.shape[0]):
+        # y = S q (scaled on the host, once per product): out_i = s_i (D y_i + sum X y_j)
+        for i in range(y.shape[0]):
             d = did[i]
-            f0, f1, f2 = ti.f64(0.0), ti.f64(0.0), ti.f64(0.0)
-            x0, x1, x2 = s[i, 0] * q[i, 0], s[i, 1] * q[i, 1], s[i, 2] * q[i, 2]
-            f0 += diag[d, 0, 0] * x0 + diag[d, 0, 1] * x1 + diag[d, 0, 2] * x2
-            f1 += diag[d, 1, 0] * x0 + diag[d, 1, 1] * x1 + diag[d, 1, 2] * x2
-            f2 += diag[d, 2, 0] * x0 + diag[d, 2, 1] * x1 + diag[d, 2, 2] * x2
+            x0, x1, x2 = y[i, 0], y[i, 1], y[i, 2]
+            f0 = diag[d, 0, 0] * x0 + diag[d, 0, 1] * x1 + diag[d, 0, 2] * x2
+            f1 = diag[d, 1, 0] * x0 + diag[d, 1, 1] * x1 + diag[d, 1, 2] * x2
+            f2 = diag[d, 2, 0] * x0 + diag[d, 2, 1] * x1 + diag[d, 2, 2] * x2
             for k in ti.static(range(self.ns)):
                 o = cid[i, k]
                 if o >= 0:
                     j = col[i, k]
-                    y0, y1, y2 = s[j, 0] * q[j, 0], s[j, 1] * q[j, 1], s[j, 2] * q[j, 2]
+                    y0, y1, y2 = y[j, 0], y[j, 1], y[j, 2]
                     f0 += cross[o, 0, 0] * y0 + cross[o, 0, 1] * y1 + cross[o, 0, 2] * y2
                     f1 += cross[o, 1, 0] * y0 + cross[o, 1, 1] * y1 + cross[o, 1, 2] * y2
                     f2 += cross[o, 2, 0] * y0 + cross[o, 2, 1] * y1 + cross[o, 2, 2] * y2
@@ -79,9 +79,9 @@ class BlockMatvec:
             out[i, 2] = s[i, 2] * f2
 
     def __matmul__(self, v: np.ndarray) -> np.ndarray:
-        q = np.ascontiguousarray(np.asarray(v, np.float64).reshape(self.n, 3))
-        out = np.empty_like(q)
-        self._k_apply(q, out, self.s, self.col, self.cid, self.did, self.cross, self.diag)
+        y = np.asarray(v, np.float64).reshape(self.n, 3) * self.s
+        out = np.empty_like(y)
+        self._k_apply(y, out, self.s, self.col, self.cid, self.did, self.cross, self.diag)
         self.calls += 1
         return out.reshape(-1)
 
