@@ -104,14 +104,14 @@ def pareto_flags(points: list[dict], err: str, cost: str = "s_per_ms") -> list[b
 def table(points: list[dict]) -> str:
     fs = pareto_flags(points, "spectral_raw")
     ff = pareto_flags(points, "front")
-    lines = ["| method | precision | dt / dt_crit | dt (us) | steps | step loop (s per ms) | end to end (s per ms) "
+    lines = ["| method | precision | dt / dt_crit | dt (us) | steps | ms per step | step loop (s per ms) | end to end (s per ms) "
              "| spectral error, raw | spectral error, Verlet-mapped | wavefront error (p, s) | Pareto (spectral, front) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for p, a, b in zip(points, fs, ff):
         fr = p["fronts"]
         fstr = ", ".join(f"{fr[w]['rel_err']:.2%}" for w in ("p", "s") if w in fr)
         lines.append(f"| {p['method']} | {p['precision']} | {p['factor']:g} | {p['dt'] * 1e6:.3f} | {p['n_steps']} "
-                     f"| {p['s_per_ms']:.2f} | {p['e2e_per_ms']:.2f} | {p['spectral_raw']:.2%} "
+                     f"| {1e3 * p['step_wall_s'] / p['n_steps']:.2f} | {p['s_per_ms']:.2f} | {p['e2e_per_ms']:.2f} | {p['spectral_raw']:.2%} "
                      f"| {p['spectral_verlet']:.2%} | {fstr} | {'x' if a else ''}, {'x' if b else ''} |")
     return "\n".join(lines)
 
@@ -144,6 +144,10 @@ def plot(points: list[dict], path: Path, title: str) -> None:
             ax.step([p["s_per_ms"] for p in front], [100 * p[key] for p in front], where="post", color="k",
                     lw=0.8, ls=":", label="Pareto front")
         ax.set_xscale("log")
+        from matplotlib.ticker import FuncFormatter, NullFormatter
+
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("wall time per simulated ms, step loop (s)")
         ax.set_ylabel("error (%)")
         ax.set_title(label, fontsize=10)
@@ -182,11 +186,16 @@ def main(argv=None):
     ap.add_argument("--png", default="docs/pareto.png")
     ap.add_argument("--md", default="docs/performance.md")
     ap.add_argument("--no-docs", action="store_true", help="print the table; write no docs file")
+    ap.add_argument("--replot", action="store_true",
+                    help="no runs: redraw the plot and the table from the --json file of an earlier run")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     extra = [x for kv in args.set for x in ("--set", kv)]
     points = []
-    for method in args.methods:
+    if args.replot:
+        saved = json.loads(Path(args.json).read_text())
+        points, args.scene, args.set = saved["points"], saved["scene"], saved["overrides"]
+    for method in ([] if args.replot else args.methods):
         for prec in args.precisions:
             for f in args.factors:
                 out = Path(args.out) / f"{method}_{prec}_{f:g}"
@@ -205,7 +214,8 @@ def main(argv=None):
     print(tab)
     if args.no_docs:
         return
-    Path(args.json).write_text(json.dumps(dict(scene=args.scene, overrides=args.set, points=points), indent=1))
+    if not args.replot:
+        Path(args.json).write_text(json.dumps(dict(scene=args.scene, overrides=args.set, points=points), indent=1))
     plot(points, Path(args.png), f"{Path(args.scene).name}: {points[0]['n_bodies']} bodies, "
                                  f"{1e3 * points[0]['n_steps'] * points[0]['dt']:.2g} ms")
     body = (f"Scene `{args.scene}` ({points[0]['n_bodies']} bodies), `python tools/pareto.py`; "

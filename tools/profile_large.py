@@ -3,7 +3,8 @@
     python tools/profile_large.py scenes/large_wall_1e6.toml [--steps 1000] [--precision f64]
 
 Runs the same calls as ``tibrick run`` (:func:`tibrick.sim.run._run`), in order, and
-prints one line per phase: wall seconds, resident memory after it and the process's
+prints one line per phase: wall and CPU seconds (CPU: all threads; on a shared
+machine the steadier figure), resident memory after it and the process's
 peak so far (MB), and the peak per body (bytes).  Nothing is written.  The figures
 in docs/performance.md ("Large walls") come from this script and from
 ``/usr/bin/time -v python -m tibrick run ...``.
@@ -21,6 +22,11 @@ def rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
+def cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -34,16 +40,17 @@ def main(argv=None):
     args = ap.parse_args(argv)
 
     rows, n_bodies = [], [1]
-    clock = [time.perf_counter()]
+    clock = [time.perf_counter(), cpu_s()]
 
     def phase(name, **extra):
-        now = time.perf_counter()
-        rows.append(dict(phase=name, s=now - clock[0], rss_mb=rss_mb(), peak_mb=peak_mb(), **extra))
+        now, cpu = time.perf_counter(), cpu_s()
+        rows.append(dict(phase=name, s=now - clock[0], cpu_s=cpu - clock[1], rss_mb=rss_mb(), peak_mb=peak_mb(),
+                         **extra))
         r = rows[-1]
-        print(f"{name:28s} {r['s']:8.2f} s   rss {r['rss_mb']:8.0f} MB   peak {r['peak_mb']:8.0f} MB"
+        print(f"{name:28s} {r['s']:8.2f} s  cpu {r['cpu_s']:8.2f} s   rss {r['rss_mb']:8.0f} MB   peak {r['peak_mb']:8.0f} MB"
               f"   peak/body {r['peak_mb'] * 2**20 / n_bodies[0]:7.0f} B"
               + "".join(f"   {k} {v}" for k, v in extra.items()), flush=True)
-        clock[0] = time.perf_counter()
+        clock[0], clock[1] = time.perf_counter(), cpu_s()
 
     from tibrick import runtime
     from tibrick.scene import load
@@ -81,8 +88,9 @@ def main(argv=None):
     import taichi as ti
 
     ti.sync()
-    dt_adv = time.perf_counter() - clock[0]
-    phase("advance", steps=n_steps, body_steps_per_s=f"{n_steps * model.n_bodies / dt_adv:.3g}")
+    dt_adv, cpu_adv = time.perf_counter() - clock[0], cpu_s() - clock[1]
+    phase("advance", steps=n_steps, body_steps_per_s=f"{n_steps * model.n_bodies / dt_adv:.3g}",
+          body_steps_per_cpu_s=f"{n_steps * model.n_bodies / cpu_adv:.3g}")
     e = sim.energy()
     phase("energy()", total=f"{e['total']:.4g}")
     sim.energy()
