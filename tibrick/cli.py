@@ -2,7 +2,8 @@
 
 Exit status: 0 success; 1 internal error; 2 bad input (scene, option, value);
 3 numerical failure; 4 ``tibrick verify``: a check failed; 5 ``tibrick sweep``: some
-points failed; 130 interrupted (143 a sweep terminated by SIGTERM).
+points failed; 130 interrupted (143 terminated by SIGTERM: a sweep, or a run, which
+first writes a checkpoint).
 Every failure prints exactly one line on stderr and no traceback.  Standard
 output holds only what a command is asked for (with ``--json`` exactly the JSON
 document, with ``run --quiet`` exactly one line); progress, warnings and
@@ -21,7 +22,7 @@ import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
-from .errors import InputError, NumericalError, PlausibilityWarning, TibrickError
+from .errors import InputError, Interrupted, NumericalError, PlausibilityWarning, TibrickError
 from .vocab import ARCHS, DISPERSION_MODELS, MODELS, PRECISIONS
 
 __all__ = ["main", "build_parser"]
@@ -276,21 +277,56 @@ def cmd_estimate(args) -> int:
 
 
 def cmd_run(args) -> int:
+    if args.resume is not None:
+        return _cmd_resume(args)
+    if args.scene is None:
+        raise _UsageError("tibrick run: error: the following arguments are required: SCENE (or --resume RUN_DIR) "
+                          "(see tibrick run --help)")
+    if args.checkpoint_every is not None and args.checkpoint_every < 0:
+        raise InputError(f"--checkpoint-every {args.checkpoint_every}: must be an integer >= 0 "
+                         "(steps between checkpoints; 0: none)")
     scene = _load_scene(args, check=False)
     updates = {}
     if args.precision:
         updates["scene"] = {"precision": args.precision}
+    output = {}
     if args.out:
-        updates["output"] = {"dir": args.out}
+        output["dir"] = args.out
+    if args.checkpoint_every is not None:
+        output["checkpoint_every"] = args.checkpoint_every
+    if output:
+        updates["output"] = output
     if updates:
         scene = scene.replace(**updates)
     from . import rundir, runtime
 
     out = rundir.check_out_dir(scene.output.dir, args.overwrite)
     sim = _import("tibrick.sim.run", "the simulator", "run")
+    extra = {"force": True} if args.force else {}
     with runtime.stdout_to_stderr():           # stdout: the JSON or the run directory, nothing else
-        summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch, precision=scene.precision,
-                                overwrite=args.overwrite, quiet=args.quiet)
+        summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch or "auto", precision=scene.precision,
+                                overwrite=args.overwrite, quiet=args.quiet, **extra)
+    return _run_output(args, summary, out)
+
+
+def _cmd_resume(args) -> int:
+    """``tibrick run --resume RUN_DIR``: the scene, the options and the state are the checkpoint's."""
+    given = [name for name, v in (("SCENE", args.scene), ("--set", args.set), ("--out", args.out),
+                                  ("--precision", args.precision), ("--overwrite", args.overwrite),
+                                  ("--checkpoint-every", args.checkpoint_every), ("--force", args.force))
+             if v not in (None, False, [])]
+    if given:
+        raise InputError(f"--resume {args.resume}: {', '.join(given)} cannot be given with --resume: the run goes on "
+                         f"with the scene and options of {Path(args.resume) / 'scene.toml'} and its checkpoint")
+    from . import runtime
+
+    sim = _import("tibrick.sim.run", "the simulator", "run")
+    with runtime.stdout_to_stderr():
+        summary = sim.resume(args.resume, arch=args.arch, quiet=args.quiet, handle_signals=True).summary
+    return _run_output(args, summary, Path(args.resume))
+
+
+def _run_output(args, summary, out) -> int:
     if args.json:
         _print_json(summary)
         return 0
@@ -469,10 +505,25 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scene key, e.g. --set mortar.k=3.1e11 (repeatable)")
 
-    sp = sub.add_parser("run", help="simulate a scene and write the run directory")
-    scene_args(sp)
+    sp = sub.add_parser("run", help="simulate a scene and write the run directory",
+                        epilog="Exit status: 0 done, 2 bad input (or a full disk), 3 numerical failure (a dt above "
+                               "dt_crit, or the watchdog caught a blow-up: the last good state is left in "
+                               "RUN_DIR/snapshots/), 130 interrupted (Ctrl-C), 143 terminated (SIGTERM): both "
+                               "write a checkpoint first, and --resume RUN_DIR goes on.")
+    sp.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (TOML); not with --resume")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scene key, e.g. --set mortar.k=3.1e11 (repeatable)")
     sp.add_argument("--out", metavar="DIR", help="run directory (default: output.dir of the scene)")
-    sp.add_argument("--arch", choices=ARCHS, default="auto", help="Taichi backend (default auto)")
+    sp.add_argument("--arch", choices=ARCHS, default=None,
+                    help="Taichi backend (default auto; with --resume the checkpoint's)")
+    sp.add_argument("--checkpoint-every", type=int, metavar="N",
+                    help="write RUN_DIR/checkpoint/state.npz every N steps (default: output.checkpoint_every, "
+                         "0: only when interrupted)")
+    sp.add_argument("--resume", metavar="RUN_DIR",
+                    help="go on with the killed or interrupted run in RUN_DIR from its checkpoint")
+    sp.add_argument("--force", action="store_true",
+                    help="run a time.dt above dt_crit anyway (a warning; the watchdog stops the blow-up): "
+                         "for testing")
     sp.add_argument("--precision", choices=PRECISIONS, help="override scene.precision")
     sp.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     sp.add_argument("--quiet", action="store_true", help="no progress output; print only the run directory")
@@ -605,6 +656,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except NumericalError as exc:
         _err(f"{prog}: numerical failure: {_one_line(exc)}")
         return 3
+    except Interrupted as exc:
+        _err(f"{prog}: interrupted: {_one_line(exc)}")
+        return exc.exit_status
     except TibrickError as exc:
         _err(f"{prog}: error: {_one_line(exc)}")
         return getattr(exc, "exit_status", 1)

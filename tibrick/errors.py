@@ -2,6 +2,8 @@
 
 * :class:`InputError`: bad input (scene file, option, value): exit status 2.
 * :class:`NumericalError`: the simulation became unstable or non-finite: exit 3.
+* :class:`Interrupted`: a run stopped by SIGINT (exit 130) or SIGTERM (exit 143) after
+  writing a checkpoint; ``tibrick run --resume RUN_DIR`` goes on.
 
 Their ``str()`` is a single line, fit to print as the only line on stderr.
 """
@@ -24,6 +26,16 @@ class NumericalError(TibrickError):
     """A numerical failure: instability or non-finite values (exit 3)."""
 
     exit_status = 3
+
+
+class Interrupted(TibrickError):
+    """A run stopped on SIGINT / SIGTERM at a chunk boundary, its checkpoint written:
+    exit 130 (SIGINT) or 143 (SIGTERM)."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = int(signum)
+        self.exit_status = 143 if self.signum == 15 else 130
 
 
 class PlausibilityWarning(UserWarning):

@@ -169,6 +169,8 @@ __all__ = [
     "ENERGY_PLOT", "PROBES_PLOT", "VTK_DIR", "PVD_FILE", "SWEEP_CSV", "SWEEP_JSON",
     "run_complete", "write_figure", "vtu_name", "write_vtu", "read_vtu", "write_pvd", "read_pvd",
     "write_sweep", "read_sweep_csv", "read_sweep_json",
+    "CHECKPOINT_DIR", "CHECKPOINT_FILE", "write_checkpoint", "read_checkpoint", "remove_checkpoint",
+    "run_status",
 ]
 
 SUMMARY_FILE = "summary.json"
@@ -182,6 +184,8 @@ MANIFEST_FILE = "manifest.json"
 ENERGY_PLOT = "energy.png"
 PROBES_PLOT = "probes.png"
 VTK_DIR = "vtk"
+CHECKPOINT_DIR = "checkpoint"
+CHECKPOINT_FILE = "checkpoint/state.npz"
 PVD_FILE = "snapshots.pvd"
 SWEEP_CSV = "sweep.csv"
 SWEEP_JSON = "sweep.json"
@@ -245,7 +249,7 @@ def _run_dir_of(path: Path) -> Path:
     """The run directory a written file belongs to (``snapshots/`` and ``vtk/`` files:
     its parent)."""
     parent = path.parent
-    return parent.parent if parent.name in (SNAPSHOT_DIR, VTK_DIR) else parent
+    return parent.parent if parent.name in (SNAPSHOT_DIR, VTK_DIR, CHECKPOINT_DIR) else parent
 
 
 def write_figure(path, save: Callable[[Any], None]) -> Path:
@@ -430,14 +434,74 @@ def remove_recorded(run_dir) -> list[str]:
 
 
 def run_complete(run_dir) -> bool:
-    """Whether ``run_dir`` holds a finished run: ``summary.json`` (written last) is there
-    and is listed in the manifest (a directory of an older tibrick without a manifest:
-    ``summary.json`` alone)."""
+    """Whether ``run_dir`` holds a finished run: ``summary.json`` (written last) is there,
+    is listed in the manifest (a directory of an older tibrick without a manifest:
+    ``summary.json`` alone), and does not say ``"status": "interrupted"``."""
+    return run_status(run_dir) == "complete"
+
+
+def run_status(run_dir) -> str | None:
+    """``"complete"``, ``"interrupted"`` (a ``summary.json`` written on SIGINT / SIGTERM,
+    with a checkpoint to resume from), or None: no (listed, readable) summary, e.g. a
+    run that is still going, was killed or failed."""
     run_dir = Path(run_dir)
     if not (run_dir / SUMMARY_FILE).is_file():
-        return False
+        return None
     files = read_manifest(run_dir)
-    return files is None or SUMMARY_FILE in files
+    if files is not None and SUMMARY_FILE not in files:
+        return None
+    try:
+        d = json.loads((run_dir / SUMMARY_FILE).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    status = d.get("status", "complete") if isinstance(d, dict) else None
+    return status if status in ("complete", "interrupted") else None
+
+
+# ---------------------------------------------------------------------------- checkpoint/
+def write_checkpoint(run_dir, arrays: Mapping[str, Any], meta: Mapping) -> Path:
+    """``checkpoint/state.npz``: the arrays a run needs to go on (:mod:`tibrick.sim.run`:
+    the raw state, the dissipation records, the samples so far, each in its own
+    precision, so that a resumed run is bit-identical) and ``meta``, a JSON object
+    stored as the string array ``meta`` (step, t, n_steps, dt, the scene's TOML, ...).
+    Written atomically: a run killed while writing keeps the previous checkpoint."""
+    data = dict(arrays)
+    data["meta"] = np.array(json.dumps(meta))
+    return _write_npz(Path(run_dir) / CHECKPOINT_FILE, data)
+
+
+def read_checkpoint(run_dir) -> tuple[dict, dict]:
+    """``(arrays, meta)`` of :func:`write_checkpoint`'s file."""
+    path = Path(run_dir) / CHECKPOINT_FILE
+    if not path.is_file():
+        raise _fail(Path(run_dir), f"no {CHECKPOINT_FILE}: nothing to resume from (a run writes one every "
+                                   "output.checkpoint_every steps, --checkpoint-every N, and when it is "
+                                   "interrupted by Ctrl-C or SIGTERM)")
+    with _np_load(path, "the checkpoint") as z:
+        d = {k: z[k] for k in z.files}
+    try:
+        meta = json.loads(str(d.pop("meta")))
+    except (KeyError, ValueError) as exc:
+        raise _fail(path, f"cannot read the checkpoint ({type(exc).__name__}: {exc})") from None
+    return d, meta
+
+
+def remove_checkpoint(run_dir) -> None:
+    """Remove ``checkpoint/state.npz`` (and its folder when empty) once the run is complete."""
+    run_dir = Path(run_dir)
+    path = run_dir / CHECKPOINT_FILE
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        return
+    try:
+        path.parent.rmdir()
+    except OSError:
+        pass
+    files = read_manifest(run_dir)
+    if files is not None and CHECKPOINT_FILE in files:
+        text = json.dumps({"tibrick": 1, "files": sorted(set(files) - {CHECKPOINT_FILE})}, indent=1) + "\n"
+        _atomic(run_dir / MANIFEST_FILE, lambda f: f.write(text), binary=False, record_it=False)
 
 
 # ---------------------------------------------------------------------------- summary.json

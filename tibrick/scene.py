@@ -68,7 +68,7 @@ _KEYS = {
     "analysis": ("strips", "strip_width", "every"),
     "time": ("t_end", "dt", "dt_safety"),
     "output": ("dir", "snapshots", "fields", "probe", "animation", "frames",
-               "overlay_fronts", "every", "vtk"),
+               "overlay_fronts", "every", "vtk", "checkpoint_every"),
 }
 _PULSE_KEYS = ("kind", "at", "dof", "amplitude", "omega")
 _RELEASE_KEYS = ("kind", "edge", "force")
@@ -329,6 +329,7 @@ class Output:
     overlay_fronts: bool = True
     every: int = 10
     vtk: bool = False          # ParaView: vtk/t_<seconds>.vtu per snapshot and snapshots.pvd
+    checkpoint_every: int = 0  # steps between checkpoints under RUN_DIR/checkpoint/ (0: none)
 
 
 @dataclass(frozen=True)
@@ -1077,6 +1078,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         overlay_fronts=c.boolean(to, "output", "overlay_fronts", True),
         every=c.integer(to, "output", "every", 10),
         vtk=c.boolean(to, "output", "vtk", False),
+        checkpoint_every=c.integer(to, "output", "checkpoint_every", 0, lo=0),
     )
     # what is drawn: the PNGs of output.fields at each snapshot and the animation (frames of
     # output.fields[0]), both only when there is a snapshot; the fronts around a pulse source

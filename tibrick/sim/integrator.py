@@ -94,6 +94,9 @@ class Integrator:
         self.block_dim = int(block_dim)
         self.N = n = model.n_bodies
         on_cpu = self.settings["arch"] == "cpu"
+        # the reductions (energy, dissipated, norm) run in one thread on the CPU, body 0 first: an
+        # atomic sum over threads adds in a different order each time (docs/simulator.md, determinism)
+        self.serial_reduce = on_cpu
         self.serial = (on_cpu and n < SERIAL_BELOW) if serial is None else bool(serial)
         self.ft = runtime.float_type()
         self.npf = runtime.np_float()
@@ -352,6 +355,8 @@ class Integrator:
         for j in ti.static(range(len(self.dissipative))):
             self.half[j] = 0.0
         self._prepass(self.state.U, p)
+        if ti.static(self.serial_reduce):
+            ti.loop_config(serialize=True)
         for i in range(self.N):
             c = self.state.tag[i]
             u = self.state.U[i, p]
@@ -397,6 +402,8 @@ class Integrator:
     def _k_sum_diss(self):
         for m in ti.static(range(len(self.D))):
             self.diss[m] = 0.0
+        if ti.static(self.serial_reduce):
+            ti.loop_config(serialize=True)
         for i in range(self.N):
             for m in ti.static(range(len(self.D))):
                 self.diss[m] += self.D[m][i]
@@ -404,6 +411,8 @@ class Integrator:
     @ti.kernel
     def _k_norm(self, p: ti.i32):
         self.acc[7] = 0.0
+        if ti.static(self.serial_reduce):
+            ti.loop_config(serialize=True)
         for i in range(self.N):
             self.acc[7] += ti.cast(self.state.U[i, p].norm_sqr() + self.state.w(i, p).norm_sqr(), ti.f64)
 
@@ -499,6 +508,32 @@ class Integrator:
             self._k_energy(self.t, self.state.parity)
             self._half0 = self.half.to_numpy()[:len(self.D)]
         self._last_set = (u, v, float(t))
+
+    def checkpoint(self) -> dict:
+        """Everything needed to go on bit for bit (:meth:`restore`): the state's raw u_n
+        and w_n (:meth:`State.to_numpy`, its precision), t0, step, dt, and the dissipation
+        bookkeeping: ``D`` (n_dissipative, N) f64, the per-body work of each dissipative
+        term so far, and ``half0``, the half kick at :meth:`set_state`."""
+        self._check_live()
+        d = self.state.to_numpy()
+        d["D"] = (np.stack([f.to_numpy() for f in self.D]) if self.D else np.zeros((0, self.N)))
+        d["half0"] = np.asarray(self._half0, np.float64)
+        return d
+
+    def restore(self, d: dict) -> None:
+        """Go on from :meth:`checkpoint`'s dict of an integrator of the same system and dt."""
+        self._check_live()
+        if abs(float(d["dt"]) - self.dt) > 0 or np.shape(d["u"]) != (self.N, 3):
+            raise InputError(f"checkpoint of {np.shape(d['u'])[0]} bodies at dt = {float(d['dt']):.17g} s; "
+                             f"this simulation has {self.N} bodies at dt = {self.dt:.17g} s")
+        self.state.from_numpy(d)
+        D = np.asarray(d["D"], np.float64)
+        if D.shape != (len(self.D), self.N):
+            raise InputError(f"checkpoint holds {D.shape[0]} dissipated-energy records; this simulation "
+                             f"has {len(self.D)} dissipative terms")
+        for f, row in zip(self.D, D):
+            f.from_numpy(np.ascontiguousarray(row))
+        self._half0 = np.asarray(d["half0"], np.float64).copy()
 
     def warm_up(self) -> float:
         """Compile the step kernels before the clock starts, so that :attr:`wall_s`

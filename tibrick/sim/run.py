@@ -17,19 +17,24 @@ analytic p- and s-fronts overlaid, and an animation on request.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import errno
+import json
 import math
 from pathlib import Path
+import signal
+import threading
 import time
 
 import numpy as np
 from scipy import sparse
 
 from .. import plausible, rundir, runtime
-from ..errors import InputError, NumericalError
+from ..errors import InputError, Interrupted, NumericalError
 from ..geometry.model import Model
 from ..scene import Scene, load as load_scene
 from ..theory.continuum import LatticeModel
 from ..vocab import ENERGY_COLUMNS
+from . import watchdog
 from .integrator import Integrator
 from .sampling import DeviceSampler
 from .system import from_scene
@@ -124,8 +129,47 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
 
 
 # ---------------------------------------------------------------------------- the run
+class _Stop:
+    """SIGINT / SIGTERM as a request to stop at the next chunk boundary (``enabled`` and
+    in the main thread only): the handler only records the signal; a second Ctrl-C
+    raises KeyboardInterrupt at once (the files already written stay valid)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = bool(enabled) and threading.current_thread() is threading.main_thread()
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def _on(self, signum, frame):
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __enter__(self):
+        if self.enabled:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._on)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+        return False
+
+
+@dataclass
+class _Ctx:
+    """What :func:`run` hands to :func:`_run`, and what it learns back."""
+
+    force: bool = False
+    resume: tuple | None = None          # (arrays, meta) of the checkpoint
+    stop: _Stop | None = None
+    keep: bool = False                   # the step loop began: the files stay, whatever happens
+
+
 def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision: str | None = None,
-        overwrite: bool = True, quiet: bool = True, write: bool = True, render: bool = True) -> RunResult:
+        overwrite: bool = True, quiet: bool = True, write: bool = True, render: bool = True,
+        force: bool = False, handle_signals: bool = False, _resume=None) -> RunResult:
     """Run a scene (a :class:`~tibrick.scene.Scene` or a TOML path) and return arrays.
 
     Args:
@@ -134,6 +178,13 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
       overrides: ``--set`` strings, when ``scene`` is a path.
       arch, precision: override the scene / runtime settings.
       render: draw the PNGs (and the animation) of ``output.fields``.
+      force: allow ``time.dt`` above dt_crit (a warning; the watchdog stops the run
+        when it blows up).
+      handle_signals: SIGINT / SIGTERM stop the run at the next chunk boundary with a
+        checkpoint and ``summary.json`` ``"status": "interrupted"`` (raises
+        :class:`~tibrick.errors.Interrupted`); ``tibrick run`` sets it.
+
+    Checkpoints (``output.checkpoint_every``) and :func:`resume`: docs/interface.md.
     """
     t_wall0 = time.perf_counter()
     if not isinstance(scene, Scene):
@@ -143,12 +194,21 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     settings = runtime.ensure(arch, prec)
     out = Path(out_dir if out_dir is not None else scene.output.dir)
     existed = out.exists()
-    if write:
+    if write and _resume is None:
         rundir.prepare(out, overwrite)          # what tibrick wrote there last time is removed
+    ctx = _Ctx(force=bool(force), resume=_resume)
     try:
-        return _run(scene, out, settings, t_wall0, write=write, render=render, quiet=quiet)
+        with _Stop(handle_signals) as stop:
+            ctx.stop = stop
+            return _run(scene, out, settings, t_wall0, write=write, render=render, quiet=quiet, ctx=ctx)
+    except OSError as exc:                      # a full disk, a read-only directory: one line, exit 2
+        if not write:
+            raise
+        raise InputError(_write_failure(out, exc)) from None
     except BaseException:
-        if write:                               # a failed or interrupted run leaves nothing of its own
+        # a run that fails before its first step leaves nothing of its own; once stepping has
+        # begun its files stay (snapshots, the checkpoint, the last good state of a blow-up)
+        if write and not ctx.keep and _resume is None:
             rundir.remove_recorded(out)
             if not existed:
                 try:
@@ -156,6 +216,47 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
                 except OSError:
                     pass
         raise
+
+
+def resume(run_dir, *, arch: str | None = None, quiet: bool = True, render: bool = True,
+           handle_signals: bool = False) -> RunResult:
+    """Go on with the run in ``run_dir`` from its checkpoint (``checkpoint/state.npz``)
+    to ``time.t_end``: the scene of its ``scene.toml``, the state, time, step, pulses,
+    dissipated energies and the samples recorded so far.  On the CPU in f64 the files
+    are bit-identical to those of the same run never stopped."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"--resume {run_dir}: no such directory")
+    if rundir.run_status(run_dir) == "complete":
+        raise InputError(f"--resume {run_dir}: the run is complete (summary.json); nothing to resume")
+    scene = rundir.read_scene(run_dir)
+    arrays, meta = rundir.read_checkpoint(run_dir)
+    if meta.get("scene") != _scene_key(scene):
+        raise InputError(f"--resume {run_dir}: {rundir.CHECKPOINT_FILE} was written for another scene than "
+                         f"{rundir.SCENE_FILE}; start the run again with --overwrite")
+    try:                                        # the stale "interrupted" summary goes: the run is going on
+        (run_dir / rundir.SUMMARY_FILE).unlink()
+    except FileNotFoundError:
+        pass
+    return run(scene, run_dir, arch=arch or meta.get("arch"), precision=meta["precision"], quiet=quiet,
+               render=render, force=bool(meta.get("force")), handle_signals=handle_signals,
+               _resume=(arrays, meta))
+
+
+def _scene_key(scene) -> str:
+    return json.dumps(scene.to_dict(), sort_keys=True, default=list)
+
+
+def _write_failure(out: Path, exc: OSError) -> str:
+    what = f"cannot write {exc.filename}" if exc.filename else "cannot write the run directory"
+    why = exc.strerror or str(exc) or type(exc).__name__
+    if exc.errno == errno.ENOSPC:
+        hint = ("the disk is full: free some space, then `tibrick run --resume` goes on from the last "
+                "checkpoint if one was written, else run again with --overwrite")
+    else:
+        hint = "check the directory's permissions and space, or choose another with --out DIR"
+    code = f" (errno {exc.errno})" if exc.errno is not None else ""
+    return f"{out}: {what}: {why}{code}; {hint}"
 
 
 def time_steps(t_end: float, dt: float) -> tuple[int, float]:
@@ -177,7 +278,7 @@ def _size_keys(scene) -> str:
 
 
 def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool, render: bool,
-         quiet: bool) -> RunResult:
+         quiet: bool, ctx: _Ctx) -> RunResult:
     setup = from_scene(scene)
     model, lattice, pulses, source = setup.model, setup.lattice, setup.system.pulses, setup.source
     if model.n_contacts == 0:
@@ -186,29 +287,42 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                          f"them: nothing to simulate (dt_crit is infinite); the wall needs at least two touching "
                          f"bodies, e.g. wall.nx >= 2 or wall.ny >= 2")
     points = locate_points(scene, model, pulses)
+    ck_arrays, ck_meta = ctx.resume if ctx.resume is not None else (None, None)
     t0 = time.perf_counter()
-    dtc = setup.system.dt_crit()
+    if ck_meta is not None:                  # the checkpoint's dt and dt_crit: the same steps exactly
+        dtc, dt_req, n_steps, dt = (float(ck_meta["dt_crit"]), float(ck_meta["dt_requested"]),
+                                    int(ck_meta["n_steps"]), float(ck_meta["dt"]))
+    else:
+        dtc = setup.system.dt_crit()
     t_dtc = time.perf_counter() - t0
     if not (math.isfinite(dtc) and dtc > 0):
         raise NumericalError(f"{scene.path}: dt_crit = {dtc!r} s: no stable time step for this wall")
-    if scene.time.dt == "auto":
-        dt_req = scene.time.dt_safety * dtc
-    else:
-        dt_req = float(scene.time.dt)
-        if dt_req > dtc:
-            raise NumericalError(f"{scene.path}: time.dt = {dt_req:.6g} s is above dt_crit = {dtc:.6g} s "
-                                 "(2 / omega_max of M^-1 K): velocity Verlet is unstable; use a smaller dt "
-                                 "or dt = \"auto\"")
-    n_steps, dt = time_steps(scene.time.t_end, dt_req)     # ends exactly at t_end, dt <= dt_req
+    if ck_meta is None:
+        if scene.time.dt == "auto":
+            dt_req = scene.time.dt_safety * dtc
+        else:
+            dt_req = float(scene.time.dt)
+            if dt_req > dtc:
+                if not ctx.force:
+                    raise NumericalError(f"{scene.path}: time.dt = {dt_req:.6g} s is above dt_crit = {dtc:.6g} s "
+                                         "(2 / omega_max of M^-1 K): velocity Verlet is unstable; use a smaller "
+                                         "dt or dt = \"auto\" (--force runs it anyway, for testing the watchdog)")
+                plausible.warn([f"{scene.path}: time.dt = {dt_req:.6g} s is {dt_req / dtc:.6g} x dt_crit = "
+                                f"{dtc:.6g} s: unstable, run anyway (--force); the watchdog stops it when it "
+                                "blows up"])
+        n_steps, dt = time_steps(scene.time.t_end, dt_req)     # ends exactly at t_end, dt <= dt_req
     dt_adjusted = abs(dt - dt_req) > 1e-12 * dt_req
-    sim = Integrator(setup.system, dt, dt_crit=dtc)
+    sim = Integrator(setup.system, dt, dt_crit=dtc, allow_unstable=ctx.force or dt > dtc)
     sim.set_state(setup.u0)
     warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
+    decimals = rundir.time_decimals(dt)
+    nbr, half = model.neighbours(), model.half
 
     # ---- output schedule
     out_cfg = scene.output
     e_every = max(1, int(out_cfg.every))
+    ck_every = int(out_cfg.checkpoint_every)
     probe_body = {p["name"]: p["body"] for p in points["probes"]}
     snap_steps = sorted({min(n_steps, max(0, int(round(t / dt)))) for t in out_cfg.snapshots})
     strips = {}
@@ -229,8 +343,13 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     if out_cfg.animation != "none" and out_cfg.frames > 0:
         anim_steps = sorted({int(round(v)) for v in np.linspace(0, n_steps, out_cfg.frames + 1)[1:]})
 
+    # chunks end at the output events, every watchdog.EVERY steps (the watchdog) and at the
+    # checkpoints: the same boundaries in a resumed run (bit-identical)
     events = {0, n_steps, *snap_steps, *anim_steps}
     events.update(range(0, n_steps + 1, e_every))
+    events.update(range(0, n_steps + 1, watchdog.EVERY))
+    if ck_every:
+        events.update(range(0, n_steps + 1, ck_every))
     if s_every:
         events.update(range(0, n_steps + 1, s_every))
     events = sorted(events)
@@ -255,24 +374,115 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     strip_t = []
     snaps, frames = {}, []
     anim_field = out_cfg.fields[0] if out_cfg.fields else "umag"
+    wd = watchdog.Watchdog(sim, dtc)
+    resumed_from = []
+    start = 0
+    if ck_meta is not None:                  # ---- resume: the state and everything recorded so far
+        sim.restore(ck_arrays)
+        start = int(ck_meta["step"])
+        energy_rows = [tuple(r) for r in np.asarray(ck_arrays["energy"], np.float64).reshape(-1, len(ENERGY_COLUMNS))]
+        probe_t = [float(v) for v in ck_arrays["probe_t"]]
+        strip_t = [float(v) for v in ck_arrays["strip_t"]]
+        if probe_sampler is not None:
+            probe_sampler.restore({"u": ck_arrays["probe_u"], "a": ck_arrays["probe_a"]})
+        if strip_sampler is not None:
+            strip_sampler.restore({"u": ck_arrays["strip_u"]})
+        field_t = [float(v) for v in ck_arrays["field_t"]]
+        field_u = list(ck_arrays["field_u"])
+        frames = list(zip((float(v) for v in ck_arrays["frame_t"]), ck_arrays["frame_f"]))
+        for ts in ck_meta["snapshots"]:
+            d = rundir.read_snapshot(out / rundir.SNAPSHOT_DIR / rundir.snapshot_name(ts, decimals))
+            snaps[ts] = {"x": model.x.copy(), "u": d["u"], "v": d["v"]}
+        last_diss = dict(ck_meta["last_diss"])
+        wd.e_in = ck_meta["e_in"]
+        resumed_from = list(ck_meta.get("resumed_from", [])) + [start]
+    wd.save()
 
+    def checkpoint_data() -> tuple[dict, dict]:
+        arrays = sim.checkpoint()
+        arrays.update(energy=np.array(energy_rows, np.float64).reshape(-1, len(ENERGY_COLUMNS)),
+                      probe_t=np.array(probe_t, np.float64), strip_t=np.array(strip_t, np.float64),
+                      field_t=np.array(field_t, np.float64),
+                      field_u=(np.array(field_u) if field_u else np.zeros((0, model.n_bodies, 3))),
+                      frame_t=np.array([f[0] for f in frames], np.float64),
+                      frame_f=(np.array([f[1] for f in frames]) if frames else np.zeros((0, model.n_bodies))))
+        empty = {"u": np.zeros((0, 1, 3)), "a": np.zeros((0, 1, 3))}
+        rec = probe_sampler.records() if probe_sampler is not None else empty
+        arrays.update(probe_u=rec["u"], probe_a=rec.get("a", empty["a"]))
+        arrays.update(strip_u=(strip_sampler.records()["u"] if strip_sampler is not None else empty["u"]))
+        meta = {"step": int(sim.step_count), "t": sim.t, "n_steps": n_steps, "dt": dt, "dt_crit": dtc,
+                "dt_requested": dt_req, "precision": settings["precision"], "arch": settings["arch"],
+                "scene": _scene_key(scene), "snapshots": [float(t) for t in snaps], "last_diss": last_diss,
+                "e_in": wd.e_in, "force": bool(ctx.force), "resumed_from": resumed_from}
+        return arrays, meta
+
+    def save_checkpoint() -> None:
+        arrays, meta = checkpoint_data()
+        rundir.write_checkpoint(out, arrays, meta)
+
+    def partial_records() -> None:
+        """energy.csv and probes.csv of the steps run so far (an interrupted or failed run)."""
+        E = np.array(energy_rows, np.float64).reshape(-1, len(ENERGY_COLUMNS))
+        rundir.write_energy(out, {c: E[:, i] for i, c in enumerate(ENERGY_COLUMNS)})
+        if probe_sampler is not None:
+            P, A = probe_sampler.to_numpy(), probe_sampler.accelerations()
+            rundir.write_probes(out, np.array(probe_t), {n: P[:, i, :] for i, n in enumerate(probe_body)},
+                                {n: A[:, i, :] for i, n in enumerate(probe_body)})
+
+    def blow_up(bad: dict) -> None:
+        step_bad, t_bad = sim.step_count, sim.t
+        b = min(max(int(bad["body"]), 0), model.n_bodies - 1)
+        where = f"body #{b} at ({model.x[b][0]:.4g}, {model.x[b][1]:.4g}) m"
+        kept = "no state was kept"
+        if wd.restore():
+            kept = f"the last good state is step {sim.step_count} (t = {sim.t:.6g} s)"
+            if write:
+                u, v = sim.snapshot()
+                path = rundir.write_snapshot(out, sim.t, model.x.copy(), u, v, nbr=nbr, half=half,
+                                             decimals=decimals)
+                kept += f", written to {path}"
+                partial_records()
+        raise NumericalError(f"{scene.path}: the run blew up at step {step_bad} (t = {t_bad:.6g} s): "
+                             f"{bad['reason']}, largest at {where}; dt = {dt:.6g} s = {dt / dtc:.6g} x "
+                             f"dt_crit ({dtc:.6g} s); {kept}")
+
+    def guard() -> None:
+        """The watchdog at this step: E_in once the pulses are over, then the check."""
+        if wd.e_in is None and sim.t >= t_pulse_end - 1e-12 * max(dt, 1.0):
+            e = sim.energy()
+            e0 = energy_rows[0][ENERGY_COLUMNS.index("total")] if energy_rows else 0.0
+            if e["finite"]:
+                wd.set_input(max(e0, e["balance"]))
+        bad = wd.check()
+        if bad is not None:
+            blow_up(bad)
+        wd.save()
+
+    if write and ck_meta is None:
+        rundir.write_scene(out, scene)              # first: what --resume reads
     bar = None
     if not quiet:
         from tqdm import tqdm
 
-        bar = tqdm(total=n_steps, unit="step", desc=scene.name, leave=True)
-    step = 0
+        bar = tqdm(total=n_steps, initial=start, unit="step", desc=scene.name, leave=True)
+    step = start
+    ctx.keep = True
     for ev in events:
+        if ev < start or (ev == start and ck_meta is not None):
+            continue                                 # done before the checkpoint
         if ev > step:
             sim.advance(ev - step, check=False)
             if bar is not None:
                 bar.update(ev - step)
             step = ev
+        due_ck = bool(ck_every) and ev % ck_every == 0 and 0 < ev < n_steps
+        stop = ctx.stop is not None and ctx.stop.signum is not None and ev < n_steps
+        if ev % watchdog.EVERY == 0 or ev == n_steps or due_ck or stop:
+            guard()
         if ev % e_every == 0 or ev == n_steps:
             e = sim.energy()
             if not e["finite"]:
-                raise NumericalError(f"{scene.path}: non-finite state at t = {sim.t:.6g} s: "
-                                     f"dt = {dt:.6g} s, dt_crit = {dtc:.6g} s")
+                guard()                              # reports the blow-up (exit 3)
             energy_rows.append(tuple(e[c] for c in ENERGY_COLUMNS))
             last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
         if probe_sampler is not None and ev % e_every == 0:
@@ -291,8 +501,29 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                 field_u.append(u.astype(np.float32 if settings["precision"] == "f32" else np.float64))
             if ev in snap_steps:
                 snaps[sim.t] = {"x": model.x.copy(), "u": u, "v": v}
+                if write:                            # now: a run killed later keeps it
+                    rundir.write_snapshot(out, sim.t, model.x, u, v, nbr=nbr, half=half, decimals=decimals)
             if ev in anim_steps:
                 frames.append((sim.t, _field(anim_field, model, u)))
+        if write and (due_ck or stop):
+            save_checkpoint()
+        if stop:
+            name = signal.Signals(ctx.stop.signum).name
+            if write:
+                partial_records()
+                rundir.write_summary(out, {
+                    "status": "interrupted", "signal": name, "scene": scene.name, "method": scene.method,
+                    "precision": settings["precision"], "arch": settings["arch"], "n_bodies": model.n_bodies,
+                    "n_contacts": model.n_contacts, "n_steps": n_steps, "step": int(sim.step_count),
+                    "t": sim.t, "t_end": float(scene.time.t_end), "dt": dt, "dt_crit": dtc,
+                    "checkpoint": rundir.CHECKPOINT_FILE, "resumed_from": resumed_from,
+                    "wall_s": time.perf_counter() - t_wall0})
+            if bar is not None:
+                bar.close()
+            where = f"; checkpoint {out / rundir.CHECKPOINT_FILE}: `tibrick run --resume {out}` goes on" \
+                if write else ""
+            raise Interrupted(f"{name} at step {sim.step_count} of {n_steps} (t = {sim.t:.6g} s){where}",
+                              ctx.stop.signum)
     if bar is not None:
         bar.close()
     sim.check_finite()
@@ -317,6 +548,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                       f"steps) follow it; lengthen time.t_end")
     steps_s = sim.body_steps_per_s
     summary = {
+        "status": "complete",
         "scene": scene.name, "method": scene.method, "precision": settings["precision"],
         "arch": settings["arch"], "n_bodies": model.n_bodies, "n_contacts": model.n_contacts,
         "n_steps": n_steps, "dt": dt, "dt_crit": dtc, "t_end": float(scene.time.t_end),
@@ -337,6 +569,9 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         "snapshot_times": [float(t) for t in snaps],
         "excitation_points": points["excitations"], "probe_points": points["probes"],
         "images": [],
+        "checkpoint_every": ck_every, "resumed_from": resumed_from,
+        "watchdog": {"every": watchdog.EVERY, "checks": wd.checks, "energy_in": wd.e_in, "bound": wd.bound(),
+                     "forced": bool(ctx.force)},
     }
     res = RunResult(summary=summary, model=model, lattice=lattice, energy=energy,
                     probe_t=np.array(probe_t), snapshots=snaps, strip_t=np.array(strip_t), out_dir=out)
@@ -357,10 +592,11 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     if write:
         # a PDS run draws its strain maps per triangle, from its own strains (tibrick.plot.maps)
         tri = setup.system.term("pds").pds if scene.method == "pds" else None
-        _write(res, scene, out, frames, anim_field, pulses, render, rundir.time_decimals(dt), tri)
+        _write(res, scene, out, frames, anim_field, pulses, render, decimals, tri)
     summary["wall_s"] = time.perf_counter() - t_wall0
     if write:
         rundir.write_summary(out, summary)
+        rundir.remove_checkpoint(out)               # complete: nothing to resume
     return res
 
 
@@ -437,12 +673,8 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
     the pictures are added to its manifest.  ``pds``: a PDS-FEM run's
     :class:`~tibrick.operators.pds.PDS`, whose hydrostatic and max_shear maps are drawn
     per triangle."""
-    rundir.write_scene(out, scene)
-    rundir.write_energy(out, res.energy)
+    rundir.write_energy(out, res.energy)          # scene.toml and the snapshots: written by _run already
     rundir.write_probes(out, res.probe_t, res.probes, res.probe_accel)
-    for t, s in res.snapshots.items():
-        rundir.write_snapshot(out, t, s["x"], s["u"], s["v"], nbr=res.model.neighbours(), half=res.model.half,
-                              decimals=decimals)
     if res.strips:
         rundir.write_strips(out, res.strip_t, {name: {"x": s["x"], "u": s["u"],
                                                       "width": scene.analysis.strip_width}
@@ -491,6 +723,9 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
 
 
 def run_scene(scene: Scene, out_dir=None, arch: str | None = None, precision: str | None = None,
-              overwrite: bool = False, quiet: bool = False) -> dict:
-    """The ``tibrick run`` entry point: run and return ``summary.json``'s dict."""
-    return run(scene, out_dir, arch=arch, precision=precision, overwrite=overwrite, quiet=quiet).summary
+              overwrite: bool = False, quiet: bool = False, force: bool = False,
+              handle_signals: bool = True) -> dict:
+    """The ``tibrick run`` entry point: run and return ``summary.json``'s dict (SIGINT and
+    SIGTERM stop it at the next chunk boundary with a checkpoint)."""
+    return run(scene, out_dir, arch=arch, precision=precision, overwrite=overwrite, quiet=quiet, force=force,
+               handle_signals=handle_signals).summary

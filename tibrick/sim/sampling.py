@@ -71,6 +71,28 @@ class DeviceSampler:
                 integrator.sample_accelerations(self.indptr, self.col, self.w, self.abuf, self.count)
         self.count += 1
 
+    def records(self) -> dict:
+        """The samples so far in the record's own precision (a checkpoint: :meth:`restore`):
+        ``u`` (count, n_rows, 3) and, with accelerations, ``a``."""
+        out = {"u": self.buf.to_numpy()[: self.count]}
+        if self.with_accel:
+            out["a"] = self.abuf.to_numpy()[: self.count]
+        return out
+
+    def restore(self, rec: dict) -> None:
+        """Put back the samples of :meth:`records` (a resumed run appends to them)."""
+        for key, fld in (("u", self.buf), ("a", self.abuf)):
+            if fld is None:
+                continue
+            have = np.asarray(rec[key])
+            full = fld.to_numpy()
+            if have.shape[0] > full.shape[0] or have.shape[1:] != full.shape[1:]:
+                raise ValueError(f"{have.shape[0]} samples of shape {have.shape[1:]}; this record holds "
+                                 f"{self.n_samples} of {full.shape[1:]}")
+            full[: have.shape[0]] = have
+            fld.from_numpy(full)
+            self.count = int(have.shape[0])
+
     def to_numpy(self) -> np.ndarray:
         """(count, n_rows, 3) float64: the record so far."""
         if not self.n_rows:

@@ -1,0 +1,158 @@
+"""The blow-up watchdog of a run: non-finite values and runaway energy, checked on the device.
+
+Every :data:`EVERY` steps :meth:`Watchdog.check` runs one kernel over the bodies of an
+:class:`~tibrick.sim.integrator.Integrator`'s state (no neighbours, no forces: cheaper
+than one step) and reads back four numbers:
+
+* whether any u_n or w_n is non-finite (and the first body that is);
+* the kinetic energy of the half-step velocities, ``K_w = sum 1/2 w.M.w`` (f64), and
+  the body holding the most of it.
+
+It fires when a value is non-finite, or when ``K_w`` exceeds
+
+    bound = FACTOR x E_in / max(1 - (dt / dt_crit)^2, 1e-3),
+
+``E_in`` being the energy put in: the balance (total + dissipated) at the first check
+once every pulse has ended (the initial energy plus the pulses' work), or the initial
+energy when that is larger.  Why this is safe for a stable run: in each normal mode
+of frequency omega_j, leapfrog keeps the amplitude of w at A_j omega_j while the
+energy it reports never drops below ``1/2 A_j^2 omega_j^2 cos^2(theta_j / 2)``, with
+``sin(theta_j / 2) = omega_j dt / 2 <= dt / dt_crit``; so ``K_w <= E / (1 - (dt /
+dt_crit)^2)`` at every step once no pulse does work (damping only lowers it).  The
+factor 10 on top is margin; ``1e-3`` caps the factor for dt >= dt_crit (``--force``).
+While a pulse is still acting only the non-finite check runs (its work is not known
+yet).  An unstable mode grows by a factor |lambda| per step (1.09 at dt = 1.001
+dt_crit), from round-off: the bound catches it hundreds of steps before the values
+overflow.
+
+Each check that passes copies u_n and w_n into a device buffer (:meth:`save`), so that
+on a blow-up the run can put the last good state back (:meth:`restore`) and write it
+as a snapshot.
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+#: steps between two checks (16 launches of the parallel kernel's 4-step block)
+EVERY = 64
+#: margin of the energy bound over the estimate for a stable run (module docstring)
+FACTOR = 10.0
+#: the least 1 - (dt / dt_crit)^2 the bound divides by
+MIN_MARGIN = 1e-3
+
+
+@ti.data_oriented
+class Watchdog:
+    """Checks an integrator's state for a blow-up (module docstring).
+
+    Args:
+      sim: the :class:`~tibrick.sim.integrator.Integrator`.
+      dt_crit: its critical step (s).
+    """
+
+    def __init__(self, sim, dt_crit: float):
+        self.sim = sim
+        self.dt_crit = float(dt_crit)
+        n, ft = sim.N, sim.ft
+        self.Ug = ti.Vector.field(3, ft, shape=n)
+        self.Wg = ti.Vector.field(3, ft, shape=n)
+        self.out = ti.field(ti.f64, shape=4)       # K_w, max body K, first non-finite body, argmax body
+        self.e_in: float | None = None
+        self.good_step: int | None = None
+        self.checks = 0
+
+    @property
+    def ratio(self) -> float:
+        """dt / dt_crit."""
+        return self.sim.dt / self.dt_crit
+
+    def bound(self) -> float | None:
+        """The kinetic-energy bound (J), or None while E_in is not known."""
+        if self.e_in is None:
+            return None
+        return FACTOR * self.e_in / max(1.0 - self.ratio ** 2, MIN_MARGIN)
+
+    @ti.kernel
+    def _k_check(self, p: ti.i32):
+        st = self.sim.state
+        n = ti.static(self.sim.N)
+        self.out[0] = 0.0
+        self.out[1] = 0.0
+        self.out[2] = n
+        self.out[3] = n
+        for i in range(n):
+            m = self.sim.cmass[st.tag[i]]
+            w = st.w(i, p)
+            u = st.U[i, p]
+            w0, w1, w2 = ti.cast(w[0], ti.f64), ti.cast(w[1], ti.f64), ti.cast(w[2], ti.f64)
+            k = 0.5 * (ti.cast(m[0], ti.f64) * (w0 * w0 + w1 * w1) + ti.cast(m[2], ti.f64) * w2 * w2)
+            s = k + ti.cast(u.norm_sqr(), ti.f64)
+            if s == s and s < 1e300:
+                self.out[0] += k
+                ti.atomic_max(self.out[1], k)
+            else:
+                ti.atomic_min(self.out[2], ti.cast(i, ti.f64))
+        for i in range(n):
+            m = self.sim.cmass[st.tag[i]]
+            w = st.w(i, p)
+            w0, w1, w2 = ti.cast(w[0], ti.f64), ti.cast(w[1], ti.f64), ti.cast(w[2], ti.f64)
+            k = 0.5 * (ti.cast(m[0], ti.f64) * (w0 * w0 + w1 * w1) + ti.cast(m[2], ti.f64) * w2 * w2)
+            if k == self.out[1]:
+                ti.atomic_min(self.out[3], ti.cast(i, ti.f64))
+
+    @ti.kernel
+    def _k_save(self, p: ti.i32):
+        st = self.sim.state
+        for i in range(ti.static(self.sim.N)):
+            self.Ug[i] = st.U[i, p]
+            self.Wg[i] = st.w(i, p)
+
+    @ti.kernel
+    def _k_restore(self):
+        st = self.sim.state
+        for i in range(ti.static(self.sim.N)):
+            st.U[i, 0] = self.Ug[i]
+            st.U[i, 1] = ti.Vector.zero(self.sim.ft, 3)
+            st.set_w(i, 0, self.Wg[i])
+            if ti.static(st.two_w):
+                st.W[i, 1] = ti.Vector.zero(self.sim.ft, 3)
+
+    def check(self) -> dict | None:
+        """Check the current state; None when it is good, else a dict: ``reason``, ``body``,
+        ``kinetic`` (K_w, J), ``bound`` (J or None)."""
+        self.checks += 1
+        self._k_check(self.sim.state.parity)
+        k, kmax, bad, top = (float(v) for v in self.out.to_numpy())
+        n = self.sim.N
+        if bad < n:
+            return {"reason": "non-finite displacement or velocity", "body": int(bad), "kinetic": k,
+                    "bound": self.bound()}
+        b = self.bound()
+        if b is not None and k > b:
+            return {"reason": (f"kinetic energy {k:.4g} J above the watchdog's bound {b:.4g} J "
+                               f"({FACTOR:g} x the {self.e_in:.4g} J put in / max(1 - (dt/dt_crit)^2, "
+                               f"{MIN_MARGIN:g}))"),
+                    "body": int(top) if top < n else 0, "kinetic": k, "bound": b}
+        return None
+
+    def save(self) -> None:
+        """Keep the current (good) state on the device."""
+        self._k_save(self.sim.state.parity)
+        self.good_step = self.sim.state.step
+
+    def restore(self) -> bool:
+        """Put the last saved state back into the integrator (False when none was saved)."""
+        if self.good_step is None:
+            return False
+        self._k_restore()
+        st = self.sim.state
+        st.step, st.parity = int(self.good_step), 0
+        return True
+
+    def set_input(self, energy: float) -> None:
+        """E_in (J): the largest energy put in so far (module docstring)."""
+        e = float(energy)
+        if math.isfinite(e):
+            self.e_in = max(e, self.e_in if self.e_in is not None else -np.inf)
