@@ -170,7 +170,7 @@ __all__ = [
     "run_complete", "write_figure", "vtu_name", "write_vtu", "read_vtu", "write_pvd", "read_pvd",
     "write_sweep", "read_sweep_csv", "read_sweep_json",
     "CHECKPOINT_DIR", "CHECKPOINT_FILE", "write_checkpoint", "read_checkpoint", "remove_checkpoint",
-    "run_status",
+    "run_status", "remove_stale_temps",
 ]
 
 SUMMARY_FILE = "summary.json"
@@ -484,6 +484,25 @@ def read_checkpoint(run_dir) -> tuple[dict, dict]:
     except (KeyError, ValueError) as exc:
         raise _fail(path, f"cannot read the checkpoint ({type(exc).__name__}: {exc})") from None
     return d, meta
+
+
+_TEMP_RE = re.compile(r"^\..+\.\d+\.[0-9a-f]{8}\.tmp(\.[A-Za-z0-9]+)?$")
+
+
+def remove_stale_temps(run_dir) -> list[str]:
+    """Remove the temporary files of :func:`_atomic` that a killed process left behind
+    (``.<name>.<pid>.<8 hex>.tmp``, in the run directory and its folders); they never
+    held a finished file.  Returns the relative paths removed."""
+    run_dir = Path(run_dir)
+    removed = []
+    for d in (run_dir, run_dir / SNAPSHOT_DIR, run_dir / VTK_DIR, run_dir / CHECKPOINT_DIR):
+        if not d.is_dir():
+            continue
+        for p in d.iterdir():
+            if p.is_file() and _TEMP_RE.match(p.name):
+                p.unlink()
+                removed.append(p.relative_to(run_dir).as_posix())
+    return removed
 
 
 def remove_checkpoint(run_dir) -> None:

@@ -198,13 +198,14 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         rundir.prepare(out, overwrite)          # what tibrick wrote there last time is removed
     ctx = _Ctx(force=bool(force), resume=_resume)
     try:
-        with _Stop(handle_signals) as stop:
-            ctx.stop = stop
-            return _run(scene, out, settings, t_wall0, write=write, render=render, quiet=quiet, ctx=ctx)
-    except OSError as exc:                      # a full disk, a read-only directory: one line, exit 2
-        if not write:
-            raise
-        raise InputError(_write_failure(out, exc)) from None
+        try:
+            with _Stop(handle_signals) as stop:
+                ctx.stop = stop
+                return _run(scene, out, settings, t_wall0, write=write, render=render, quiet=quiet, ctx=ctx)
+        except OSError as exc:                  # a full disk, a read-only directory: one line, exit 2
+            if not write:
+                raise
+            raise InputError(_write_failure(out, exc)) from None
     except BaseException:
         # a run that fails before its first step leaves nothing of its own; once stepping has
         # begun its files stay (snapshots, the checkpoint, the last good state of a blow-up)
@@ -234,6 +235,7 @@ def resume(run_dir, *, arch: str | None = None, quiet: bool = True, render: bool
     if meta.get("scene") != _scene_key(scene):
         raise InputError(f"--resume {run_dir}: {rundir.CHECKPOINT_FILE} was written for another scene than "
                          f"{rundir.SCENE_FILE}; start the run again with --overwrite")
+    rundir.remove_stale_temps(run_dir)          # half files of a killed process, never renamed into place
     try:                                        # the stale "interrupted" summary goes: the run is going on
         (run_dir / rundir.SUMMARY_FILE).unlink()
     except FileNotFoundError:
