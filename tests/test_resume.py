@@ -79,6 +79,7 @@ at = [0.4, 0.0]
 #: dt_crit of SCENE (rbsm; Lanczos, seeded): the watchdog cases set dt from it
 DT_CRIT = 8.866997280217686e-06
 COMPARED = ("energy.csv", "probes.csv", "strips.npz")
+CH4 = str(ROOT / "scenes" / "thesis_ch4_small.toml")
 
 
 def scene_file(tmp_path, method="rbsm", t_end=0.015, dt='"auto"', ck=300, t_snap=None, name="s.toml"):
@@ -376,13 +377,14 @@ from tibrick.sim import integrator, run
 from tibrick.sim.system import from_scene
 integrator.SERIAL_BELOW = 0                    # the parallel step kernels, not the serial one
 run.run(sys.argv[1], sys.argv[3], quiet=True, render=False)
-# the energy sums of a 1,620-body wall, 30 times: an atomic sum over 2 threads gave two
+# the energy sums of a 1,620-body wall (the ch.4 bricks), 30 times: an atomic sum over 2 threads gave two
 # different values in 30 calls (and others than 1 thread) before the reductions were made serial
 from tibrick.scene import load
-s = from_scene(load(sys.argv[1], ["wall.nx=40", "wall.ny=40"]))
-sim = integrator.Integrator(s.system, 1e-7)
+s = from_scene(load(sys.argv[4], ["wall.nx=40", "wall.ny=40", "time.t_end=2e-4", "output.snapshots=[1e-4]"]))
+sim = integrator.Integrator(s.system, 0.5 * s.system.dt_crit())
+sim.serial_reduce = sim.serial_reduce and len(sys.argv) < 6       # a 5th argument: the atomic sums, to see them differ
 sim.set_state(s.u0)
-sim.advance(8)
+sim.advance(100)
 print(sorted({(e["total"].hex(), e["potential"].hex()) for e in (sim.energy() for _ in range(30))}))
 """
 
@@ -392,7 +394,7 @@ def test_identical_files_run_twice_and_on_1_or_2_threads(tmp_path):
     strips and snapshots, run twice on 2 threads and on 1 thread; and the energy of a
     wall has the same bits on every call and on 1 or 2 threads."""
     f = scene_file(tmp_path, t_end=0.002, ck=0, t_snap=0.0015)
-    procs = [subprocess.Popen([sys.executable, "-c", DETERMINISM, str(f), str(n), str(tmp_path / name)],
+    procs = [subprocess.Popen([sys.executable, "-c", DETERMINISM, str(f), str(n), str(tmp_path / name), CH4],
                               env=ENV, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for n, name in ((2, "a"), (1, "c"))]
     outs = []
@@ -400,7 +402,7 @@ def test_identical_files_run_twice_and_on_1_or_2_threads(tmp_path):
         out, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
         outs.append(out.strip())
-    p = subprocess.run([sys.executable, "-c", DETERMINISM, str(f), "2", str(tmp_path / "b")], env=ENV,
+    p = subprocess.run([sys.executable, "-c", DETERMINISM, str(f), "2", str(tmp_path / "b"), CH4], env=ENV,
                        cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     outs.append(p.stdout.strip())
