@@ -126,6 +126,7 @@ CASES = [
     ("output.overlay_fronts", "drawn", {"output.overlay_fronts": False, "output.fields": []}, R,
      "output.overlay_fronts"),
     ("output.every", "wall", {"output.every": 2}, E, None),
+    ("output.checkpoint_every", "wall", {"output.checkpoint_every": 10}, E, None),
     ("output.vtk", "drawn", {"output.vtk": True}, E, None),
     ("output.vtk", "wall", {"output.vtk": True}, R, "output.vtk"),      # no snapshots to write
     ("scene.precision", "wall", {"scene.precision": "f32"}, E, None),   # last: it restarts Taichi

@@ -74,32 +74,48 @@ class Watchdog:
             return None
         return FACTOR * self.e_in / max(1.0 - self.ratio ** 2, MIN_MARGIN)
 
+    @ti.func
+    def _kinetic(self, i, p):
+        st = self.sim.state
+        m = self.sim.cmass[st.tag[i]]
+        w = st.w(i, p)
+        w0, w1, w2 = ti.cast(w[0], ti.f64), ti.cast(w[1], ti.f64), ti.cast(w[2], ti.f64)
+        return 0.5 * (ti.cast(m[0], ti.f64) * (w0 * w0 + w1 * w1) + ti.cast(m[2], ti.f64) * w2 * w2)
+
+    @ti.func
+    def _finite(self, i, p, k):
+        s = k + ti.cast(self.sim.state.U[i, p].norm_sqr(), ti.f64)
+        return s == s and s < 1e300
+
     @ti.kernel
     def _k_check(self, p: ti.i32):
-        st = self.sim.state
-        n = ti.static(self.sim.N)
+        """out[0] = K_w over the finite bodies, out[2] = how many are not finite: two plain
+        sums (thread-local, then one add per thread)."""
         self.out[0] = 0.0
+        self.out[2] = 0.0
+        for i in range(ti.static(self.sim.N)):
+            k = self._kinetic(i, p)
+            ok = self._finite(i, p, k)
+            self.out[0] += ti.select(ok, k, 0.0)
+            self.out[2] += ti.select(ok, 0.0, 1.0)
+
+    @ti.kernel
+    def _k_where(self, p: ti.i32):
+        """On a blow-up only: out[1] = the largest finite body K, out[3] = the first body
+        holding it, out[2] = the first non-finite body (N: none)."""
+        n = ti.static(self.sim.N)
         self.out[1] = 0.0
         self.out[2] = n
         self.out[3] = n
         for i in range(n):
-            m = self.sim.cmass[st.tag[i]]
-            w = st.w(i, p)
-            u = st.U[i, p]
-            w0, w1, w2 = ti.cast(w[0], ti.f64), ti.cast(w[1], ti.f64), ti.cast(w[2], ti.f64)
-            k = 0.5 * (ti.cast(m[0], ti.f64) * (w0 * w0 + w1 * w1) + ti.cast(m[2], ti.f64) * w2 * w2)
-            s = k + ti.cast(u.norm_sqr(), ti.f64)
-            if s == s and s < 1e300:
-                self.out[0] += k
+            k = self._kinetic(i, p)
+            if self._finite(i, p, k):
                 ti.atomic_max(self.out[1], k)
             else:
                 ti.atomic_min(self.out[2], ti.cast(i, ti.f64))
         for i in range(n):
-            m = self.sim.cmass[st.tag[i]]
-            w = st.w(i, p)
-            w0, w1, w2 = ti.cast(w[0], ti.f64), ti.cast(w[1], ti.f64), ti.cast(w[2], ti.f64)
-            k = 0.5 * (ti.cast(m[0], ti.f64) * (w0 * w0 + w1 * w1) + ti.cast(m[2], ti.f64) * w2 * w2)
-            if k == self.out[1]:
+            k = self._kinetic(i, p)
+            if self._finite(i, p, k) and k == self.out[1]:
                 ti.atomic_min(self.out[3], ti.cast(i, ti.f64))
 
     @ti.kernel
@@ -124,18 +140,20 @@ class Watchdog:
         ``kinetic`` (K_w, J), ``bound`` (J or None)."""
         self.checks += 1
         self._k_check(self.sim.state.parity)
-        k, kmax, bad, top = (float(v) for v in self.out.to_numpy())
-        n = self.sim.N
-        if bad < n:
-            return {"reason": "non-finite displacement or velocity", "body": int(bad), "kinetic": k,
-                    "bound": self.bound()}
+        k, _, n_bad, _ = (float(v) for v in self.out.to_numpy())
         b = self.bound()
-        if b is not None and k > b:
-            return {"reason": (f"kinetic energy {k:.4g} J above the watchdog's bound {b:.4g} J "
-                               f"({FACTOR:g} x the {self.e_in:.4g} J put in / max(1 - (dt/dt_crit)^2, "
-                               f"{MIN_MARGIN:g}))"),
-                    "body": int(top) if top < n else 0, "kinetic": k, "bound": b}
-        return None
+        if n_bad == 0 and (b is None or k <= b):
+            return None
+        self._k_where(self.sim.state.parity)
+        _, _, bad, top = (float(v) for v in self.out.to_numpy())
+        n = self.sim.N
+        if n_bad > 0:
+            return {"reason": f"non-finite displacement or velocity ({int(n_bad)} bodies)",
+                    "body": int(bad) if bad < n else 0, "kinetic": k, "bound": b}
+        return {"reason": (f"kinetic energy {k:.4g} J above the watchdog's bound {b:.4g} J "
+                           f"({FACTOR:g} x the {self.e_in:.4g} J put in / max(1 - (dt/dt_crit)^2, "
+                           f"{MIN_MARGIN:g}))"),
+                "body": int(top) if top < n else 0, "kinetic": k, "bound": b}
 
     def save(self) -> None:
         """Keep the current (good) state on the device."""
