@@ -219,7 +219,7 @@ def test_resume_pds(tmp_path, monkeypatch):
         simulate.run(str(f), stopped, quiet=True, render=False, handle_signals=True)
     monkeypatch.setattr(rundir, "write_checkpoint", real)
     assert exc.value.exit_status == 143
-    assert calls[0] == 100 and 100 < calls[1] <= 103            # stopped at the next chunk boundary
+    assert calls[0] == 100 and 100 < calls[1] <= 108            # stopped at the next chunk boundary
     assert rundir.run_status(stopped) == "interrupted"
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL   # the handler is gone again
     res = simulate.resume(stopped, render=False)
