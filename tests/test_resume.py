@@ -376,7 +376,8 @@ runtime.init(arch="cpu", threads=int(sys.argv[2]))
 from tibrick.sim import integrator, run
 from tibrick.sim.system import from_scene
 integrator.SERIAL_BELOW = 0                    # the parallel step kernels, not the serial one
-run.run(sys.argv[1], sys.argv[3], quiet=True, render=False)
+for out in sys.argv[3].split(","):             # one run per directory: "run twice" in one process
+    run.run(sys.argv[1], out, quiet=True, render=False)
 # the energy sums of a 1,620-body wall (the ch.4 bricks), 30 times: an atomic sum over 2 threads gave two
 # different values in 30 calls (and others than 1 thread) before the reductions were made serial
 from tibrick.scene import load
@@ -394,18 +395,15 @@ def test_identical_files_run_twice_and_on_1_or_2_threads(tmp_path):
     strips and snapshots, run twice on 2 threads and on 1 thread; and the energy of a
     wall has the same bits on every call and on 1 or 2 threads."""
     f = scene_file(tmp_path, t_end=0.002, ck=0, t_snap=0.0015)
-    procs = [subprocess.Popen([sys.executable, "-c", DETERMINISM, str(f), str(n), str(tmp_path / name), CH4],
+    runs = ((2, f"{tmp_path / 'a'},{tmp_path / 'b'}"), (1, str(tmp_path / "c")))
+    procs = [subprocess.Popen([sys.executable, "-c", DETERMINISM, str(f), str(n), dirs, CH4],
                               env=ENV, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for n, name in ((2, "a"), (1, "c"))]
+             for n, dirs in runs]
     outs = []
     for p in procs:
-        out, err = p.communicate(timeout=300)
+        out, err = p.communicate(timeout=600)
         assert p.returncode == 0, err
         outs.append(out.strip())
-    p = subprocess.run([sys.executable, "-c", DETERMINISM, str(f), "2", str(tmp_path / "b"), CH4], env=ENV,
-                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
-    outs.append(p.stdout.strip())
     assert_same_files(tmp_path / "a", tmp_path / "b")
     assert_same_files(tmp_path / "a", tmp_path / "c")
-    assert outs[0] == outs[1] == outs[2] and outs[0].count("0x") == 2, outs
+    assert outs[0] == outs[1] and outs[0].count("0x") == 2, outs
