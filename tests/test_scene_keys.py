@@ -35,6 +35,10 @@ SPHERES = {"wall": {"pattern": "hex_spheres", "radius": 0.5},
            "time": {"t_end": 5e-2},
            "output": {"every": 1, "snapshots": []}}
 DRAWN = {**WALL, "output": {"every": 1, "snapshots": [4e-4], "fields": ["umag"]}}
+RECORDS = Path(__file__).parent / "data"
+GROUND = {**WALL, "boundary": {"bottom": "fixed"},
+          "excitation": [{"kind": "ground", "edge": "bottom", "record": str(RECORDS / "ground_record.csv")}],
+          "output": {"every": 1, "snapshots": [], "probe": [{"name": "A", "at": [0.06, 0.03]}]}}
 BASES = {
     "wall": WALL,
     "spheres": SPHERES,
@@ -45,6 +49,7 @@ BASES = {
     "drawn": DRAWN,
     "anim": {**DRAWN, "output": {**DRAWN["output"], "animation": "gif", "frames": 3}},
     "probe": {**WALL, "output": {**WALL["output"], "probe": [{"name": "A", "at": [0.06, 0.03]}]}},
+    "ground": GROUND,
 }
 
 # (key, base, {dotted path: new value or DEL}, "effect" | "refused", key named by the error)
@@ -67,6 +72,13 @@ CASES = [
     ("wall.shape", "wall", {"wall.shape": "circle"}, R, "wall.shape"),
     ("wall.radius", "spheres", {"wall.radius": 0.7}, E, None),
     ("wall.radius", "wall", {"wall.radius": 0.7}, R, "wall.radius"),
+    ("wall.opening.at", "wall", {"wall.opening": [{"at": [0.0, 0.0], "size": [0.12, 0.06]}]}, E, None),
+    ("wall.opening.at", "wall", {"wall.opening": [{"at": [0.17, 0.0], "size": [0.12, 0.06]}]}, R,
+     "wall.opening[0].at"),                                                       # leaves the wall
+    ("wall.opening.at", "spheres", {"wall.opening": [{"at": [0.0, 0.0], "size": [0.2, 0.2]}]}, R, "wall.opening"),
+    ("wall.opening.size", "wall", {"wall.opening": [{"at": [0.0, 0.0], "size": [0.18, 0.06]}]}, E, None),
+    ("wall.opening.size", "wall", {"wall.opening": [{"at": [0.0, 0.0], "size": [0.36, 0.06]}]}, R,
+     "wall.opening[0].size"),                                                     # spans the wall
     ("brick.length", "wall", {"brick.length": 0.08}, E, None),
     ("brick.height", "wall", {"brick.height": 0.04}, E, None),
     ("brick.thickness", "wall", {"brick.thickness": 0.05}, E, None),
@@ -84,6 +96,13 @@ CASES = [
     ("boundary.left", "wall", {"boundary.left": "fixed"}, E, None),
     ("boundary.right", "wall", {"boundary.right": "fixed"}, E, None),
     ("boundary.periodic", "wall", {"boundary.periodic": ["x"]}, E, None),
+    ("boundary.left", "wall", {"boundary.left": "absorbing"}, E, None),
+    ("boundary.left", "spheres", {"boundary.left": "absorbing"}, R, "boundary.left"),
+    ("boundary.absorber", "wall", {"boundary.left": "absorbing", "boundary.absorber": "viscous"}, E, None),
+    ("boundary.absorber", "wall", {"boundary.absorber": "viscous"}, R, "boundary.absorber"),
+    ("boundary.layer", "wall", {"boundary.left": "absorbing", "boundary.layer": 2}, E, None),
+    ("boundary.layer", "wall", {"boundary.left": "absorbing", "boundary.absorber": "viscous",
+                                "boundary.layer": 2}, R, "boundary.layer"),
     ("boundary.periodic", "spheres", {"boundary.periodic": ["x"]}, R, "boundary.periodic"),
     ("excitation.pulse.kind", "wall", {"excitation": DEL}, E, None),
     ("excitation.pulse.at", "wall", {"excitation.0.at": [0.12, 0.06]}, E, None),
@@ -97,6 +116,20 @@ CASES = [
     ("excitation.random.kind", "random", {"excitation": DEL}, E, None),
     ("excitation.random.amplitude", "random", {"excitation.0.amplitude": 2e-6}, E, None),
     ("excitation.random.seed", "random", {"excitation.0.seed": 2}, E, None),
+    ("excitation.ground.kind", "ground", {"excitation": DEL}, E, None),
+    ("excitation.ground.kind", "ground", {"excitation": GROUND["excitation"] + [PULSE]}, R, "excitation[1].kind"),
+    ("excitation.ground.edge", "ground", {"excitation.0.edge": "top", "boundary.bottom": DEL,
+                                          "boundary.top": "fixed"}, E, None),
+    ("excitation.ground.edge", "ground", {"boundary.bottom": DEL}, R, "excitation[0].edge"),
+    ("excitation.ground.edge", "ground", {"boundary.left": "fixed"}, R, "boundary.left"),
+    ("excitation.ground.record", "ground", {"excitation.0.record": str(RECORDS / "ground_record_b.csv")}, E, None),
+    ("excitation.ground.record", "ground", {"excitation.0.record": str(RECORDS / "missing.csv")}, R,
+     "excitation[0].record"),
+    ("excitation.ground.record", "ground", {"time.t_end": 2e-3}, R, "excitation[0].record"),   # ends at 1 ms
+    ("excitation.ground.scale", "ground", {"excitation.0.scale": 2.0}, E, None),
+    ("excitation.ground.scale", "ground", {"excitation.0.scale": 0.0}, R, "excitation[0].scale"),
+    ("excitation.ground.dof", "ground", {"excitation.0.dof": "a2"}, E, None),
+    ("excitation.ground.dof", "ground", {"excitation.0.dof": "u2"}, R, "excitation[0].dof"),
     ("damping.rotational_zeta", "wall", {"damping.rotational_zeta": 0.1}, E, None),
     ("damping.mortar_d", "wall", {"damping.mortar_d": 1e5}, E, None),
     ("damping.mortar_dbar", "wall", {"damping.mortar_dbar": 1e5}, E, None),
@@ -127,6 +160,9 @@ CASES = [
      "output.overlay_fronts"),
     ("output.every", "wall", {"output.every": 2}, E, None),
     ("output.checkpoint_every", "wall", {"output.checkpoint_every": 10}, E, None),
+    ("output.frame", "ground", {"output.frame": "total"}, E, None),
+    ("output.frame", "wall", {"output.frame": "total"}, R, "output.frame"),     # no ground motion
+    ("output.frame", "ground", {"output.frame": "base"}, R, "output.frame"),
     ("output.vtk", "drawn", {"output.vtk": True}, E, None),
     ("output.vtk", "wall", {"output.vtk": True}, R, "output.vtk"),      # no snapshots to write
     ("scene.precision", "wall", {"scene.precision": "f32"}, E, None),   # last: it restarts Taichi
@@ -146,6 +182,8 @@ def accepted_keys() -> set[str]:
         for k in names:
             if (section, k) == ("output", "probe"):
                 keys |= {f"output.probe.{p}" for p in sc._PROBE_KEYS}
+            elif (section, k) == ("wall", "opening"):
+                keys |= {f"wall.opening.{p}" for p in sc._OPENING_KEYS}
             else:
                 keys.add(f"{section}.{k}")
     for kind in sc.EXCITATION_KINDS:

@@ -30,7 +30,7 @@ from .errors import InputError
 
 __all__ = [
     "SceneError", "Scene", "SceneInfo", "Wall", "Brick", "Particle", "Mortar",
-    "Boundary", "Excitation", "Damping", "Analysis", "Time", "Output", "Probe",
+    "Boundary", "Opening", "Excitation", "Damping", "Analysis", "Time", "Output", "Probe",
     "load", "loads", "from_dict", "apply_overrides", "parse_override",
     "SECTIONS", "PATTERNS", "BRICK_PATTERNS", "FIELDS", "DOFS", "EDGES",
     "DEFAULT_NX", "DEFAULT_NY",
@@ -39,9 +39,10 @@ __all__ = [
 # --------------------------------------------------------------------------
 # vocabulary
 
-from .vocab import (ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
+from .vocab import (ABSORBERS, ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
                     EDGES, EXCITATION_KINDS, FIELDS, METHODS, OMEGA0_RATIO_MAX, PATTERNS, PERIODIC_AXES, PRECISIONS,
                     STRIPS)
+from .vocab import FRAMES, GROUND_DOFS  # [[excitation]] kind = "ground", output.frame
 
 
 #: bodies per course / courses of a brick wall when neither nx/width nor ny/height is given
@@ -59,21 +60,26 @@ SECTIONS = ("scene", "wall", "brick", "particle", "mortar", "boundary", "excitat
 
 _KEYS = {
     "scene": ("name", "method", "precision"),
-    "wall": ("pattern", "nx", "ny", "width", "height", "edges", "shape", "radius"),
+    "wall": ("pattern", "nx", "ny", "width", "height", "edges", "shape", "radius", "opening"),
     "brick": ("length", "height", "thickness", "density"),
     "particle": ("radius", "density"),
     "mortar": ("k", "h"),
-    "boundary": ("bottom", "top", "left", "right", "periodic"),
+    "boundary": ("bottom", "top", "left", "right", "periodic", "absorber", "layer"),
     "damping": ("rotational_zeta", "mortar_d", "mortar_dbar", "omega0_ratio"),
     "analysis": ("strips", "strip_width", "every"),
     "time": ("t_end", "dt", "dt_safety"),
     "output": ("dir", "snapshots", "fields", "probe", "animation", "frames",
-               "overlay_fronts", "every", "vtk", "checkpoint_every"),
+               "overlay_fronts", "every", "vtk", "frame", "checkpoint_every"),
 }
 _PULSE_KEYS = ("kind", "at", "dof", "amplitude", "omega")
 _RELEASE_KEYS = ("kind", "edge", "force")
 _RANDOM_KEYS = ("kind", "amplitude", "seed")
+_GROUND_KEYS = ("kind", "edge", "record", "scale", "dof")
 _PROBE_KEYS = ("name", "at")
+_OPENING_KEYS = ("at", "size")
+#: boundary.layer when not given: bodies of the graded absorbing layer (docs/boundaries.md), or a
+#: quarter of the bodies across the wall from an absorbing edge where that is fewer
+DEFAULT_LAYER = 20
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
 _PROBE_NAME_RE = re.compile(r"[A-Za-z0-9_-]+")
@@ -149,6 +155,15 @@ class SceneInfo:
 
 
 @dataclass(frozen=True)
+class Opening:
+    """One ``[[wall.opening]]``: a window or door, its centre ``at`` (x, y) and
+    ``size`` (w, h) in m; the bricks whose centres lie inside it are removed."""
+
+    at: tuple[float, float]
+    size: tuple[float, float]
+
+
+@dataclass(frozen=True)
 class Wall:
     """``[wall]``: the pattern and the size of the wall or packing.
 
@@ -166,6 +181,7 @@ class Wall:
     edges: str = "straight"
     shape: str | None = None
     radius: float | None = None
+    opening: tuple[Opening, ...] = ()
 
     @property
     def is_spheres(self) -> bool:
@@ -231,16 +247,23 @@ class Mortar:
 
 @dataclass(frozen=True)
 class Boundary:
-    """``[boundary]``: each edge "free" or "fixed"; ``periodic`` axes ("x", "y")."""
+    """``[boundary]``: each edge "free", "fixed" or "absorbing"; ``periodic`` axes
+    ("x", "y"); the absorbing edges' ``absorber`` ("layer" | "viscous") and
+    ``layer`` (bodies), None without an absorbing edge."""
 
     bottom: str = "free"
     top: str = "free"
     left: str = "free"
     right: str = "free"
     periodic: tuple[str, ...] = ()
+    absorber: str | None = None
+    layer: int | None = None
 
     def fixed_edges(self) -> tuple[str, ...]:
         return tuple(e for e in EDGES if getattr(self, e) == "fixed")
+
+    def absorbing_edges(self) -> tuple[str, ...]:
+        return tuple(e for e in EDGES if getattr(self, e) == "absorbing")
 
 
 @dataclass(frozen=True)
@@ -255,6 +278,9 @@ class Excitation:
     theta3 ~ amplitude / a N(0, 1)), zero velocity, from ``seed``: excites every
     branch at once, for periodic supercells (``tibrick verify`` compares each
     Bloch wave with CFIS).
+    kind "ground": base motion of the fixed ``edge`` from ``record`` (the CSV
+    ``t,a1,a2`` in m/s^2, its absolute path), times ``scale``; ``dof`` "both",
+    "a1" or "a2" says which of the record's components drive (docs/ground.md).
     """
 
     kind: str
@@ -265,6 +291,8 @@ class Excitation:
     edge: str | None = None
     force: tuple[float, float] | None = None
     seed: int | None = None
+    record: str | None = None
+    scale: float | None = None
 
     @property
     def duration(self) -> float | None:
@@ -329,6 +357,7 @@ class Output:
     overlay_fronts: bool = True
     every: int = 10
     vtk: bool = False          # ParaView: vtk/t_<seconds>.vtu per snapshot and snapshots.pvd
+    frame: str = "relative"    # ground motion: outputs relative to the moving base, or "total"
     checkpoint_every: int = 0  # steps between checkpoints under RUN_DIR/checkpoint/ (0: none)
 
 
@@ -423,6 +452,9 @@ class Scene:
         d: dict[str, Any] = {}
         d["scene"] = _section_dict(self.scene)
         d["wall"] = _section_dict(self.wall)
+        d["wall"]["opening"] = [_section_dict(o) for o in self.wall.opening]
+        if not d["wall"]["opening"]:
+            del d["wall"]["opening"]
         if self.is_spheres:
             d["particle"] = _section_dict(self.particle)
         else:
@@ -457,10 +489,11 @@ class Scene:
                     lines += [f"{k} = {_toml_value(v)}" for k, v in exc.items()]
                 continue
             lines += ["", f"[{section}]"]
-            lines += [f"{k} = {_toml_value(v)}" for k, v in value.items() if k != "probe"]
-            for probe in value.get("probe", ()) if section == "output" else ():
-                lines += ["", "[[output.probe]]"]
-                lines += [f"{k} = {_toml_value(v)}" for k, v in probe.items()]
+            sub = {"output": "probe", "wall": "opening"}.get(section)
+            lines += [f"{k} = {_toml_value(v)}" for k, v in value.items() if k != sub]
+            for table in value.get(sub, ()) if sub else ():
+                lines += ["", f"[[{section}.{sub}]]"]
+                lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
         return "\n".join(lines) + "\n"
 
 
@@ -522,7 +555,7 @@ def _key_parts(key: str) -> list[str | int] | None:
     parts: list[str | int] = []
     for seg in key.split("."):
         seg = seg.strip()
-        if seg.isdigit():
+        if seg.isascii() and seg.isdigit():        # not "²": isdigit() alone takes it, int() does not
             parts.append(int(seg))
             continue
         m = _SEG_RE.fullmatch(seg)
@@ -560,6 +593,9 @@ def parse_override(text: str, file: str = "<--set>") -> tuple[list[str | int], A
     try:
         parsed = tomllib.loads(f"v = {raw_value}")
         value = parsed["v"] if set(parsed) == {"v"} else raw_value
+    except RecursionError:                      # tomllib recurses once per nesting level
+        raise SceneError(file, _dotted(parts), raw_value, "nested too deeply to read as a TOML value",
+                         from_set=True) from None
     except tomllib.TOMLDecodeError:
         if raw_value[:1] in ("[", "{"):        # a list or table meant, not a bare string
             kind = "list" if raw_value[0] == "[" else "table"
@@ -661,6 +697,9 @@ def loads(text: str, overrides: Iterable[str] = (), source: str = "<string>") ->
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(source, allowed=f"TOML syntax error: {exc}") from None
+    except RecursionError:                      # tomllib recurses once per nesting level
+        raise SceneError(source, allowed="TOML nested too deeply to read (arrays or inline tables "
+                                         "inside one another)") from None
     done = apply_overrides(raw, overrides, file=source)
     return _build(raw, source, overridden=done)
 
@@ -669,6 +708,7 @@ def from_dict(d: Mapping, source: str = "<dict>", overrides: Iterable[str] = ())
     """Validate a scene given as a dict shaped like the TOML file."""
     if not isinstance(d, Mapping):
         raise SceneError(source, allowed=f"a scene must be a dict of sections, not {type(d).__name__}")
+    _check_depth(d, source)
     raw = _plain(copy.deepcopy(dict(d)))
     done = apply_overrides(raw, overrides, file=source)
     return _build(raw, source, overridden=done)
@@ -814,8 +854,29 @@ def _default_name(source: str) -> str:
     return stem if _NAME_RE.fullmatch(stem) else "scene_" + stem
 
 
+#: nesting deeper than this (lists and tables inside one another) is refused before
+#: anything recurses over it; a scene needs 3 ([[output.probe]] at = [x, y])
+MAX_DEPTH = 32
+
+
+def _check_depth(raw, file: str) -> None:
+    """SceneError naming the first value nested more than MAX_DEPTH deep (no recursion)."""
+    stack = [((), raw, 0)]
+    while stack:
+        path, node, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            key = _dotted(path) if path and isinstance(path[0], str) else None
+            raise SceneError(file, key, "[...]" if key else MISSING,
+                             f"nested more than {MAX_DEPTH} levels deep (lists and tables inside one another)")
+        if isinstance(node, Mapping):
+            stack.extend((path + (str(k),), v, depth + 1) for k, v in node.items())
+        elif isinstance(node, (list, tuple)):
+            stack.extend((path + (i,), v, depth + 1) for i, v in enumerate(node))
+
+
 def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     c = _Checker(file, overridden)
+    _check_depth(raw, file)
     raw_copy = copy.deepcopy(raw)
     for name, value in raw.items():
         if name not in SECTIONS:
@@ -906,6 +967,13 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                 sizes[length] = None
         wall = Wall(pattern=pattern, edges=c.choice(tw, "wall", "edges", EDGE_STYLES, "straight"),
                     shape=None, radius=None, **sizes)
+    if "opening" in tw and spheres:
+        raise c.err("wall.opening", tw["opening"],
+                    f'openings are cut from brick walls (wall.pattern = "running_bond" or "stack_bond"), '
+                    f'not from a hex_spheres packing')
+    if "opening" in tw:
+        wall = Wall(**{**{f.name: getattr(wall, f.name) for f in fields(wall)},
+                       "opening": _openings(c, tw, wall, brick)})
 
     # [mortar]
     tm = c.table(raw, "mortar")
@@ -920,6 +988,49 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
     c.known(tbd, "boundary", _KEYS["boundary"])
     edges = {e: c.choice(tbd, "boundary", e, BOUNDARY_KINDS, "free") for e in EDGES}
     periodic = c.subset(tbd, "boundary", "periodic", PERIODIC_AXES, ())
+    if periodic and wall.opening:
+        raise c.err("boundary.periodic", tbd["periodic"],
+                    "must be empty for a wall with [[wall.opening]]: the openings are cut from a finite wall")
+    absorbing = [e for e in EDGES if edges[e] == "absorbing"]
+    absorber, layer = None, None
+    if absorbing:
+        absorber = c.choice(tbd, "boundary", "absorber", ABSORBERS, ABSORBERS[0])
+        across = {}
+        for e in absorbing:                  # bodies across the wall from each absorbing edge
+            count = wall.nx if e in ("left", "right") else wall.ny
+            if count is None:
+                size = brick.length if e in ("left", "right") else brick.height
+                length = wall.width if e in ("left", "right") else wall.height
+                count = max(1, int(round(length / size))) if length is not None else None
+            across[e] = count
+        if absorber == "layer":
+            known = [v for v in across.values() if v is not None]
+            default = min([DEFAULT_LAYER] + [max(1, v // 4) for v in known])
+            layer = c.integer(tbd, "boundary", "layer", default)
+        elif "layer" in tbd:
+            raise c.err("boundary.layer", tbd["layer"],
+                        'only used with boundary.absorber = "layer" (the graded damping layer\'s bodies); '
+                        'boundary.absorber = "viscous" puts dashpots on the edge bodies alone')
+        where = None
+        if spheres or periodic:
+            where = ("a hex_spheres packing" if spheres else "a periodic box (boundary.periodic)")
+        if where:
+            raise c.err(f"boundary.{absorbing[0]}", tbd[absorbing[0]],
+                        f'absorbing edges are for brick walls without boundary.periodic, not {where}: '
+                        f'use "free" or "fixed"')
+        if layer is not None:
+            for e in absorbing:
+                count = across[e]
+                if count is not None and 2 * layer > count:
+                    raise c.err("boundary.layer", tbd.get("layer", layer),
+                                f"must be at most half the bodies across the wall from boundary.{e} "
+                                f"({count} bodies): the layers of opposite edges must not cover the wall")
+    else:
+        for k in ("absorber", "layer"):
+            if k in tbd:
+                raise c.err(f"boundary.{k}", tbd[k],
+                            'only used with an absorbing edge (boundary.bottom, top, left or right = '
+                            '"absorbing")')
     for axis, pair in (("x", ("left", "right")), ("y", ("bottom", "top"))):
         if axis in periodic:
             for e in pair:
@@ -959,7 +1070,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                     'needs triangles of three mutually touching blocks; in stack bond four blocks meet at '
                     'each corner and diagonal blocks do not touch: use wall.pattern = "running_bond" or '
                     '"hex_spheres", or scene.method = "rbsm"')
-    boundary = Boundary(periodic=periodic, **edges)
+    boundary = Boundary(periodic=periodic, absorber=absorber, layer=layer, **edges)
 
     # [[excitation]]
     excitations = []
@@ -982,6 +1093,8 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                 amplitude=c.number(te, prefix, "amplitude", lo=0, lo_open=True,
                                    what="a positive number (m)"),
                 seed=c.integer(te, prefix, "seed", 0, lo=0)))
+        elif kind == "ground":
+            excitations.append(_ground(c, te, prefix, file, edges, excitations))
         else:
             c.known(te, prefix, _RELEASE_KEYS, 'for kind = "release"')
             edge = c.choice(te, prefix, "edge", EDGES)
@@ -996,6 +1109,11 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                             'the static load needs a fixed edge to rest on: set one of boundary.bottom, '
                             'top, left, right = "fixed" (a brick wall without boundary.periodic)')
     excitations = tuple(excitations)
+    if any(e.kind == "ground" for e in excitations) and any(e.kind == "pulse" for e in excitations):
+        i = next(j for j, e in enumerate(excitations) if e.kind == "pulse")
+        raise c.err(f"excitation[{i}].kind", "pulse",
+                    'cannot be combined with kind = "ground": the pulse would prescribe its DOF relative '
+                    'to the moving base; drive the wall by one or the other')
 
     # [damping]
     td = c.table(raw, "damping")
@@ -1045,6 +1163,9 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
             raise c.err("time.dt", tt["dt"], f"must be smaller than time.t_end = {t_end:g} s")
     time = Time(t_end=t_end, dt=dt,
                 dt_safety=c.number(tt, "time", "dt_safety", 0.9, lo=0, lo_open=True, hi=1))
+    for i, e in enumerate(excitations):
+        if e.kind == "ground":
+            _ground_covers(c, raw["excitation"], i, e, t_end)
     if dt != "auto" and time.dt_safety != Time.dt_safety:
         raise c.err("time.dt_safety", tt["dt_safety"],
                     f'only used with time.dt = "auto" (dt = dt_safety x dt_crit); time.dt = {dt:g} s is given')
@@ -1078,11 +1199,16 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         overlay_fronts=c.boolean(to, "output", "overlay_fronts", True),
         every=c.integer(to, "output", "every", 10),
         vtk=c.boolean(to, "output", "vtk", False),
+        frame=c.choice(to, "output", "frame", FRAMES, "relative"),
         checkpoint_every=c.integer(to, "output", "checkpoint_every", 0, lo=0),
     )
     # what is drawn: the PNGs of output.fields at each snapshot and the animation (frames of
     # output.fields[0]), both only when there is a snapshot; the fronts around a pulse source
     defaults = Output(dir="", snapshots=())
+    if output.frame != defaults.frame and not any(e.kind == "ground" for e in excitations):
+        raise c.err("output.frame", to["frame"],
+                    'chooses between outputs relative to a moving base and total ones; this scene has no '
+                    '[[excitation]] kind = "ground", so both are the same: leave it out')
     if output.animation == "none" and output.frames != defaults.frames:
         raise c.err("output.frames", to["frames"],
                     'only used with output.animation = "mp4" or "gif" (output.animation = "none")')
@@ -1111,6 +1237,45 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                  time=time, output=output, path=file, _raw=raw_copy)
 
 
+def _wall_outline(wall: Wall, brick: Brick) -> tuple[float, float]:
+    """(width, height) of a brick wall's outline (m): nx blocks of brick.length (jagged
+    running bond: half a block more, its odd courses stick out), ny courses."""
+    nx = wall.nx if wall.nx is not None else max(1, int(round(wall.width / brick.length)))
+    ny = wall.ny if wall.ny is not None else max(1, int(round(wall.height / brick.height)))
+    width = nx * brick.length
+    if wall.pattern == "running_bond" and wall.edges == "jagged" and ny > 1:
+        width += 0.5 * brick.length
+    return width, ny * brick.height
+
+
+def _openings(c: _Checker, tw: dict, wall: Wall, brick: Brick) -> tuple[Opening, ...]:
+    """The [[wall.opening]] tables of a brick wall: inside its outline (they may touch
+    it: a door), none spanning the wall's whole width or height (that cuts the wall in
+    two or only makes it smaller).  Whether each removes a brick and leaves the wall
+    in one piece is checked when the wall is built (:mod:`tibrick.geometry.openings`)."""
+    width, height = _wall_outline(wall, brick)
+    tol = 1e-9 * max(width, height)
+    out = []
+    for prefix, to in _table_list(c, tw["opening"], "wall.opening"):
+        c.known(to, prefix, _OPENING_KEYS)
+        at = c.pair(to, prefix, "at", "[x, y]: the centre in m from the centre of the wall")
+        size = c.pair(to, prefix, "size", "[w, h]: two positive numbers, the width and height in m")
+        if min(size) <= 0:
+            raise c.err(f"{prefix}.size", to["size"], "must be [w, h]: two positive numbers (m)")
+        for axis, (half_wall, key) in enumerate(((0.5 * width, "x"), (0.5 * height, "y"))):
+            lo, hi = at[axis] - 0.5 * size[axis], at[axis] + 0.5 * size[axis]
+            if lo < -half_wall - tol or hi > half_wall + tol:
+                raise c.err(f"{prefix}.at", to["at"],
+                            f"with size = {_fmt(to['size'])} the opening leaves the wall: its {key} "
+                            f"runs from {lo:g} to {hi:g} m, the wall's from {-half_wall:g} to {half_wall:g} m")
+            if lo <= -half_wall + tol and hi >= half_wall - tol:
+                raise c.err(f"{prefix}.size", to["size"],
+                            f"spans the whole wall along {key} ({2 * half_wall:g} m): it would cut the wall "
+                            f"apart or only make it smaller (change wall.{'nx' if axis == 0 else 'ny'})")
+        out.append(Opening(at=at, size=size))
+    return tuple(out)
+
+
 def _table_list(c, value, key: str):
     """[(prefix, table)] of an array of tables (``[[key]]``); one table is taken as a list of one."""
     if isinstance(value, dict):
@@ -1124,6 +1289,49 @@ def _table_list(c, value, key: str):
             raise c.err(prefix, table, f"must be a table ([[{key}]] section)")
         out.append((prefix, table))
     return out
+
+
+def _ground(c: _Checker, te: dict, prefix: str, file: str, edges: dict, done: list) -> Excitation:
+    """One ``[[excitation]] kind = "ground"``: keys checked, the record read and validated
+    (docs/ground.md); ``time.t_end`` inside the record is checked by :func:`_ground_covers`."""
+    from .ground import read_record
+
+    c.known(te, prefix, _GROUND_KEYS, 'for kind = "ground"')
+    if any(e.kind == "ground" for e in done):
+        raise c.err(f"{prefix}.kind", te["kind"], 'one [[excitation]] kind = "ground" per scene (one base)')
+    edge = c.choice(te, prefix, "edge", EDGES, "bottom")
+    if edges[edge] != "fixed":
+        raise c.err(f"{prefix}.edge", edge,
+                    f'the driven edge is the base and must be held: set boundary.{edge} = "fixed" '
+                    f'(boundary.{edge} = "{edges[edge]}")')
+    for e in EDGES:
+        if e != edge and edges[e] != "free":
+            raise c.err(f"boundary.{e}", edges[e],
+                        f'with ground motion at the {edge} edge every other edge must be "free": the base '
+                        f'is the one support, and it moves')
+    rec = c.string(te, prefix, "record", what='a CSV file "t,a1,a2" (s, m/s^2), relative to the scene file')
+    base = Path(file).parent if Path(file).is_file() else Path.cwd()
+    path = (base / rec).resolve() if not Path(rec).is_absolute() else Path(rec)
+    try:
+        read_record(path)
+    except InputError as exc:
+        raise c.err(f"{prefix}.record", rec, str(exc)) from None
+    return Excitation(kind="ground", edge=edge, record=str(path),
+                      scale=c.number(te, prefix, "scale", 1.0, lo=0, lo_open=True,
+                                     what="a positive number (the record's factor)"),
+                      dof=c.choice(te, prefix, "dof", GROUND_DOFS, "both"))
+
+
+def _ground_covers(c: _Checker, raw_exc, i: int, e: Excitation, t_end: float) -> None:
+    """time.t_end must lie inside the ground-motion record."""
+    from .ground import read_record
+
+    t, _, rows = read_record(e.record, rows=True)
+    if t[-1] < t_end * (1.0 - 1e-12):
+        te = raw_exc[i] if isinstance(raw_exc, list) else raw_exc
+        raise c.err(f"excitation[{i}].record", te["record"],
+                    f"{e.record}: row {rows[-1]}: the record ends at t = {t[-1]:.10g} s, before "
+                    f"time.t_end = {t_end:g} s; extend the record or shorten time.t_end")
 
 
 def _nonzero(c: _Checker, table, prefix, k):

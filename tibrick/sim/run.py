@@ -33,13 +33,13 @@ from ..errors import InputError, Interrupted, NumericalError
 from ..geometry.model import Model
 from ..scene import Scene, load as load_scene
 from ..theory.continuum import LatticeModel
-from ..vocab import ENERGY_COLUMNS
+from ..vocab import ENERGY_COLUMNS, ENERGY_EXTRA
 from . import watchdog
 from .integrator import Integrator
 from .sampling import DeviceSampler
 from .system import from_scene
 
-MECHANISMS = ("rotational", "dashpot", "chat")     # summary.json's "dissipated" always names these
+MECHANISMS = ("rotational", "dashpot", "chat", "absorbing")     # summary.json's "dissipated" always names these
 
 
 @dataclass
@@ -190,6 +190,12 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     if not isinstance(scene, Scene):
         scene = load_scene(scene, list(overrides))
     plausible.warn(plausible.scene_problems(scene))      # one line each on stderr; the run goes on
+    if render and write and scene.output.animation == "mp4" and scene.output.snapshots:
+        from ..plot.animation import mp4_problem
+
+        why = mp4_problem()                 # before the run, not after it: an MP4 or exit 2, never a GIF
+        if why:
+            raise InputError(f'{scene.path}: output.animation = "mp4": {why}; use "gif" or install imageio-ffmpeg')
     prec = precision or scene.precision
     settings = runtime.ensure(arch, prec)
     out = Path(out_dir if out_dir is not None else scene.output.dir)
@@ -314,7 +320,9 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                                 "blows up"])
         n_steps, dt = time_steps(scene.time.t_end, dt_req)     # ends exactly at t_end, dt <= dt_req
     dt_adjusted = abs(dt - dt_req) > 1e-12 * dt_req
-    sim = Integrator(setup.system, dt, dt_crit=dtc, allow_unstable=ctx.force or dt > dtc)
+    ground = setup.system.ground
+    sim = Integrator(setup.system, dt, dt_crit=dtc, t_max=scene.time.t_end,
+                     allow_unstable=ctx.force or dt > dtc)
     sim.set_state(setup.u0)
     warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
@@ -372,17 +380,21 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             mats.append(mat)
         strip_sampler = DeviceSampler(sparse.vstack(mats).tocsr(), sum(1 for ev in events if ev % s_every == 0))
 
+    e_cols = ENERGY_COLUMNS + (ENERGY_EXTRA if ground is not None else ())
+    total_frame = ground is not None and scene.output.frame == "total"
     energy_rows, probe_t, last_diss = [], [], {}
     strip_t = []
     snaps, frames = {}, []
     anim_field = out_cfg.fields[0] if out_cfg.fields else "umag"
     wd = watchdog.Watchdog(sim, dtc)
+    # the energy put in is known once every pulse has ended and the ground record is over
+    t_input_end = max(t_pulse_end, float(ground.t_last) if ground is not None else 0.0)
     resumed_from = []
     start = 0
     if ck_meta is not None:                  # ---- resume: the state and everything recorded so far
         sim.restore(ck_arrays)
         start = int(ck_meta["step"])
-        energy_rows = [tuple(r) for r in np.asarray(ck_arrays["energy"], np.float64).reshape(-1, len(ENERGY_COLUMNS))]
+        energy_rows = [tuple(r) for r in np.asarray(ck_arrays["energy"], np.float64).reshape(-1, len(e_cols))]
         probe_t = [float(v) for v in ck_arrays["probe_t"]]
         strip_t = [float(v) for v in ck_arrays["strip_t"]]
         if probe_sampler is not None:
@@ -402,7 +414,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
 
     def checkpoint_data() -> tuple[dict, dict]:
         arrays = sim.checkpoint()
-        arrays.update(energy=np.array(energy_rows, np.float64).reshape(-1, len(ENERGY_COLUMNS)),
+        arrays.update(energy=np.array(energy_rows, np.float64).reshape(-1, len(e_cols)),
                       probe_t=np.array(probe_t, np.float64), strip_t=np.array(strip_t, np.float64),
                       field_t=np.array(field_t, np.float64),
                       field_u=(np.array(field_u) if field_u else np.zeros((0, model.n_bodies, 3))),
@@ -424,9 +436,9 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
 
     def partial_records() -> None:
         """energy.csv and probes.csv of the steps run so far (an interrupted or failed run)."""
-        E = np.array(energy_rows, np.float64).reshape(-1, len(ENERGY_COLUMNS))
-        rundir.write_energy(out, {c: E[:, i] for i, c in enumerate(ENERGY_COLUMNS)})
-        if probe_sampler is not None:
+        E = np.array(energy_rows, np.float64).reshape(-1, len(e_cols))
+        rundir.write_energy(out, {c: E[:, i] for i, c in enumerate(e_cols)})
+        if probe_sampler is not None and not total_frame:     # (total frame: written at the end only)
             P, A = probe_sampler.to_numpy(), probe_sampler.accelerations()
             rundir.write_probes(out, np.array(probe_t), {n: P[:, i, :] for i, n in enumerate(probe_body)},
                                 {n: A[:, i, :] for i, n in enumerate(probe_body)})
@@ -440,6 +452,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             kept = f"the last good state is step {sim.step_count} (t = {sim.t:.6g} s)"
             if write:
                 u, v = sim.snapshot()
+                if total_frame:
+                    u, v = sim.total(u, v)
                 path = rundir.write_snapshot(out, sim.t, model.x.copy(), u, v, nbr=nbr, half=half,
                                              decimals=decimals)
                 kept += f", written to {path}"
@@ -450,11 +464,11 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
 
     def guard() -> None:
         """The watchdog at this step: E_in once the pulses are over, then the check."""
-        if wd.e_in is None and sim.t >= t_pulse_end - 1e-12 * max(dt, 1.0):
+        if wd.e_in is None and sim.t >= t_input_end - 1e-12 * max(dt, 1.0):
             e = sim.energy()
             e0 = energy_rows[0][ENERGY_COLUMNS.index("total")] if energy_rows else 0.0
             if e["finite"]:
-                wd.set_input(max(e0, e["balance"]))
+                wd.set_input(max(e0, e["balance"], e.get("work_base", 0.0)))
         bad = wd.check()
         if bad is not None:
             blow_up(bad)
@@ -485,7 +499,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             e = sim.energy()
             if not e["finite"]:
                 guard()                              # reports the blow-up (exit 3)
-            energy_rows.append(tuple(e[c] for c in ENERGY_COLUMNS))
+            energy_rows.append(tuple(e[c] for c in e_cols))
             last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
@@ -498,6 +512,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                 u, v = sim.snapshot()
             else:
                 u, v = sim.displacements(), None
+            if total_frame:                   # output.frame = "total": add the base's rigid motion
+                u, v = sim.total(u, v)
             if full_field and ev % s_every == 0:
                 field_t.append(sim.t)
                 field_u.append(u.astype(np.float32 if settings["precision"] == "f32" else np.float64))
@@ -532,11 +548,32 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
 
     # ---- energy bookkeeping
     E = np.array(energy_rows)
-    energy = {c: E[:, i] for i, c in enumerate(ENERGY_COLUMNS)}
+    energy = {c: E[:, i] for i, c in enumerate(e_cols)}
     balance = energy["total"] + energy["dissipated"]
     after = energy["t"] >= t_pulse_end - 1e-12 * max(dt, 1.0)
     drift, drift_note = None, None
-    if after.sum() >= 2:
+    ground_summary = None
+    if ground is not None:
+        # the balance E(t) - E(0) + dissipated = work_base, measured against the largest work
+        # or energy of the run (the wall starts at rest: E(0) may be 0)
+        resid = balance - energy["work_base"] - (balance[0] - energy["work_base"][0])
+        scale = max(float(np.max(np.abs(energy["work_base"]))), float(np.max(np.abs(energy["total"]))))
+        if scale > 0:
+            drift = float(np.max(np.abs(resid)) / scale)
+        else:
+            drift_note = "null: the base did no work and the wall holds no energy"
+        ug, vg, ag = ground.motion(energy["t"])
+        ground_summary = {
+            "record": ground.source, "edge": ground.edge, "dof": ground.dof, "scale": ground.scale,
+            "frame": scene.output.frame, "base_bodies": len(ground.base_bodies(model)),
+            "record_t_end": ground.t_last,
+            "peak_acceleration": [float(v) for v in np.max(np.abs(ground.a), 0)],
+            "base_displacement_final": [float(v) for v in ug[-1]],
+            "base_velocity_final": [float(v) for v in vg[-1]],
+            "work_base_final": float(energy["work_base"][-1]),
+            "balance_note": "energy_max_rel_drift is max |E - E0 + dissipated - work_base| / max(|work_base|, E)",
+        }
+    elif after.sum() >= 2:
         ref = balance[after][0]
         if ref > 0:
             drift = float(np.max(np.abs(balance[after] - ref)) / ref)
@@ -575,15 +612,26 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         "watchdog": {"every": watchdog.EVERY, "checks": wd.checks, "energy_in": wd.e_in, "bound": wd.bound(),
                      "forced": bool(ctx.force)},
     }
+    if ground_summary is not None:
+        summary["ground"] = ground_summary
     res = RunResult(summary=summary, model=model, lattice=lattice, energy=energy,
                     probe_t=np.array(probe_t), snapshots=snaps, strip_t=np.array(strip_t), out_dir=out)
     if probe_sampler is not None:
         P = probe_sampler.to_numpy()                                   # (n_t, n_probes, 3)
-        res.probes = {n: P[:, i, :] for i, n in enumerate(probe_body)}
         A = probe_sampler.accelerations()
+        if total_frame:                      # the probes are single bodies: add the base's motion
+            ug, _, ag = ground.motion(np.array(probe_t))
+            P = P.copy()
+            P[:, :, :2] += ug[:, None, :]
+            A = A.copy()
+            A[:, :, :2] += ag[:, None, :]
+        res.probes = {n: P[:, i, :] for i, n in enumerate(probe_body)}
         res.probe_accel = {n: A[:, i, :] for i, n in enumerate(probe_body)}
     if strip_sampler is not None:
         S = strip_sampler.to_numpy()
+        if total_frame:                      # strip samples are weighted means (weights sum to 1)
+            S = S.copy()
+            S[:, :, :2] += ground.displacement(np.array(strip_t))[:, None, :]
         for name, (pos, _) in strips.items():
             a, b = strip_rows[name]
             res.strips[name] = {"x": pos, "u": S[:, a:b, :]}
