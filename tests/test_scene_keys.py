@@ -159,6 +159,7 @@ CASES = [
     ("output.overlay_fronts", "drawn", {"output.overlay_fronts": False, "output.fields": []}, R,
      "output.overlay_fronts"),
     ("output.every", "wall", {"output.every": 2}, E, None),
+    ("output.checkpoint_every", "wall", {"output.checkpoint_every": 10}, E, None),
     ("output.frame", "ground", {"output.frame": "total"}, E, None),
     ("output.frame", "wall", {"output.frame": "total"}, R, "output.frame"),     # no ground motion
     ("output.frame", "ground", {"output.frame": "base"}, R, "output.frame"),

@@ -69,7 +69,7 @@ _KEYS = {
     "analysis": ("strips", "strip_width", "every"),
     "time": ("t_end", "dt", "dt_safety"),
     "output": ("dir", "snapshots", "fields", "probe", "animation", "frames",
-               "overlay_fronts", "every", "vtk", "frame"),
+               "overlay_fronts", "every", "vtk", "frame", "checkpoint_every"),
 }
 _PULSE_KEYS = ("kind", "at", "dof", "amplitude", "omega")
 _RELEASE_KEYS = ("kind", "edge", "force")
@@ -358,6 +358,7 @@ class Output:
     every: int = 10
     vtk: bool = False          # ParaView: vtk/t_<seconds>.vtu per snapshot and snapshots.pvd
     frame: str = "relative"    # ground motion: outputs relative to the moving base, or "total"
+    checkpoint_every: int = 0  # steps between checkpoints under RUN_DIR/checkpoint/ (0: none)
 
 
 @dataclass(frozen=True)
@@ -1199,6 +1200,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         every=c.integer(to, "output", "every", 10),
         vtk=c.boolean(to, "output", "vtk", False),
         frame=c.choice(to, "output", "frame", FRAMES, "relative"),
+        checkpoint_every=c.integer(to, "output", "checkpoint_every", 0, lo=0),
     )
     # what is drawn: the PNGs of output.fields at each snapshot and the animation (frames of
     # output.fields[0]), both only when there is a snapshot; the fronts around a pulse source
