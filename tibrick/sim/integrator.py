@@ -53,6 +53,7 @@ from .terms import Context
 DEFAULT_LAYOUT = "aos"
 DEFAULT_BLOCK = 4          # steps per launch of the parallel kernel
 SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
+ENERGY_BLOCK = {"cpu": 1024, "cuda": 64}   # bodies per partial sum of the energy reduction
 
 
 @ti.data_oriented
@@ -71,12 +72,14 @@ class Integrator:
       serial: run the steps in one serial kernel (default: below SERIAL_BELOW bodies).
       fast: compile the dominant class's blocks in as constants.
       block_dim: Taichi block_dim of the step loop (0: Taichi's default).
+      fuse_energy: sum the energies in the step's launch (``advance(n, energy=True)``;
+        default: on the CPU's parallel path).
     """
 
     def __init__(self, system, dt: float, precision: str | None = None, arch: str | None = None,
                  dt_crit: float | None = None, allow_unstable: bool = False, layout: str = DEFAULT_LAYOUT,
                  block: int = DEFAULT_BLOCK, serial: bool | None = None, threads: int | None = None,
-                 fast: bool = True, block_dim: int = 0):
+                 fast: bool = True, block_dim: int = 0, fuse_energy: bool | None = None):
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be a positive number, got {dt!r}")
         if block < 2 or block % 2:
@@ -137,9 +140,21 @@ class Integrator:
         self.cinvm = ti.Vector.field(3, self.ft, shape=self.n_classes)
         self.cmass = ti.Vector.field(3, self.ft, shape=self.n_classes)
         self.acc = ti.field(ti.f64, shape=8)
+        # energies and momenta: per-block partial sums (blocks of a fixed size, each summed
+        # in body order by one thread, the blocks summed in order on the host): no
+        # contended atomics, and the same bits for any thread count.  Columns: kinetic_u,
+        # kinetic_theta, potential, P1, P2, L3, |u|^2 + |w|^2, the current half kick of
+        # each dissipative term, then each term's dissipated energy D (kicks 0 .. n-1).
+        self.n_e = 7 + 2 * len(self.dissipative)
+        self.eblock = ENERGY_BLOCK["cpu" if on_cpu else "cuda"]
+        self.n_eblk = (n + self.eblock - 1) // self.eblock
+        self.eparts = ti.field(ti.f64, shape=(self.n_eblk, self.n_e))
+        # on the CPU the energy of step n is summed in the launch that steps n -> n + 1
+        # (advance(..., energy=True)): the forces are computed once for both
+        self.fuse_energy = (on_cpu and not self.serial) if fuse_energy is None else \
+            (bool(fuse_energy) and not self.serial)
+        self._fused = None
         self.D = [ti.field(ti.f64, shape=n) for _ in self.dissipative]
-        self.diss = ti.field(ti.f64, shape=max(len(self.dissipative), 1))
-        self.half = ti.field(ti.f64, shape=max(len(self.dissipative), 1))   # the current kick's first half
         self._half0 = np.zeros(len(self.dissipative))                       # its value at set_state
         mass = model.mass_diag()[tab["rep"]]
         invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
@@ -220,23 +235,63 @@ class Integrator:
         return v
 
     @ti.func
-    def _step_body(self, i, p, t_new):
+    def _step_body(self, i, p, t_new, energy: ti.template(), want):
         """One leapfrog step of body i: reads buffer p, writes buffer 1 - p.  One branch
-        picks the compiled-in blocks (FAST classes) or the tables (the others)."""
+        picks the compiled-in blocks (FAST classes) or the tables (the others).  With
+        ``energy`` (and ``want`` != 0 at run time) it also returns body i's share of
+        the energies of step n (:meth:`_energy_body`), from the same forces."""
         c = self.state.tag[i]
         fl = self.cflag[c]
+        e = ti.Vector.zero(ti.f64, self.n_e)
         if fl & FIXED == 0:
             if ti.static(self.has_fast):
                 if fl == FAST:
-                    self._kick_drift(i, c, fl, p, t_new, True)
+                    e = self._kick_drift(i, c, fl, p, t_new, True, energy, want)
                 else:
-                    self._kick_drift(i, c, fl, p, t_new, False)
+                    e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
             else:
-                self._kick_drift(i, c, fl, p, t_new, False)
+                e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
+        return e
 
     @ti.func
-    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template()):
-        """Kick and drift of a free body of class c (``fast``: a FAST class)."""
+    def _energy_body(self, i, c, p, t, a, fk, fd: ti.template(), w):
+        """Body i's share of the energies and momenta of step n (time t, buffer p),
+        given its acceleration a_n (all explicit terms, as the kick uses it), its
+        stiffness force fk, the explicit damping forces fd and w_n: the columns of
+        :attr:`eparts` (see ``__init__``), in f64."""
+        e = ti.Vector.zero(ti.f64, self.n_e)
+        u = self.state.U[i, p]
+        v = self._velocity(i, c, p, t, a)
+        if self.cflag[c] & FIXED == 0:
+            # the first half of kick n (t_n - dt/2 .. t_n in velocity Verlet's half kicks) has
+            # dissipated dt/2 P_n already; D (kicks 0 .. n-1) leaves it out: O(dt) otherwise
+            for j in ti.static(range(len(self.damp))):
+                e[7 + j] = -0.25 * ti.static(self.dt) * ti.cast(fd[j].dot(w + v), ti.f64)
+            for j in ti.static(range(len(self.diag))):
+                for k in ti.static(range(3)):
+                    if ti.static(self.diag_beta[j][k] != 0.0):
+                        vk = ti.cast(v[k], ti.f64)
+                        e[ti.static(7 + len(self.damp) + j)] += ti.static(self.diag_beta[j][k]) \
+                            * ti.cast(self.cmass[c][k], ti.f64) * vk * vk
+        for j in ti.static(range(len(self.D))):
+            e[ti.static(7 + len(self.D) + j)] = self.D[j][i]
+        m = self.cmass[c]
+        x = self.X[i]
+        m0 = ti.cast(m[0], ti.f64)
+        v0, v1, v2 = ti.cast(v[0], ti.f64), ti.cast(v[1], ti.f64), ti.cast(v[2], ti.f64)
+        e[0] = 0.5 * m0 * (v0 * v0 + v1 * v1)
+        e[1] = 0.5 * ti.cast(m[2], ti.f64) * v2 * v2
+        e[2] = -0.5 * ti.cast(u.dot(fk), ti.f64)
+        e[3] = m0 * v0
+        e[4] = m0 * v1
+        e[5] = m0 * (ti.cast(x[0], ti.f64) * v1 - ti.cast(x[1], ti.f64) * v0) + ti.cast(m[2], ti.f64) * v2
+        e[6] = ti.cast(u.norm_sqr() + w.norm_sqr(), ti.f64)
+        return e
+
+    @ti.func
+    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template(), want):
+        """Kick and drift of a free body of class c (``fast``: a FAST class); with
+        ``energy`` and ``want`` its share of step n's energies (else zeros)."""
         q = 1 - p
         fs = [self._term_force(t, i, c, self.state.U, p, fast) for t in ti.static(self.stiff)]
         fd = [self._term_force(t, i, c, self.state.W, p, fast) for t in ti.static(self.damp)]
@@ -249,6 +304,10 @@ class Integrator:
             a = f * self.cinvm[c]
         dt = ti.static(self.dt)
         wi = self.state.w(i, p)
+        e = ti.Vector.zero(ti.f64, self.n_e)
+        if ti.static(energy):
+            if want != 0:
+                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi)
         wn = wi + dt * a
         for k in ti.static(range(3)):
             if ti.static(self.beta[k] != 0.0):
@@ -265,6 +324,7 @@ class Integrator:
         un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
         self.state.set_w(i, q, self._prescribe(i, fl, wn, t_new, 2))
         self.state.U[i, q] = un
+        return e
 
     @ti.func
     def _accel_tables(self, i, c, p):
@@ -324,14 +384,25 @@ class Integrator:
             out[s, r] = acc
 
     @ti.kernel
-    def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
-        """nsub steps, one top-level parallel loop each."""
+    def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template(), want: ti.i32):
+        """nsub steps, one top-level parallel loop each.  With :attr:`fuse_energy` the
+        first step runs over blocks of :attr:`eblock` bodies and, when ``want`` != 0,
+        also writes the energies of the starting step into :attr:`eparts`."""
         for s in ti.static(range(nsub)):
             self._prepass(self.state.U, (p0 + s) % 2)
-            if ti.static(self.block_dim > 0):
-                ti.loop_config(block_dim=self.block_dim)
-            for i in range(self.N):
-                self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt)
+            if ti.static(s == 0 and self.fuse_energy):
+                for b in range(self.n_eblk):
+                    acc = ti.Vector.zero(ti.f64, self.n_e)
+                    for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
+                        acc += self._step_body(i, p0 % 2, t0 + self.dt, True, want)
+                    if want != 0:
+                        for k in ti.static(range(self.n_e)):
+                            self.eparts[b, k] = acc[k]
+            else:
+                if ti.static(self.block_dim > 0):
+                    ti.loop_config(block_dim=self.block_dim)
+                for i in range(self.N):
+                    self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt, False, 0)
 
     @ti.kernel
     def _k_ser(self, nsteps: ti.i32, t0: ti.f64, p0: ti.i32):
@@ -343,45 +414,22 @@ class Integrator:
             for t in ti.static(self.pre):
                 t.prepass(self.state.U, p)
             for i in range(self.N):
-                self._step_body(i, p, t1)
+                self._step_body(i, p, t1, False, 0)
 
     @ti.kernel
     def _k_energy(self, t: ti.f64, p: ti.i32):
-        for k in range(7):
-            self.acc[k] = 0.0
-        for j in ti.static(range(len(self.dissipative))):
-            self.half[j] = 0.0
+        """The energies of step n (time t, buffer p) into :attr:`eparts` (per-block
+        partial sums, as the fused step writes them; the tables' forces)."""
         self._prepass(self.state.U, p)
-        for i in range(self.N):
-            c = self.state.tag[i]
-            u = self.state.U[i, p]
-            a, fk = self._accel_tables(i, c, p)
-            v = self._velocity(i, c, p, t, a)
-            if self.cflag[c] & FIXED == 0:
-                # the first half of kick n (t_n - dt/2 .. t_n in velocity Verlet's half kicks) has
-                # dissipated dt/2 P_n already; D (kicks 0 .. n-1) leaves it out: O(dt) otherwise
-                w = self.state.w(i, p)
-                for j in ti.static(range(len(self.damp))):
-                    fd = self.damp[j].force(i, c, self.state.W, p)
-                    self.half[j] += -0.25 * ti.static(self.dt) * ti.cast(fd.dot(w + v), ti.f64)
-                for j in ti.static(range(len(self.diag))):
-                    for k in ti.static(range(3)):
-                        if ti.static(self.diag_beta[j][k] != 0.0):
-                            vk = ti.cast(v[k], ti.f64)
-                            self.half[ti.static(len(self.damp) + j)] += ti.static(self.diag_beta[j][k]) \
-                                * ti.cast(self.cmass[c][k], ti.f64) * vk * vk
-            m = self.cmass[c]
-            x = self.X[i]
-            m0 = ti.cast(m[0], ti.f64)
-            v0, v1, v2 = ti.cast(v[0], ti.f64), ti.cast(v[1], ti.f64), ti.cast(v[2], ti.f64)
-            self.acc[0] += 0.5 * m0 * (v0 * v0 + v1 * v1)
-            self.acc[1] += 0.5 * ti.cast(m[2], ti.f64) * v2 * v2
-            self.acc[2] += -0.5 * ti.cast(u.dot(fk), ti.f64)
-            self.acc[3] += m0 * v0
-            self.acc[4] += m0 * v1
-            self.acc[5] += m0 * (ti.cast(x[0], ti.f64) * v1 - ti.cast(x[1], ti.f64) * v0) \
-                + ti.cast(m[2], ti.f64) * v2
-            self.acc[6] += ti.cast(u.norm_sqr() + self.state.w(i, p).norm_sqr(), ti.f64)
+        for b in range(self.n_eblk):
+            acc = ti.Vector.zero(ti.f64, self.n_e)
+            for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
+                c = self.state.tag[i]
+                a, fk = self._accel_tables(i, c, p)
+                fd = [term.force(i, c, self.state.W, p) for term in ti.static(self.damp)]
+                acc += self._energy_body(i, c, p, t, a, fk, fd, self.state.w(i, p))
+            for k in ti.static(range(self.n_e)):
+                self.eparts[b, k] = acc[k]
 
     @ti.func
     def _zero_diss(self):
@@ -392,14 +440,6 @@ class Integrator:
     @ti.kernel
     def _k_zero_diss(self):
         self._zero_diss()
-
-    @ti.kernel
-    def _k_sum_diss(self):
-        for m in ti.static(range(len(self.D))):
-            self.diss[m] = 0.0
-        for i in range(self.N):
-            for m in ti.static(range(len(self.D))):
-                self.diss[m] += self.D[m][i]
 
     @ti.kernel
     def _k_norm(self, p: ti.i32):
@@ -495,9 +535,10 @@ class Integrator:
         self._k_store_w(w)
         self._k_zero_diss()
         self._half0 = np.zeros(len(self.D))
+        self._fused = None
         if self.D:                               # dissipated counts from t: no half kick before it
             self._k_energy(self.t, self.state.parity)
-            self._half0 = self.half.to_numpy()[:len(self.D)]
+            self._half0 = self._energy_sums()[7:7 + len(self.D)]
         self._last_set = (u, v, float(t))
 
     def warm_up(self) -> float:
@@ -515,14 +556,23 @@ class Integrator:
         self.body_steps = 0
         return time.perf_counter() - t0
 
-    def advance(self, n_steps: int, check: bool = True) -> None:
+    def advance(self, n_steps: int, check: bool = True, energy: bool = False) -> None:
         """Advance ``n_steps`` steps; then (``check``) raise NumericalError if any
-        displacement or velocity is not finite (one reduction)."""
+        displacement or velocity is not finite (one reduction).
+
+        ``energy``: also take the energies of the starting step, for
+        :meth:`energy_before` (on the CPU's parallel path they are summed in the first
+        step's launch, from the forces that step computes anyway; otherwise
+        :meth:`energy` runs first)."""
         self._check_live()
         n_steps = int(n_steps)
         if n_steps < 0:
             raise InputError(f"n_steps must be >= 0, got {n_steps}")
+        fused = bool(energy) and self.fuse_energy and n_steps > 0
+        if energy and not fused:
+            self._fused = self.energy()
         st = self.state
+        t_start = self.t
         t0 = time.perf_counter()
         if self.serial:
             if n_steps:
@@ -531,11 +581,13 @@ class Integrator:
             b = self.block
             done = 0
             while n_steps - done >= b:
-                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b)
+                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b, int(fused and done == 0))
                 done += b
             while done < n_steps:
-                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1)
+                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1, int(fused and done == 0))
                 done += 1
+        if fused:
+            self._fused = self._energy_dict(self._energy_sums(), t_start)
         st.advanced(n_steps)
         ti.sync()
         self.wall_s += time.perf_counter() - t0
@@ -607,6 +659,28 @@ class Integrator:
         self._k_forces(out)
         return out.astype(np.float64)
 
+    def _energy_sums(self) -> np.ndarray:
+        """The columns of :attr:`eparts` summed over the blocks, in block order."""
+        parts = self.eparts.to_numpy()
+        out = parts[0].copy()
+        for row in parts[1:]:
+            out += row
+        return out
+
+    def _energy_dict(self, acc: np.ndarray, t: float) -> dict:
+        nd = len(self.D)
+        diss = acc[7 + nd:7 + 2 * nd] + acc[7:7 + nd] - self._half0
+        ku, kth, pot = float(acc[0]), float(acc[1]), float(acc[2])
+        total = ku + kth + pot
+        dis = float(diss.sum())
+        out = dict(t=t, kinetic_u=ku, kinetic_theta=kth, potential=pot, total=total,
+                   dissipated=dis, balance=total + dis,
+                   momentum=(float(acc[3]), float(acc[4])), angular_momentum=float(acc[5]),
+                   finite=bool(math.isfinite(acc[6])))
+        for term, d in zip(self.dissipative, diss):
+            out[f"dissipated_{term.name}"] = float(d)
+        return out
+
     def energy(self) -> dict:
         """Energies (J) and momenta at the current step.
 
@@ -614,23 +688,19 @@ class Integrator:
         (the three summed), dissipated (all dissipative terms), dissipated_<name>
         per dissipative term, balance (total + dissipated), momentum (P1, P2),
         angular_momentum (L3 about the origin, incl. spins), finite, t.
+
+        Reduced without atomics: per-block partial sums in a fixed order, so the
+        same state gives the same bits with any number of threads.
         """
         self._check_live()
         self._k_energy(self.t, self.state.parity)
-        acc = self.acc.to_numpy()
-        if self.D:
-            self._k_sum_diss()
-        diss = self.diss.to_numpy()[:len(self.D)] + self.half.to_numpy()[:len(self.D)] - self._half0
-        ku, kth, pot = float(acc[0]), float(acc[1]), float(acc[2])
-        total = ku + kth + pot
-        dis = float(diss.sum())
-        out = dict(t=self.t, kinetic_u=ku, kinetic_theta=kth, potential=pot, total=total,
-                   dissipated=dis, balance=total + dis,
-                   momentum=(float(acc[3]), float(acc[4])), angular_momentum=float(acc[5]),
-                   finite=bool(math.isfinite(acc[6])))
-        for term, d in zip(self.dissipative, diss):
-            out[f"dissipated_{term.name}"] = float(d)
-        return out
+        return self._energy_dict(self._energy_sums(), self.t)
+
+    def energy_before(self) -> dict:
+        """:meth:`energy` of the step the last ``advance(..., energy=True)`` started from."""
+        if self._fused is None:
+            raise RuntimeError("no energy was taken: call advance(n, energy=True) first")
+        return self._fused
 
     @property
     def body_steps_per_s(self) -> float:

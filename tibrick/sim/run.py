@@ -261,20 +261,33 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, unit="step", desc=scene.name, leave=True)
+    last_e = {}
+
+    def take_energy(e):
+        nonlocal last_diss
+        last_e.update(e)
+        if not e["finite"]:
+            raise NumericalError(f"{scene.path}: non-finite state at t = {e['t']:.6g} s: "
+                                 f"dt = {dt:.6g} s, dt_crit = {dtc:.6g} s")
+        energy_rows.append(tuple(e[c] for c in ENERGY_COLUMNS))
+        last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
+
     step = 0
+    energy_due = False        # the energy of this step is taken in the next advance's first launch
     for ev in events:
         if ev > step:
-            sim.advance(ev - step, check=False)
+            sim.advance(ev - step, check=False, energy=energy_due)
+            if energy_due:
+                take_energy(sim.energy_before())
+                energy_due = False
             if bar is not None:
                 bar.update(ev - step)
             step = ev
         if ev % e_every == 0 or ev == n_steps:
-            e = sim.energy()
-            if not e["finite"]:
-                raise NumericalError(f"{scene.path}: non-finite state at t = {sim.t:.6g} s: "
-                                     f"dt = {dt:.6g} s, dt_crit = {dtc:.6g} s")
-            energy_rows.append(tuple(e[c] for c in ENERGY_COLUMNS))
-            last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
+            if ev < n_steps:
+                energy_due = True
+            else:
+                take_energy(sim.energy())
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
             probe_sampler.sample(sim.state, sim)          # u_n and a_n of the probe bodies
@@ -330,7 +343,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         "energy_max_rel_drift": drift, "energy_drift_note": drift_note,
         "energy_reference_t": float(energy["t"][after][0]) if after.any() else None,
         "dissipated": {**{m: 0.0 for m in MECHANISMS}, **{k: float(v) for k, v in last_diss.items()}},
-        "momentum_final": list(sim.energy()["momentum"]),
+        "momentum_final": list(last_e["momentum"]),
         "omega_spin": lattice.omega_spin, "source_body": int(source),
         "source_xy": [float(v) for v in model.x[source]],
         "pulse_end": t_pulse_end,
