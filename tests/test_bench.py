@@ -1,9 +1,11 @@
 """tibrick bench runs and its numbers are consistent (no timing assertions)."""
+import pytest
+
 from tibrick.bench import run_bench
 
 
 def test_bench_structure_and_accuracy():
-    res = run_bench(nx=24, ny=20, steps=20)
+    res = run_bench(nx=24, ny=20, steps=20, e2e=False)
     codes = [r["code"] for r in res["rows"]]
     assert codes[0].startswith("scipy") and len(codes) == 5
     assert codes[3:] == ["tibrick PDS assembled (f64)", "tibrick PDS triangles (f64)"]
@@ -21,3 +23,23 @@ def test_bench_structure_and_accuracy():
     errs = [t["phase_err_at_omega_spin"] for t in res["speed_vs_error"]]
     assert errs == sorted(errs, reverse=True) and errs[-1] < 3e-3
     assert res["bandwidth_probe"]["bytes_per_body_step"] == 96
+
+
+def test_bench_end_to_end_rows():
+    """``tibrick run`` in child processes (RBSM and PDS, default outputs): the rate from
+    the difference of two runs, beside the kernel rate, and the fixed costs split
+    from summary.json (the wall must hold the scene's probes: 1.9 m x 1.3 m)."""
+    res = run_bench(nx=32, ny=42, steps=10, e2e_steps=(20, 60), e2e_first=False)
+    rows = {r["code"]: r for r in res["rows"]}
+    e2e = [r for c, r in rows.items() if c.startswith("tibrick run end to end")]
+    assert [r["code"] for r in e2e] == ["tibrick run end to end, RBSM (f64, default outputs)",
+                                        "tibrick run end to end, PDS (f64, default outputs)"]
+    for r in e2e:
+        assert r["body_steps_per_s"] > 0 and r["vs_scipy"] > 0 and r["vs_kernel"] > 0 and r["steps"] == [20, 60]
+    assert e2e[1]["step_cost_vs_rbsm_f64"] > 0
+    for method in ("rbsm", "pds"):
+        warm = res["fixed_costs"][method]["warm"]
+        parts = ("build_s", "dt_crit_s", "warmup_s", "write_s", "other_s")
+        assert all(k in warm for k in parts) and warm["build_s"] > 0 and warm["write_s"] > 0
+        assert sum(warm[k] for k in parts) == pytest.approx(warm["fixed_s"])
+    assert res["f32_over_f64"] > 0 and res["bandwidth_probe_f32"]["bytes_per_body_step"] == 48

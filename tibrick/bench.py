@@ -15,14 +15,28 @@ bricks, 146,570 bodies) unless told otherwise:
 * speed against error: the f32 run's deviation from the f64 run after the same
   steps, and for each time-step choice the Verlet phase error at omega_spin
   (the top of the spectrum) and at a 1.57e4 rad/s pulse, against the wall time
-  per simulated millisecond.
+  per simulated millisecond;
+* end to end (``end_to_end``): ``tibrick run`` as a user runs it, in a child
+  process, on the same wall with the scene's default outputs (energy, probes and
+  strips every 10 steps, energy.png and probes.png; no snapshots), RBSM and PDS:
+  the rate from the difference of a long and a short run (so that the fixed costs
+  cancel), beside the kernel rate and scipy.sparse; and the fixed costs of a
+  first run (empty Taichi and tibrick caches) and a warm one (the same scene
+  again): build, dt_crit, compilation, output writing and the rest (imports,
+  process start), from each run's ``summary.json``.
 
 Figures are ratios taken in one run (the machine's absolute speed varies);
 the first call of each kernel (compilation) is not timed.
 """
 from __future__ import annotations
 
+import json
 import math
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -112,8 +126,71 @@ def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
             "roofline_body_steps_per_s": best / per_step}
 
 
-def run_bench(nx: int = 338, ny: int = 433, steps: int = 200) -> dict:
-    """The benchmark table (see the module docstring); returns a JSON-able dict."""
+E2E_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml"
+
+
+def _run_child(scene: Path, out: Path, sets: list, env: dict) -> tuple[float, dict]:
+    """``python -m tibrick run`` in a child process: (its wall time, its summary.json)."""
+    cmd = [sys.executable, "-m", "tibrick", "run", str(scene), "--out", str(out), "--overwrite", "--quiet",
+           "--arch", "cpu"]
+    for kv in sets:
+        cmd += ["--set", kv]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench: tibrick run failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
+    return wall, json.loads((out / "summary.json").read_text())
+
+
+def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long: int = 2200,
+               dt: float = 1.0e-6, scene: Path | None = None, first: bool = True) -> dict:
+    """``tibrick run`` end to end (see the module docstring) for each method: a first
+    run of ``short`` steps with empty caches, then ``short`` and ``long`` steps warm
+    (``first=False``: no first run, and the caches in force).
+
+    Returns {method: {"body_steps_per_s", "n_bodies", "runs": [...], "fixed_costs":
+    {"first": {...}, "warm": {...}}}}; a fixed cost is the run's wall time less its
+    steps at the end-to-end rate, split into build, dt_crit, compile (warm-up),
+    write and other (process start, imports, sampling set-up) from summary.json."""
+    scene = Path(scene or E2E_SCENE)
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="tibrick-bench-") as tmp:
+        tmp = Path(tmp)
+        env = dict(os.environ)
+        if first:
+            env["TI_OFFLINE_CACHE_FILE_PATH"] = str(tmp / "ticache")     # empty Taichi and tibrick caches
+            env["TIBRICK_CACHE_DIR"] = str(tmp / "cache")
+        env.setdefault("PYTHONPATH", str(Path(__file__).resolve().parent.parent))
+        for method in methods:
+            base = [f"wall.nx={nx}", f"wall.ny={ny}", f"time.dt={dt!r}", "output.snapshots=[]",
+                    f"scene.method={method}"]
+            runs = {}
+            for label, n in ((("first", short),) if first else ()) + (("warm", short), ("long", long)):
+                wall, summ = _run_child(scene, tmp / f"{method}-{label}", base + [f"time.t_end={n * dt!r}"], env)
+                runs[label] = (n, wall, summ)
+            (n0, w0, _), (n1, w1, summ1) = runs["warm"], runs["long"]
+            nb = int(summ1["n_bodies"])
+            rate = (n1 - n0) * nb / (w1 - w0) if w1 > w0 else float("nan")
+            costs = {}
+            for label in runs:
+                if label == "long":
+                    continue
+                n, wall, summ = runs[label]
+                fixed = wall - n * nb / rate
+                parts = {k: float(summ.get(f"{k}_s") or 0.0) for k in ("build", "dt_crit", "warmup", "write")}
+                costs[label] = {"fixed_s": fixed, "wall_s": wall, **{f"{k}_s": v for k, v in parts.items()},
+                                "other_s": fixed - sum(parts.values())}
+            out[method] = {"n_bodies": nb, "body_steps_per_s": rate, "steps": [n0, n1],
+                           "kernel_body_steps_per_s": float(summ1["body_steps_per_s"]),
+                           "walls_s": [w0, w1], "fixed_costs": costs}
+    return out
+
+
+def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, e2e_steps=(200, 2200),
+              e2e_methods=("rbsm", "pds"), e2e_first: bool = True) -> dict:
+    """The benchmark table (see the module docstring); returns a JSON-able dict.
+    ``e2e``: also time ``tibrick run`` end to end (:func:`end_to_end`: child processes)."""
     model = builder.build_wall(nx=nx, ny=ny, **CH4)
     lm = LatticeModel.bricks()
     dt = 1.0e-6
@@ -130,15 +207,16 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200) -> dict:
         r = taichi_run(model, dt, steps, u0, "f64", pds_system(model, lat, kernel=kernel), f"PDS {kernel}")
         pds_rows.append(r)
     bw = bandwidth_probe(model.n_bodies, "f64")
+    bw32 = bandwidth_probe(model.n_bodies, "f32")
     ref = base["u"]
     norm = np.linalg.norm(ref)
     err64 = float(np.linalg.norm(t64["u"] - ref) / norm)
     err32 = float(np.linalg.norm(t32["u"] - ref) / norm)
     rows = []
-    for r, err in ((base, 0.0), (t64, err64), (t32, err32)):
+    for r, err, roof in ((base, 0.0, bw), (t64, err64, bw), (t32, err32, bw32)):
         rows.append({"code": r["code"], "body_steps_per_s": r["body_steps_per_s"],
                      "vs_scipy": r["body_steps_per_s"] / base["body_steps_per_s"],
-                     "vs_roofline": r["body_steps_per_s"] / bw["roofline_body_steps_per_s"],
+                     "vs_roofline": r["body_steps_per_s"] / roof["roofline_body_steps_per_s"],
                      "rel_diff_vs_scipy_f64": err})
     rnorm = np.linalg.norm(t64["u"])
     for r in pds_rows:
@@ -147,6 +225,22 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200) -> dict:
                      "vs_roofline": r["body_steps_per_s"] / bw["roofline_body_steps_per_s"],
                      "step_cost_vs_rbsm_f64": t64["body_steps_per_s"] / r["body_steps_per_s"],
                      "rel_diff_vs_rbsm_f64": float(np.linalg.norm(r["u"] - t64["u"]) / rnorm)})
+    e2e_rows, fixed = [], {}
+    if e2e:
+        e2e_res = end_to_end(nx, ny, e2e_methods, *e2e_steps, dt=dt, first=e2e_first)
+        for method, r in e2e_res.items():
+            kernel = t64 if method == "rbsm" else next(x for x in pds_rows if "assembled" in x["code"])
+            e2e_rows.append({"code": f"tibrick run end to end, {method.upper()} (f64, default outputs)",
+                             "body_steps_per_s": r["body_steps_per_s"],
+                             "vs_scipy": r["body_steps_per_s"] / base["body_steps_per_s"],
+                             "vs_roofline": r["body_steps_per_s"] / bw["roofline_body_steps_per_s"],
+                             "vs_kernel": r["body_steps_per_s"] / kernel["body_steps_per_s"],
+                             "steps": r["steps"]})
+            fixed[method] = r["fixed_costs"]
+        if "rbsm" in e2e_res and "pds" in e2e_res:
+            e2e_rows[-1]["step_cost_vs_rbsm_f64"] = e2e_res["rbsm"]["body_steps_per_s"] / \
+                e2e_res["pds"]["body_steps_per_s"]
+    rows.extend(e2e_rows)
     dtc = 2.0 / lm.omega_max()
     tradeoff = []
     for safety in (0.9, 0.5, 0.25, 0.11):
@@ -157,6 +251,8 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200) -> dict:
         tradeoff.append({"dt_over_dt_crit": safety, "dt": dts, "wall_s_per_simulated_ms": wall_per_ms, **ph})
     return {"case": f"thesis ch.4 wall {nx} x {ny} ({model.n_bodies} bodies), {steps} steps of dt = {dt:g} s",
             "threads": runtime.settings().get("threads"), "rows": rows, "bandwidth_probe": bw,
+            "bandwidth_probe_f32": bw32, "f32_over_f64": t32["body_steps_per_s"] / t64["body_steps_per_s"],
+            "fixed_costs": fixed,
             "speed_vs_error": tradeoff,
             "notes": "f32 difference is against the f64 scipy path after the same steps; phase errors are "
                      "velocity Verlet's (2/dt) asin(omega dt / 2) / omega - 1"}

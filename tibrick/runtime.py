@@ -74,7 +74,34 @@ def taichi():
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
     with stdout_to_stderr():
         import taichi as ti
+    _short_source_info()
     return ti
+
+
+def _short_source_info() -> None:
+    """Make Taichi's per-node source position cheap.
+
+    Taichi 1.7 turns every Python kernel into its IR anew in each process (the
+    offline cache then skips only the LLVM compilation), and for every AST node
+    it formats a caret-underlined, text-wrapped excerpt of the source for error
+    messages (``ASTTransformerContext.get_pos_info``): measured on the ch. 4 wall,
+    about half of the 2 to 5 s that tibrick's kernels take to be transformed.  This
+    keeps the file, line, function and source line of each node (what a Taichi
+    error names) and leaves out the carets.  Idempotent."""
+    try:
+        from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext as ctx
+    except ImportError:          # another Taichi layout: keep its own
+        return
+    if getattr(ctx.get_pos_info, "_tibrick_short", False):
+        return
+
+    def get_pos_info(self, node):
+        line = node.lineno - 1
+        text = self.src[line] if 0 <= line < len(self.src) else ""
+        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n{text}\n'
+
+    get_pos_info._tibrick_short = True
+    ctx.get_pos_info = get_pos_info
 
 
 def _quiet_init(ti, **kwargs) -> None:

@@ -178,7 +178,9 @@ def _size_keys(scene) -> str:
 
 def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool, render: bool,
          quiet: bool) -> RunResult:
+    t_build0 = time.perf_counter()
     setup = from_scene(scene)
+    t_build = time.perf_counter() - t_build0
     model, lattice, pulses, source = setup.model, setup.lattice, setup.system.pulses, setup.source
     if model.n_contacts == 0:
         body = "sphere" if scene.is_spheres else "brick"
@@ -338,6 +340,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                     f") to t_end / n_steps = {dt:.6g} s, so that the run ends exactly at t_end"
                     if dt_adjusted else None),
         "wall_s": None, "step_wall_s": sim.wall_s, "dt_crit_s": t_dtc, "warmup_s": warmup_s,
+        "build_s": t_build, "write_s": None,
         "body_steps_per_s": steps_s,
         "energy_initial": float(energy["total"][0]), "energy_final": float(energy["total"][-1]),
         "energy_max_rel_drift": drift, "energy_drift_note": drift_note,
@@ -369,8 +372,10 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
 
     if write:
         # a PDS run draws its strain maps per triangle, from its own strains (tibrick.plot.maps)
+        t_write0 = time.perf_counter()
         tri = setup.system.term("pds").pds if scene.method == "pds" else None
         _write(res, scene, out, frames, anim_field, pulses, render, rundir.time_decimals(dt), tri)
+        summary["write_s"] = time.perf_counter() - t_write0
     summary["wall_s"] = time.perf_counter() - t_wall0
     if write:
         rundir.write_summary(out, summary)

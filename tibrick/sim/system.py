@@ -93,12 +93,40 @@ class System:
         stiff = [t for t in self.terms if t.kind == "stiffness"]
         damp = [t for t in self.terms if t.kind == "damping"]
         if not damp and len(stiff) == 1 and getattr(stiff[0], "op", None) is rbsm.springs(self.model):
-            return assemble.dt_crit(self.model, tol)
+            return _cached_dt_crit(self.model, tol, (assemble.stiffness_matrix(self.model),),
+                                   lambda: assemble.dt_crit(self.model, tol), ("omega_max", tol))
+        mats = (self.stiffness_matrix(),) + ((self.damping_matrix(),) if damp else ())
+        return _cached_dt_crit(self.model, tol, mats, lambda: self._dt_crit(stiff, damp, tol))
+
+    def _dt_crit(self, stiff, damp, tol):
         w = assemble.omega_max_of(self.stiffness_matrix(), self.model, tol)
         c = assemble.omega_max_of(self.damping_matrix(), self.model, tol) ** 2 if damp else 0.0
         if w == 0.0:
             return math.inf if c == 0.0 else 2.0 / c
         return (math.sqrt(c * c + 4.0 * w * w) - c) / (w * w)
+
+
+def _cached_dt_crit(model: Model, tol: float, mats: tuple, compute, model_key=None) -> float:
+    """dt_crit from :mod:`tibrick.diskcache` when a run before computed it for the same
+    matrices, masses and free DOFs (a warm run skips the Lanczos iteration), else
+    ``compute()``, stored there.  ``model_key``: the model's in-memory cache entry of
+    omega_max to fill on a hit."""
+    from .. import diskcache
+
+    if model_key is not None and model_key in model._cache:
+        return float(compute())
+    # the key holds the code that computes it (assemble.py's source): a changed algorithm misses
+    k = diskcache.key("dt_crit", tol, diskcache.source_digest(assemble), model.mass_vector(),
+                      model.free_dofs(), *mats)
+    hit = diskcache.get("dt_crit", k)
+    if hit is not None and "dt_crit" in hit:
+        dtc = math.inf if hit["dt_crit"] is None else float(hit["dt_crit"])
+        if model_key is not None and model_key not in model._cache:
+            model._cache[model_key] = 0.0 if math.isinf(dtc) else 2.0 / dtc
+        return dtc
+    dtc = float(compute())
+    diskcache.put("dt_crit", k, {"dt_crit": dtc if math.isfinite(dtc) else None})
+    return dtc
 
 
 def rbsm_terms(model: Model, rotational_zeta: float = 0.0, mortar_d: float = 0.0, mortar_dbar: float = 0.0,

@@ -1,0 +1,89 @@
+"""A small on-disk cache of results that are costly to compute and cheap to key.
+
+Used for dt_crit (a Lanczos run of 1 to 20 s on large walls): the second run of the
+same scene finds it by a hash of what determines it (the assembled stiffness and
+damping matrices, the masses and the free DOFs), so a warm run pays the hash only.
+
+Where: ``$TIBRICK_CACHE_DIR``, else ``~/.cache/tibrick``; ``TIBRICK_CACHE_DIR=off``
+(or an empty value) turns the cache off.  Entries are small JSON files named by the
+key; a missing, unreadable or foreign entry is a miss, and a write that fails (a
+read-only home) is skipped: the cache never changes a result, only its cost.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy import sparse
+
+VERSION = 1
+
+
+def cache_dir() -> Path | None:
+    """The cache folder, or None when the cache is off."""
+    val = os.environ.get("TIBRICK_CACHE_DIR")
+    if val is not None:
+        return None if val.strip() in ("", "off", "0") else Path(val)
+    return Path.home() / ".cache" / "tibrick"
+
+
+def key(*parts) -> str:
+    """A hex digest of ``parts``: numpy arrays (dtype, shape and bytes), scipy.sparse
+    matrices (as CSR), numbers and strings."""
+    h = hashlib.blake2b(digest_size=20)
+    for p in parts:
+        if sparse.issparse(p):
+            m = sparse.csr_matrix(p)
+            m.sort_indices()
+            parts_ = ("csr", m.shape, m.indptr, m.indices, m.data)
+            for q in parts_:
+                _feed(h, q)
+        else:
+            _feed(h, p)
+    return h.hexdigest()
+
+
+def source_digest(module) -> str:
+    """A digest of a module's source file (part of a key, so that a changed
+    algorithm misses the entries of the old one)."""
+    try:
+        return hashlib.blake2b(Path(module.__file__).read_bytes(), digest_size=16).hexdigest()
+    except (OSError, TypeError, AttributeError):
+        return "unknown"
+
+
+def _feed(h, p) -> None:
+    if isinstance(p, np.ndarray):
+        a = np.ascontiguousarray(p)
+        h.update(f"nd{a.dtype.str}{a.shape}".encode())
+        h.update(a.view(np.uint8).reshape(-1).data)
+    else:
+        h.update(f"{type(p).__name__}:{p!r};".encode())
+
+
+def get(kind: str, k: str) -> dict | None:
+    d = cache_dir()
+    if d is None:
+        return None
+    try:
+        val = json.loads((d / kind / f"{k}.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return val if isinstance(val, dict) and val.get("version") == VERSION else None
+
+
+def put(kind: str, k: str, value: dict) -> None:
+    d = cache_dir()
+    if d is None:
+        return
+    try:
+        folder = d / kind
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f".{k}.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps({"version": VERSION, **value}))
+        os.replace(tmp, folder / f"{k}.json")
+    except OSError:
+        pass
