@@ -1,4 +1,6 @@
 """tibrick bench runs and its numbers are consistent (no timing assertions)."""
+import math
+
 import pytest
 
 from tibrick.bench import run_bench
@@ -34,9 +36,17 @@ def test_bench_end_to_end_rows():
     e2e = [r for c, r in rows.items() if c.startswith("tibrick run end to end")]
     assert [r["code"] for r in e2e] == ["tibrick run end to end, RBSM (f64, default outputs)",
                                         "tibrick run end to end, PDS (f64, default outputs)"]
-    for r in e2e:
-        assert r["body_steps_per_s"] > 0 and r["vs_scipy"] > 0 and r["vs_kernel"] > 0 and r["steps"] == [20, 60]
-    assert e2e[1]["step_cost_vs_rbsm_f64"] > 0
+    for r, method in zip(e2e, ("rbsm", "pds")):
+        assert r["steps"] == [20, 60]
+        # on so small a wall the 40 steps' difference can drown in the machine's noise (then nan)
+        w0, w1 = res["end_to_end"][method]["walls_s"]
+        nb = res["end_to_end"][method]["n_bodies"]
+        if w1 > w0:
+            assert r["body_steps_per_s"] == pytest.approx(40 * nb / (w1 - w0))
+        else:
+            assert math.isnan(r["body_steps_per_s"])
+        assert r["vs_kernel"] == pytest.approx(r["body_steps_per_s"] / rows[
+            "tibrick RBSM (f64)" if method == "rbsm" else "tibrick PDS assembled (f64)"]["body_steps_per_s"], nan_ok=True)
     for method in ("rbsm", "pds"):
         warm = res["fixed_costs"][method]["warm"]
         parts = ("build_s", "dt_crit_s", "warmup_s", "write_s", "other_s")

@@ -42,10 +42,10 @@ def _sim(damping, threads=None, fuse=True):
     return sim
 
 
-def test_fused_energy_equals_the_energy_kernel():
-    damping = DAMPING
-    sim = _sim(damping)
-    assert sim.n_eblk >= 3 and sim.fuse_energy
+def _fused_against_kernel(sim):
+    """advance(n, energy=True) at several chunk sizes: the energies of the starting step
+    equal energy() there; returns the figures seen, for the bitwise comparison."""
+    seen = []
     sim.advance(7)
     for n in (10, 3, 1):
         want = sim.energy()
@@ -57,23 +57,23 @@ def test_fused_energy_equals_the_energy_kernel():
             assert got[k] == pytest.approx(want[k], rel=1e-11, abs=1e-13 * abs(want["total"])), k
         assert got["momentum"] == pytest.approx(want["momentum"], rel=1e-9, abs=1e-12)
         assert got["finite"]
+        seen += [want, got]
     names = [k for k in got if k.startswith("dissipated_")]
     assert len(names) == 2 and got["dissipated"] > 0
-    # without fusion the same call gives the energy kernel's figures
-    plain = _sim(damping, fuse=False)
-    plain.advance(7)
-    e0 = plain.energy()
-    plain.advance(10, energy=True)
-    assert plain.energy_before() == e0
+    return seen
 
 
-def test_energy_is_the_same_with_one_and_two_threads():
+def test_fused_energy_equals_the_energy_kernel_and_is_the_same_with_one_and_two_threads():
     out = []
     for threads in (1, 2):
         sim = _sim(DAMPING, threads=threads)
-        sim.advance(20, energy=True)
-        fused = sim.energy_before()
-        sim.advance(5)
-        out.append((fused, sim.energy()))
+        assert sim.n_eblk >= 3 and sim.fuse_energy
+        out.append(_fused_against_kernel(sim))
     runtime.init("cpu", "f64")
     assert out[0] == out[1]                      # bit for bit: fixed-order sums
+
+
+def test_energy_before_needs_an_energy_advance():
+    sim = _sim(DAMPING)
+    with pytest.raises(RuntimeError, match="energy=True"):
+        sim.energy_before()

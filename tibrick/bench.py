@@ -225,7 +225,7 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, 
                      "vs_roofline": r["body_steps_per_s"] / bw["roofline_body_steps_per_s"],
                      "step_cost_vs_rbsm_f64": t64["body_steps_per_s"] / r["body_steps_per_s"],
                      "rel_diff_vs_rbsm_f64": float(np.linalg.norm(r["u"] - t64["u"]) / rnorm)})
-    e2e_rows, fixed = [], {}
+    e2e_rows, fixed, e2e_res = [], {}, {}
     if e2e:
         e2e_res = end_to_end(nx, ny, e2e_methods, *e2e_steps, dt=dt, first=e2e_first)
         for method, r in e2e_res.items():
@@ -252,7 +252,7 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, 
     return {"case": f"thesis ch.4 wall {nx} x {ny} ({model.n_bodies} bodies), {steps} steps of dt = {dt:g} s",
             "threads": runtime.settings().get("threads"), "rows": rows, "bandwidth_probe": bw,
             "bandwidth_probe_f32": bw32, "f32_over_f64": t32["body_steps_per_s"] / t64["body_steps_per_s"],
-            "fixed_costs": fixed,
+            "fixed_costs": fixed, "end_to_end": e2e_res if e2e else {},
             "speed_vs_error": tradeoff,
             "notes": "f32 difference is against the f64 scipy path after the same steps; phase errors are "
                      "velocity Verlet's (2/dt) asin(omega dt / 2) / omega - 1"}
