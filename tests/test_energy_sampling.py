@@ -68,12 +68,10 @@ def test_fused_energy_equals_the_energy_kernel_and_is_the_same_with_one_and_two_
     for threads in (1, 2):
         sim = _sim(DAMPING, threads=threads)
         assert sim.n_eblk >= 3 and sim.fuse_energy
+        if threads == 1:
+            with pytest.raises(RuntimeError, match="energy=True"):
+                sim.energy_before()
         out.append(_fused_against_kernel(sim))
     runtime.init("cpu", "f64")
     assert out[0] == out[1]                      # bit for bit: fixed-order sums
 
-
-def test_energy_before_needs_an_energy_advance():
-    sim = _sim(DAMPING)
-    with pytest.raises(RuntimeError, match="energy=True"):
-        sim.energy_before()
