@@ -135,7 +135,7 @@ ALWAYS_REFUSED: set[str] = set()
 #: keys drawn into images: their runs render
 RENDERED = {"output.fields", "output.animation", "output.frames", "output.overlay_fronts"}
 #: summary.json entries that are timings, not results
-TIMINGS = {"wall_s", "step_wall_s", "dt_crit_s", "warmup_s", "body_steps_per_s"}
+TIMINGS = {"wall_s", "step_wall_s", "dt_crit_s", "warmup_s", "body_steps_per_s", "build_s", "write_s"}
 
 
 def accepted_keys() -> set[str]:
