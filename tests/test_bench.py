@@ -51,5 +51,7 @@ def test_bench_end_to_end_rows():
         warm = res["fixed_costs"][method]["warm"]
         parts = ("build_s", "dt_crit_s", "warmup_s", "write_s", "other_s")
         assert all(k in warm for k in parts) and warm["build_s"] > 0 and warm["write_s"] > 0
-        assert sum(warm[k] for k in parts) == pytest.approx(warm["fixed_s"])
+        named = sum(warm[k] for k in parts[:4])          # from the child's summary.json
+        assert 0 < named < warm["wall_s"]                # parts of the run's own wall time
+        assert warm["other_s"] == pytest.approx(warm["fixed_s"] - named, nan_ok=True)
     assert res["f32_over_f64"] > 0 and res["bandwidth_probe_f32"]["bytes_per_body_step"] == 48
