@@ -34,11 +34,18 @@ def old():
 def fused():
     for _ in range(20):
         sim.advance(10, check=False, energy=True); sim.energy_before(); ps.sample(sim.state, sim); ss.sample(sim.state)
-res = {"plain": [], "old": [], "fused": []}
+def chunks():
+    for _ in range(20):
+        sim.advance(10, check=False)
+def energy_only():
+    for _ in range(20):
+        sim.advance(10, check=False, energy=True); sim.energy_before()
+res = {"plain": [], "old": [], "fused": [], "chunks_only": [], "fused_energy_only": []}
 for rep in range(5):
-    for k, f in (("plain", plain), ("old", old), ("fused", fused)):
+    for k, f in (("plain", plain), ("old", old), ("fused", fused), ("chunks_only", chunks),
+                 ("fused_energy_only", energy_only)):
         res[k].append(t(f) / 200)
 out = {k: {"median_ms": 1e3 * float(np.median(v)), "min_ms": 1e3 * min(v), "max_ms": 1e3 * max(v)} for k, v in res.items()}
-ratios = {k: [a / b for a, b in zip(res[k], res["plain"])] for k in ("old", "fused")}
+ratios = {k: [a / b for a, b in zip(res[k], res["plain"])] for k in res if k != "plain"}
 out["ratio_vs_plain"] = {k: {"median": float(np.median(v)), "min": min(v), "max": max(v)} for k, v in ratios.items()}
 print(json.dumps(out, indent=1))
