@@ -287,7 +287,9 @@ def _size_keys(scene) -> str:
 
 def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool, render: bool,
          quiet: bool, ctx: _Ctx) -> RunResult:
+    t_build0 = time.perf_counter()
     setup = from_scene(scene)
+    t_build = time.perf_counter() - t_build0
     model, lattice, pulses, source = setup.model, setup.lattice, setup.system.pulses, setup.source
     if model.n_contacts == 0:
         body = "sphere" if scene.is_spheres else "brick"
@@ -427,7 +429,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         meta = {"step": int(sim.step_count), "t": sim.t, "n_steps": n_steps, "dt": dt, "dt_crit": dtc,
                 "dt_requested": dt_req, "precision": settings["precision"], "arch": settings["arch"],
                 "scene": _scene_key(scene), "snapshots": [float(t) for t in snaps], "last_diss": last_diss,
-                "e_in": wd.e_in, "force": bool(ctx.force), "resumed_from": resumed_from}
+                "e_in": wd.e_in, "force": bool(ctx.force), "resumed_from": resumed_from,
+                "energy_due": bool(energy_due)}
         return arrays, meta
 
     def save_checkpoint() -> None:
@@ -481,13 +484,32 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, initial=start, unit="step", desc=scene.name, leave=True)
-    step = start
     ctx.keep = True
+    last_e = {}
+
+    def take_energy(e):
+        nonlocal last_diss
+        if not e["finite"]:
+            guard()                                  # reports the blow-up (exit 3)
+            raise NumericalError(f"{scene.path}: non-finite state at t = {e['t']:.6g} s: "
+                                 f"dt = {dt:.6g} s, dt_crit = {dtc:.6g} s")
+        last_e.update(e)
+        energy_rows.append(tuple(e[c] for c in e_cols))
+        last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
+
+    step = start
+    # the energy of a sampled step is taken in the next advance's first launch (fused with
+    # the step, Integrator.advance(energy=True)), except at the last step and at checkpoints;
+    # a run stopped by a signal leaves it due, and its resumed run takes it the same way
+    energy_due = bool(ck_meta.get("energy_due", False)) if ck_meta is not None else False
     for ev in events:
         if ev < start or (ev == start and ck_meta is not None):
             continue                                 # done before the checkpoint
         if ev > step:
-            sim.advance(ev - step, check=False)
+            sim.advance(ev - step, check=False, energy=energy_due)
+            if energy_due:
+                take_energy(sim.energy_before())
+                energy_due = False
             if bar is not None:
                 bar.update(ev - step)
             step = ev
@@ -496,11 +518,10 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         if ev % watchdog.EVERY == 0 or ev == n_steps or due_ck or stop:
             guard()
         if ev % e_every == 0 or ev == n_steps:
-            e = sim.energy()
-            if not e["finite"]:
-                guard()                              # reports the blow-up (exit 3)
-            energy_rows.append(tuple(e[c] for c in e_cols))
-            last_diss = {t.name: e[f"dissipated_{t.name}"] for t in sim.dissipative}
+            if ev < n_steps and not due_ck:
+                energy_due = True
+            else:
+                take_energy(sim.energy())
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
             probe_sampler.sample(sim.state, sim)          # u_n and a_n of the probe bodies
@@ -596,12 +617,13 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                     f") to t_end / n_steps = {dt:.6g} s, so that the run ends exactly at t_end"
                     if dt_adjusted else None),
         "wall_s": None, "step_wall_s": sim.wall_s, "dt_crit_s": t_dtc, "warmup_s": warmup_s,
+        "build_s": t_build, "write_s": None,
         "body_steps_per_s": steps_s,
         "energy_initial": float(energy["total"][0]), "energy_final": float(energy["total"][-1]),
         "energy_max_rel_drift": drift, "energy_drift_note": drift_note,
         "energy_reference_t": float(energy["t"][after][0]) if after.any() else None,
         "dissipated": {**{m: 0.0 for m in MECHANISMS}, **{k: float(v) for k, v in last_diss.items()}},
-        "momentum_final": list(sim.energy()["momentum"]),
+        "momentum_final": list(last_e["momentum"]),
         "omega_spin": lattice.omega_spin, "source_body": int(source),
         "source_xy": [float(v) for v in model.x[source]],
         "pulse_end": t_pulse_end,
@@ -641,8 +663,10 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
 
     if write:
         # a PDS run draws its strain maps per triangle, from its own strains (tibrick.plot.maps)
+        t_write0 = time.perf_counter()
         tri = setup.system.term("pds").pds if scene.method == "pds" else None
         _write(res, scene, out, frames, anim_field, pulses, render, decimals, tri)
+        summary["write_s"] = time.perf_counter() - t_write0
     summary["wall_s"] = time.perf_counter() - t_wall0
     if write:
         rundir.write_summary(out, summary)
