@@ -425,3 +425,22 @@ def test_verify_on_a_run_of_an_older_tibrick_keeps_its_files_in_view(tmp_path):
                                             "snapshots/t_0.001.npz", "profiles.png"}
     rundir.prepare(d, overwrite=True)
     assert [p.name for p in d.rglob("*")] == ["mine.txt"]
+
+
+def test_stale_taichi_cache_lock_is_cleared(tmp_path):
+    """A cache lock left by a killed process (old mtime) goes; a fresh one (a live
+    process's) stays."""
+    import os
+    import time
+
+    from tibrick import runtime
+
+    stale, fresh = tmp_path / "ticache.lock", tmp_path / "llvm" / "ticache.lock"
+    fresh.parent.mkdir()
+    stale.write_text("")
+    fresh.write_text("")
+    old = time.time() - 10 * runtime.STALE_LOCK_S
+    os.utime(stale, (old, old))
+    gone = runtime.clear_stale_cache_locks(str(tmp_path))
+    assert gone == [str(stale)]
+    assert not stale.exists() and fresh.exists()

@@ -117,6 +117,33 @@ def _quiet_init(ti, **kwargs) -> None:
 
 _ti = taichi
 
+STALE_LOCK_S = 120.0     # a cache lock older than this is left by a killed process
+
+
+def clear_stale_cache_locks(path: str | None = None, older_than: float = STALE_LOCK_S) -> list[str]:
+    """Remove the offline cache's ``*.lock`` files older than ``older_than`` seconds.
+
+    Taichi holds its cache lock (``ticache.lock``) for the moment it reads or writes
+    the cache's index.  A process killed in that moment (SIGKILL, a power cut) leaves
+    the file behind, and every later process then warns "Lock ... failed" on standard
+    error and compiles without the cache.  A lock that old has no live owner.
+    ``path``: the cache folder (default: ``TI_OFFLINE_CACHE_FILE_PATH`` or Taichi's
+    ``~/.cache/taichi/ticache``).  Returns the files removed."""
+    import glob
+    import time
+
+    root = path or os.environ.get("TI_OFFLINE_CACHE_FILE_PATH") or \
+        os.path.join(os.path.expanduser("~"), ".cache", "taichi", "ticache")
+    now, gone = time.time(), []
+    for f in glob.glob(os.path.join(glob.escape(root), "**", "*.lock"), recursive=True):
+        try:
+            if now - os.path.getmtime(f) > older_than:
+                os.remove(f)
+                gone.append(f)
+        except OSError:          # taken or removed by another process meanwhile
+            pass
+    return gone
+
 
 def _cuda_available() -> bool:
     import ctypes.util
@@ -166,6 +193,8 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
                   log_level=ti.WARN)
     if arch == "cpu":
         kwargs["cpu_max_num_threads"] = want["threads"]
+    if want["offline_cache"]:
+        clear_stale_cache_locks()
     _quiet_init(ti, **kwargs)
     _settings = want
     _generation += 1
