@@ -1,7 +1,7 @@
 """Absorbing edges (issue 10): boundary.<edge> = "absorbing".
 
 * reflection at normal incidence of a p-packet of ten brick lengths per wavelength
-  (tibrick.analysis.reflection, the measurement behind docs/boundaries.md): the
+  (tibrick.sim.reflection, the measurement behind docs/boundaries.md): the
   default absorber (the graded layer of 20 bodies) sends back under 5 % of the
   amplitude, a free edge all of it;
 * the energy the absorber takes is accounted (dissipated_absorbing): the balance
@@ -11,7 +11,7 @@
 import numpy as np
 import pytest
 
-from tibrick.analysis.reflection import measure
+from tibrick.sim.reflection import measure
 from tibrick.scene import SceneError, loads
 from tibrick.sim.absorbing import coefficients
 from tibrick.sim.system import System, from_scene, rbsm_terms

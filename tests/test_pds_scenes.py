@@ -22,7 +22,9 @@ def _small(path: Path) -> list[str]:
         sets.append(f"wall.radius={12 * s.particle.radius}")
     else:
         raw = tomllib.loads(path.read_text()).get("wall", {})
-        if "width" in raw or "height" in raw:
+        if "opening" in raw:                # its openings sit where the full wall has room: keep it
+            pass
+        elif "width" in raw or "height" in raw:
             b = s.brick
             sets += [f"wall.width={14 * b.length!r}", f"wall.height={12 * b.height!r}"]
         else:

@@ -3,7 +3,7 @@
 
     python tools/reflection.py [--out docs/reflection.json] [--quick]
 
-Each row is :func:`tibrick.analysis.reflection.measure` (ten brick lengths per wavelength,
+Each row is :func:`tibrick.sim.reflection.measure` (ten brick lengths per wavelength,
 the thesis ch.4 wall's bricks and mortar); the runs of one wave and angle share the
 reference wall.  Prints a Markdown table and writes the rows as JSON.  ``--quick``:
 normal-incidence p only.
@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tibrick.analysis.reflection import measure  # noqa: E402
+from tibrick.sim.reflection import measure  # noqa: E402
 from tibrick.sim import absorbing  # noqa: E402
 
 # the most damped edge first: its dt (0.9 dt_crit) serves every run of a case

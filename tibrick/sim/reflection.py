@@ -33,8 +33,7 @@ import numpy as np
 
 from ..geometry import builder
 from ..theory.continuum import LatticeModel
-
-EDGE_KINDS = ("free", "fixed", "absorbing")
+from ..vocab import BOUNDARY_KINDS as EDGE_KINDS
 
 
 def ricker(s, lam):
@@ -57,9 +56,9 @@ def measure(wave: str = "p", angle: float = 0.0, edge: str = "absorbing", absorb
     normal of the right edge, of kind ``edge`` (``absorber``, ``layer`` bodies when
     absorbing).  Returns a dict: amplitude (ratio), energy (ratio), the incident
     and reflected peaks (m), the geometry and the run's dt."""
-    from ..sim.absorbing import absorbing_term
-    from ..sim.integrator import Integrator
-    from ..sim.system import System, rbsm_terms
+    from .absorbing import absorbing_term
+    from .integrator import Integrator
+    from .system import System, rbsm_terms
 
     if wave not in ("p", "s"):
         raise ValueError(f"wave {wave!r}; allowed: p, s")
