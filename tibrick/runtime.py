@@ -118,6 +118,10 @@ def _quiet_init(ti, **kwargs) -> None:
 _ti = taichi
 
 STALE_LOCK_S = 120.0     # a cache lock older than this is left by a killed process
+# Taichi's offline cache keeps 100 MB by default and then drops a quarter of it (LRU):
+# the kernels of a few dozen distinct scenes fill that, so a warm machine recompiled
+# anyway (measured: the test suite's compile time thrashed at 105 MB).  Keep 1 GiB.
+OFFLINE_CACHE_BYTES = 1 << 30
 
 
 def clear_stale_cache_locks(path: str | None = None, older_than: float = STALE_LOCK_S) -> list[str]:
@@ -195,6 +199,7 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
         kwargs["cpu_max_num_threads"] = want["threads"]
     if want["offline_cache"]:
         clear_stale_cache_locks()
+        kwargs["offline_cache_max_size_of_files"] = OFFLINE_CACHE_BYTES
     _quiet_init(ti, **kwargs)
     _settings = want
     _generation += 1
