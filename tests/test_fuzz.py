@@ -47,8 +47,11 @@ KNOWN += [("output.probe", k) for k in ("name", "at")]
 UNKNOWN = [("scene", "colour"), ("wall", "nz"), ("ünïcødé", "k"), ("mortar", "K"), ("output", "probes")]
 
 huge_ints = st.one_of(st.integers(-10, 10), st.integers(), st.sampled_from([2 ** 63 - 1, -2 ** 63, 10 ** 30]))
-floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                   st.sampled_from([0.0, -0.0, 1e-308, 5e-324, 1e308, -1e308, 1.7976931348623157e308,
+# no subnormal floats: once a native library in the process (Taichi's runtime) has set the
+# CPU's flush-to-zero mode, Python parses 2e-311 as 0.0, so a scene that loaded reads back
+# refused (seen in CI: mortar.k = 2.2e-311, then "mortar.k = 0.0: must be a positive number")
+floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=False),
+                   st.sampled_from([0.0, -0.0, 2.2250738585072014e-308, 1e308, -1e308, 1.7976931348623157e308,
                                     1e-4, 1.0, 0.5, 4e4, 1e300]))
 texts = st.one_of(st.text(max_size=12),
                   st.sampled_from(["", "auto", "center", "centre", "running_bond", "stack_bond", "hex_spheres",
@@ -57,7 +60,7 @@ texts = st.one_of(st.text(max_size=12),
                                    "gif", "none", "umag", "\u00e9\u4e2d\U0001f9f1", "a\nb", "-", "."]))
 # in range for most keys, over the whole float range: what the theory and the checks after the
 # type checks see (speeds of a 1e-300 m brick, a 1e300 kg/m^3 density, ...)
-positive = st.one_of(st.floats(min_value=5e-324, max_value=1.7e308), st.integers(1, 10 ** 7),
+positive = st.one_of(st.floats(min_value=2.2250738585072014e-308, max_value=1.7e308, allow_subnormal=False), st.integers(1, 10 ** 7),
                      st.floats(min_value=1e-6, max_value=1e12))
 scalars = st.one_of(st.booleans(), huge_ints, floats, texts, positive)
 trees = st.recursive(scalars, lambda kids: st.one_of(
