@@ -169,7 +169,7 @@ class Integrator:
         self.cflag = ti.field(ti.i32, shape=self.n_classes)
         self.cinvm = ti.Vector.field(3, self.ft, shape=self.n_classes)
         self.cmass = ti.Vector.field(3, self.ft, shape=self.n_classes)
-        self.acc = ti.field(ti.f64, shape=8)
+        self.norm = ti.field(ti.f64, shape=())              # |u|^2 + |w|^2 (check_finite)
         # energies and momenta: per-block partial sums (blocks of a fixed size, each summed
         # in body order by one thread, the blocks summed in order on the host): no
         # contended atomics, and the same bits for any thread count.  Columns: kinetic_u,
@@ -508,11 +508,11 @@ class Integrator:
 
     @ti.kernel
     def _k_norm(self, p: ti.i32):
-        self.acc[7] = 0.0
+        self.norm[None] = 0.0
         if ti.static(self.serial_reduce):
             ti.loop_config(serialize=True)
         for i in range(self.N):
-            self.acc[7] += ti.cast(self.state.U[i, p].norm_sqr() + self.state.w(i, p).norm_sqr(), ti.f64)
+            self.norm[None] += ti.cast(self.state.U[i, p].norm_sqr() + self.state.w(i, p).norm_sqr(), ti.f64)
 
     @ti.kernel
     def _k_vel(self, t: ti.f64, p: ti.i32, out: ti.types.ndarray()):
@@ -712,7 +712,7 @@ class Integrator:
         """Raise NumericalError if the state has a non-finite value."""
         self._check_live()
         self._k_norm(self.state.parity)
-        if not math.isfinite(self.acc[7]):
+        if not math.isfinite(self.norm[None]):
             raise NumericalError(self._failure_message())
 
     def _failure_message(self) -> str:
