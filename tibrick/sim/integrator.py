@@ -64,7 +64,19 @@ from .terms import Context
 DEFAULT_LAYOUT = "aos"
 DEFAULT_BLOCK = 4          # steps per launch of the parallel kernel
 SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
-ENERGY_BLOCK = {"cpu": 1024, "cuda": 64}   # bodies per partial sum of the energy reduction
+ENERGY_BLOCK = {"cpu": 1024, "cuda": 64}   # the most bodies per partial sum of the energy reduction
+# Taichi 1.7's CPU backend runs a top-level loop of a few hundred iterations on one thread
+# (measured: 144 to 576 iterations of equal work took the 1-thread time with 2 threads,
+# 1024 and more split evenly), so the energy's block loop has at least this many blocks
+ENERGY_MIN_BLOCKS = {"cpu": 2048, "cuda": 1}
+ENERGY_MIN_BLOCK = 16
+
+
+def energy_block(n: int, arch: str) -> int:
+    """Bodies per partial sum of the energy reduction for n bodies: ENERGY_BLOCK, made
+    smaller (down to ENERGY_MIN_BLOCK) so that there are ENERGY_MIN_BLOCKS blocks."""
+    key = "cpu" if arch == "cpu" else "cuda"
+    return max(ENERGY_MIN_BLOCK, min(ENERGY_BLOCK[key], -(-n // ENERGY_MIN_BLOCKS[key])))
 
 
 @ti.data_oriented
@@ -179,7 +191,7 @@ class Integrator:
         # load -m a_g, and its work WG over kicks 0 .. n-1.
         self._ng = 7 + 2 * len(self.dissipative)
         self.n_e = self._ng + (2 if self.has_ground else 0)
-        self.eblock = ENERGY_BLOCK["cpu" if on_cpu else "cuda"]
+        self.eblock = energy_block(n, self.settings["arch"])
         self.n_eblk = (n + self.eblock - 1) // self.eblock
         self.eparts = ti.field(ti.f64, shape=(self.n_eblk, self.n_e))
         # on the CPU the energy of step n is summed in the launch that steps n -> n + 1
@@ -276,22 +288,22 @@ class Integrator:
         return v
 
     @ti.func
-    def _step_body(self, i, p, t_new, energy: ti.template(), want):
+    def _step_body(self, i, p, t_new, energy: ti.template()):
         """One leapfrog step of body i: reads buffer p, writes buffer 1 - p.  One branch
         picks the compiled-in blocks (FAST classes) or the tables (the others).  With
-        ``energy`` (and ``want`` != 0 at run time) it also returns body i's share of
-        the energies of step n (:meth:`_energy_body`), from the same forces."""
+        ``energy`` it also returns body i's share of the energies of step n
+        (:meth:`_energy_body`), from the same forces."""
         c = self.state.tag[i]
         fl = self.cflag[c]
         e = ti.Vector.zero(ti.f64, self.n_e)
         if fl & FIXED == 0:
             if ti.static(self.has_fast):
                 if fl == FAST:
-                    e = self._kick_drift(i, c, fl, p, t_new, True, energy, want)
+                    e = self._kick_drift(i, c, fl, p, t_new, True, energy)
                 else:
-                    e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
+                    e = self._kick_drift(i, c, fl, p, t_new, False, energy)
             else:
-                e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
+                e = self._kick_drift(i, c, fl, p, t_new, False, energy)
         return e
 
     @ti.func
@@ -337,9 +349,9 @@ class Integrator:
         return e
 
     @ti.func
-    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template(), want):
+    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template()):
         """Kick and drift of a free body of class c (``fast``: a FAST class); with
-        ``energy`` and ``want`` its share of step n's energies (else zeros)."""
+        ``energy`` its share of step n's energies (else zeros)."""
         q = 1 - p
         fs = [self._term_force(t, i, c, self.state.U, p, fast) for t in ti.static(self.stiff)]
         fd = [self._term_force(t, i, c, self.state.W, p, fast) for t in ti.static(self.damp)]
@@ -354,8 +366,7 @@ class Integrator:
         wi = self.state.w(i, p)
         e = ti.Vector.zero(ti.f64, self.n_e)
         if ti.static(energy):                   # a of the terms alone, as _k_energy's (_velocity adds -a_g)
-            if want != 0:
-                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi)
+            e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi)
         if ti.static(self.has_ground):
             a -= self.ground.at(t_new - dt)
         wn = wi + dt * a
@@ -444,25 +455,28 @@ class Integrator:
             out[s, r] = acc
 
     @ti.kernel
-    def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template(), want: ti.i32):
-        """nsub steps, one top-level parallel loop each.  With :attr:`fuse_energy` the
-        first step runs over blocks of :attr:`eblock` bodies and, when ``want`` != 0,
-        also writes the energies of the starting step into :attr:`eparts`."""
+    def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
+        """nsub steps, one top-level parallel loop each."""
         for s in ti.static(range(nsub)):
             self._prepass(self.state.U, (p0 + s) % 2)
-            if ti.static(s == 0 and self.fuse_energy):
-                for b in range(self.n_eblk):
-                    acc = ti.Vector.zero(ti.f64, self.n_e)
-                    for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
-                        acc += self._step_body(i, p0 % 2, t0 + self.dt, True, want)
-                    if want != 0:
-                        for k in ti.static(range(self.n_e)):
-                            self.eparts[b, k] = acc[k]
-            else:
-                if ti.static(self.block_dim > 0):
-                    ti.loop_config(block_dim=self.block_dim)
-                for i in range(self.N):
-                    self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt, False, 0)
+            if ti.static(self.block_dim > 0):
+                ti.loop_config(block_dim=self.block_dim)
+            for i in range(self.N):
+                self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt, False)
+
+    @ti.kernel
+    def _k_estep(self, t0: ti.f64, p0: ti.i32):
+        """One step that also writes the energies of its starting step into
+        :attr:`eparts` (:attr:`fuse_energy`): over blocks of :attr:`eblock` bodies, each
+        summed in body order by one thread, from the forces the step computes anyway."""
+        self._prepass(self.state.U, p0)
+        ti.loop_config(block_dim=1)
+        for b in range(self.n_eblk):
+            acc = ti.Vector.zero(ti.f64, self.n_e)
+            for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
+                acc += self._step_body(i, p0, t0 + self.dt, True)
+            for k in ti.static(range(self.n_e)):
+                self.eparts[b, k] = acc[k]
 
     @ti.kernel
     def _k_ser(self, nsteps: ti.i32, t0: ti.f64, p0: ti.i32):
@@ -474,7 +488,7 @@ class Integrator:
             for t in ti.static(self.pre):
                 t.prepass(self.state.U, p)
             for i in range(self.N):
-                self._step_body(i, p, t1, False, 0)
+                self._step_body(i, p, t1, False)
 
     @ti.kernel
     def _k_energy(self, t: ti.f64, p: ti.i32):
@@ -653,13 +667,17 @@ class Integrator:
     def warm_up(self) -> float:
         """Compile the step kernels before the clock starts, so that :attr:`wall_s`
         and :attr:`body_steps_per_s` measure stepping alone: advance one block and one
-        single step (the two variants of the parallel kernel; one step when serial),
+        single step (the variants of the parallel kernel, and the energy step of
+        :attr:`fuse_energy`; one step when serial),
         then go back to the state of the last :meth:`set_state` and zero the clock.
         Returns the seconds it took (compilation or loading from the offline cache)."""
         self._check_live()
         t0 = time.perf_counter()
         u, v, ts = getattr(self, "_last_set", (None, None, self.t))
-        self.advance(1 if self.serial else self.block + 1, check=False)
+        if self.serial:
+            self.advance(1, check=False)
+        else:
+            self.advance(self.block + 1 + int(self.fuse_energy), check=False, energy=self.fuse_energy)
         self.set_state(u, v, ts)
         self.wall_s = 0.0
         self.body_steps = 0
@@ -693,11 +711,14 @@ class Integrator:
         else:
             b = self.block
             done = 0
+            if fused:
+                self._k_estep(st.t0 + st.step * self.dt, st.parity)
+                done = 1
             while n_steps - done >= b:
-                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b, int(fused and done == 0))
+                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b)
                 done += b
             while done < n_steps:
-                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1, int(fused and done == 0))
+                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1)
                 done += 1
         if fused:
             self._fused = self._energy_dict(self._energy_sums(), t_start)
@@ -774,11 +795,8 @@ class Integrator:
 
     def _energy_sums(self) -> np.ndarray:
         """The columns of :attr:`eparts` summed over the blocks, in block order."""
-        parts = self.eparts.to_numpy()
-        out = parts[0].copy()
-        for row in parts[1:]:
-            out += row
-        return out
+        # numpy's sum over axis 0 of a C-ordered array adds row after row: a fixed order
+        return self.eparts.to_numpy().sum(axis=0)
 
     def _energy_dict(self, acc: np.ndarray, t: float) -> dict:
         nd = len(self.D)
