@@ -194,6 +194,7 @@ class Integrator:
         self.eblock = energy_block(n, self.settings["arch"])
         self.n_eblk = (n + self.eblock - 1) // self.eblock
         self.eparts = ti.field(ti.f64, shape=(self.n_eblk, self.n_e))
+        self._eout = np.zeros(self.n_e, np.float64)       # their sum, written by the kernels in place
         # on the CPU the energy of step n is summed in the launch that steps n -> n + 1
         # (advance(..., energy=True)): the forces are computed once for both
         self.fuse_energy = (on_cpu and not self.serial) if fuse_energy is None else \
@@ -288,22 +289,23 @@ class Integrator:
         return v
 
     @ti.func
-    def _step_body(self, i, p, t_new, energy: ti.template()):
+    def _step_body(self, i, p, t_new, energy: ti.template(), want=0):
         """One leapfrog step of body i: reads buffer p, writes buffer 1 - p.  One branch
         picks the compiled-in blocks (FAST classes) or the tables (the others).  With
-        ``energy`` it also returns body i's share of the energies of step n
-        (:meth:`_energy_body`), from the same forces."""
+        ``energy`` (compiled in) and ``want`` != 0 (at run time) it also returns body
+        i's share of the energies of step n (:meth:`_energy_body`), from the same
+        forces; zeros otherwise."""
         c = self.state.tag[i]
         fl = self.cflag[c]
         e = ti.Vector.zero(ti.f64, self.n_e)
         if fl & FIXED == 0:
             if ti.static(self.has_fast):
                 if fl == FAST:
-                    e = self._kick_drift(i, c, fl, p, t_new, True, energy)
+                    e = self._kick_drift(i, c, fl, p, t_new, True, energy, want)
                 else:
-                    e = self._kick_drift(i, c, fl, p, t_new, False, energy)
+                    e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
             else:
-                e = self._kick_drift(i, c, fl, p, t_new, False, energy)
+                e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
         return e
 
     @ti.func
@@ -349,9 +351,9 @@ class Integrator:
         return e
 
     @ti.func
-    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template()):
+    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template(), want):
         """Kick and drift of a free body of class c (``fast``: a FAST class); with
-        ``energy`` its share of step n's energies (else zeros)."""
+        ``energy`` and ``want`` != 0 its share of step n's energies (else zeros)."""
         q = 1 - p
         fs = [self._term_force(t, i, c, self.state.U, p, fast) for t in ti.static(self.stiff)]
         fd = [self._term_force(t, i, c, self.state.W, p, fast) for t in ti.static(self.damp)]
@@ -366,7 +368,8 @@ class Integrator:
         wi = self.state.w(i, p)
         e = ti.Vector.zero(ti.f64, self.n_e)
         if ti.static(energy):                   # a of the terms alone, as _k_energy's (_velocity adds -a_g)
-            e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi)
+            if want != 0:
+                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi)
         if ti.static(self.has_ground):
             a -= self.ground.at(t_new - dt)
         wn = wi + dt * a
@@ -448,6 +451,8 @@ class Integrator:
         """out[s, r] = sum_e wt[e] a_n(col[e]) over row r's entries (a CSR row per probe):
         pass 1, if any, then only the sampled bodies."""
         self._prepass(self.state.U, p)
+        if ti.static(self.serial_reduce):               # the CPU: a few rows, one thread
+            ti.loop_config(serialize=True)
         for r in range(indptr.shape[0] - 1):
             acc = ti.Vector.zero(self.ft, 3)
             for e in range(indptr[r], indptr[r + 1]):
@@ -465,18 +470,23 @@ class Integrator:
                 self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt, False)
 
     @ti.kernel
-    def _k_estep(self, t0: ti.f64, p0: ti.i32):
-        """One step that also writes the energies of its starting step into
-        :attr:`eparts` (:attr:`fuse_energy`): over blocks of :attr:`eblock` bodies, each
-        summed in body order by one thread, from the forces the step computes anyway."""
+    def _k_step1(self, t0: ti.f64, p0: ti.i32, want: ti.i32, eout: ti.types.ndarray()):
+        """One step, over blocks of :attr:`eblock` bodies; when ``want`` != 0 it also
+        writes the energies of its starting step into :attr:`eparts` (each block summed
+        in body order by one thread, from the forces the step computes anyway:
+        :attr:`fuse_energy`), and their sum into ``eout`` (:meth:`_sum_blocks`).  With
+        ``want`` = 0 it costs what a step of :meth:`_k_par` does (measured), so it is
+        also the odd step of a chunk."""
         self._prepass(self.state.U, p0)
-        ti.loop_config(block_dim=1)
         for b in range(self.n_eblk):
             acc = ti.Vector.zero(ti.f64, self.n_e)
             for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
-                acc += self._step_body(i, p0, t0 + self.dt, True)
-            for k in ti.static(range(self.n_e)):
-                self.eparts[b, k] = acc[k]
+                acc += self._step_body(i, p0, t0 + self.dt, True, want)
+            if want != 0:
+                for k in ti.static(range(self.n_e)):
+                    self.eparts[b, k] = acc[k]
+        if want != 0:
+            self._sum_blocks(eout)
 
     @ti.kernel
     def _k_ser(self, nsteps: ti.i32, t0: ti.f64, p0: ti.i32):
@@ -491,9 +501,10 @@ class Integrator:
                 self._step_body(i, p, t1, False)
 
     @ti.kernel
-    def _k_energy(self, t: ti.f64, p: ti.i32):
+    def _k_energy(self, t: ti.f64, p: ti.i32, eout: ti.types.ndarray()):
         """The energies of step n (time t, buffer p) into :attr:`eparts` (per-block
-        partial sums, as the fused step writes them; the tables' forces)."""
+        partial sums, as the fused step writes them; the tables' forces), summed into
+        ``eout``."""
         self._prepass(self.state.U, p)
         for b in range(self.n_eblk):
             acc = ti.Vector.zero(ti.f64, self.n_e)
@@ -504,6 +515,20 @@ class Integrator:
                 acc += self._energy_body(i, c, p, t, a, fk, fd, self.state.w(i, p))
             for k in ti.static(range(self.n_e)):
                 self.eparts[b, k] = acc[k]
+        self._sum_blocks(eout)
+
+    @ti.func
+    def _sum_blocks(self, eout: ti.template()):
+        """eout[k] = the blocks of :attr:`eparts` summed in block order, by one thread
+        (Taichi's parallel dispatch costs about 85 us a loop on this CPU, measured; the
+        7 to 13 x 2048 sums cost a few)."""
+        s = ti.Vector.zero(ti.f64, self.n_e)
+        ti.loop_config(serialize=True)
+        for b in range(self.n_eblk):
+            for k in ti.static(range(self.n_e)):
+                s[k] += self.eparts[b, k]
+        for k in ti.static(range(self.n_e)):
+            eout[k] = s[k]
 
     @ti.func
     def _zero_diss(self):
@@ -621,7 +646,7 @@ class Integrator:
         if self.has_ground:
             self._k_zero_ground()
         if self.D or self.has_ground:            # dissipated counts from t: no half kick before it
-            self._k_energy(self.t, self.state.parity)
+            self._k_energy(self.t, self.state.parity, self._eout)
             acc = self._energy_sums()
             self._half0 = acc[7:7 + len(self.D)]
             if self.has_ground:
@@ -667,9 +692,10 @@ class Integrator:
     def warm_up(self) -> float:
         """Compile the step kernels before the clock starts, so that :attr:`wall_s`
         and :attr:`body_steps_per_s` measure stepping alone: advance one block and one
-        single step (the variants of the parallel kernel, and the energy step of
-        :attr:`fuse_energy`; one step when serial),
-        then go back to the state of the last :meth:`set_state` and zero the clock.
+        single step (the kernels a run launches: :meth:`_k_par` of a block, and
+        :meth:`_k_step1` with :attr:`fuse_energy`, else :meth:`_k_par` of one step; one
+        serial step when serial), then go back to the state of the last
+        :meth:`set_state` and zero the clock.
         Returns the seconds it took (compilation or loading from the offline cache)."""
         self._check_live()
         t0 = time.perf_counter()
@@ -677,7 +703,7 @@ class Integrator:
         if self.serial:
             self.advance(1, check=False)
         else:
-            self.advance(self.block + 1 + int(self.fuse_energy), check=False, energy=self.fuse_energy)
+            self.advance(self.block + 1, check=False, energy=self.fuse_energy)
         self.set_state(u, v, ts)
         self.wall_s = 0.0
         self.body_steps = 0
@@ -712,13 +738,16 @@ class Integrator:
             b = self.block
             done = 0
             if fused:
-                self._k_estep(st.t0 + st.step * self.dt, st.parity)
+                self._k_step1(st.t0 + st.step * self.dt, st.parity, 1, self._eout)
                 done = 1
             while n_steps - done >= b:
                 self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b)
                 done += b
-            while done < n_steps:
-                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1)
+            while done < n_steps:                  # (on a GPU the block loop is the slower one)
+                if self.fuse_energy:
+                    self._k_step1(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self._eout)
+                else:
+                    self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1)
                 done += 1
         if fused:
             self._fused = self._energy_dict(self._energy_sums(), t_start)
@@ -794,9 +823,9 @@ class Integrator:
         return out.astype(np.float64)
 
     def _energy_sums(self) -> np.ndarray:
-        """The columns of :attr:`eparts` summed over the blocks, in block order."""
-        # numpy's sum over axis 0 of a C-ordered array adds row after row: a fixed order
-        return self.eparts.to_numpy().sum(axis=0)
+        """The columns of :attr:`eparts` summed over the blocks, in block order: what the
+        last :meth:`_k_energy` or energy step wrote into :attr:`_eout` (a copy)."""
+        return self._eout.copy()
 
     def _energy_dict(self, acc: np.ndarray, t: float) -> dict:
         nd = len(self.D)
@@ -868,7 +897,7 @@ class Integrator:
         same state gives the same bits with any number of threads.
         """
         self._check_live()
-        self._k_energy(self.t, self.state.parity)
+        self._k_energy(self.t, self.state.parity, self._eout)
         return self._energy_dict(self._energy_sums(), self.t)
 
     def energy_before(self) -> dict:

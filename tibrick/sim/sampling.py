@@ -42,6 +42,9 @@ class DeviceSampler:
         self.w = ti.field(ft, shape=nnz)
         self.buf = ti.Vector.field(3, ft, shape=(max(self.n_samples, 1), max(self.n_rows, 1)))
         self.with_accel = bool(accelerations)
+        # a few rows of a few entries: on the CPU one thread gathers them (Taichi's parallel
+        # dispatch, about 85 us a loop here, costs more than the gather)
+        self.serial = runtime.arch() == "cpu"
         self.abuf = (ti.Vector.field(3, ft, shape=(max(self.n_samples, 1), max(self.n_rows, 1)))
                      if self.with_accel else None)
         self.indptr.from_numpy(w.indptr.astype(np.int32))
@@ -51,6 +54,8 @@ class DeviceSampler:
 
     @ti.kernel
     def _gather(self, k: ti.i32, U: ti.template(), p: ti.i32):
+        if ti.static(self.serial):
+            ti.loop_config(serialize=True)
         for r in range(self.n_rows):
             acc = ti.Vector.zero(self.w.dtype, 3)
             for e in range(self.indptr[r], self.indptr[r + 1]):

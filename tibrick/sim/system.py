@@ -109,8 +109,12 @@ class System:
 
             if self.model.n_bodies > spectrum.MATRIX_FREE_ABOVE:   # no CSR to hash or to solve with
                 return spectrum.dt_crit(self.model, stiff[0].op, tol)
-            return _cached_dt_crit(self.model, tol, (assemble.stiffness_matrix(self.model),),
-                                   lambda: assemble.dt_crit(self.model, tol), ("omega_max", tol))
+            # K is assemble.py's sum of the pair operators over the contacts: those arrays key it
+            # (10 MB on the ch. 4 wall, against 110 MB of CSR, and no assembly on a hit)
+            m = self.model
+            pairs = ("pairs", m.n_bodies, m.contact_a, m.contact_b, m.contact_type,
+                     rbsm.pair_operators(m, m.k, m.h))
+            return _cached_dt_crit(m, tol, pairs, lambda: assemble.dt_crit(m, tol), ("omega_max", tol))
         mats = (self.stiffness_matrix(),) + ((self.damping_matrix(),) if damp else ())
         return _cached_dt_crit(self.model, tol, mats, lambda: self._dt_crit(stiff, damp, tol))
 
@@ -124,8 +128,8 @@ class System:
 
 def _cached_dt_crit(model: Model, tol: float, mats: tuple, compute, model_key=None) -> float:
     """dt_crit from :mod:`tibrick.diskcache` when a run before computed it for the same
-    matrices, masses and free DOFs (a warm run skips the Lanczos iteration), else
-    ``compute()``, stored there.  ``model_key``: the model's in-memory cache entry of
+    matrices (or what determines them: ``mats`` is fed to the key), masses and free
+    DOFs (a warm run skips the Lanczos iteration), else ``compute()``, stored there.  ``model_key``: the model's in-memory cache entry of
     omega_max to fill on a hit."""
     from .. import diskcache
 

@@ -144,11 +144,20 @@ class BlockSparseTerm:
     # ---------------------------------------------------------------- Taichi side
     @ti.func
     def force(self, i, c, src: ti.template(), p):
-        f = -(self.Ssum[c] @ src[i, p])
+        # the 3x3 products written out: Taichi's ``@`` transforms a helper function per
+        # use, 10 ms each, and this function is inlined in every kernel that steps
+        f = ti.Vector.zero(self.ft, 3)
+        S = self.Ssum[c]
+        qi = src[i, p]
+        for r, k in ti.static(ti.ndrange(3, 3)):
+            f[r] -= S[r, k] * qi[k]
         for s in ti.static(range(self.ns)):
             o = self.cop[c, s]
             if o >= 0:
-                f -= self.Cop[o] @ src[i + self.coff[c, s], p]
+                C = self.Cop[o]
+                qj = src[i + self.coff[c, s], p]
+                for r, k in ti.static(ti.ndrange(3, 3)):
+                    f[r] -= C[r, k] * qj[k]
         return f
 
     @ti.func

@@ -59,6 +59,7 @@ class Watchdog:
         self.Ug = ti.Vector.field(3, ft, shape=n)
         self.Wg = ti.Vector.field(3, ft, shape=n)
         self.out = ti.field(ti.f64, shape=4)       # K_w, max body K, first non-finite body, argmax body
+        self._res = np.zeros(2, np.float64)          # K_w and the non-finite count, from _k_check
         self.e_in: float | None = None
         self.good_step: int | None = None
         self.checks = 0
@@ -88,9 +89,10 @@ class Watchdog:
         return s == s and s < 1e300
 
     @ti.kernel
-    def _k_check(self, p: ti.i32):
+    def _k_check(self, p: ti.i32, res: ti.types.ndarray()):
         """out[0] = K_w over the finite bodies, out[2] = how many are not finite: two plain
-        sums (thread-local, then one add per thread)."""
+        sums (thread-local, then one add per thread); both copied into ``res`` (a host
+        array written in place: no second launch to fetch them)."""
         self.out[0] = 0.0
         self.out[2] = 0.0
         for i in range(ti.static(self.sim.N)):
@@ -98,6 +100,8 @@ class Watchdog:
             ok = self._finite(i, p, k)
             self.out[0] += ti.select(ok, k, 0.0)
             self.out[2] += ti.select(ok, 0.0, 1.0)
+        res[0] = self.out[0]
+        res[1] = self.out[2]
 
     @ti.kernel
     def _k_where(self, p: ti.i32):
@@ -139,8 +143,8 @@ class Watchdog:
         """Check the current state; None when it is good, else a dict: ``reason``, ``body``,
         ``kinetic`` (K_w, J), ``bound`` (J or None)."""
         self.checks += 1
-        self._k_check(self.sim.state.parity)
-        k, _, n_bad, _ = (float(v) for v in self.out.to_numpy())
+        self._k_check(self.sim.state.parity, self._res)
+        k, n_bad = float(self._res[0]), float(self._res[1])
         b = self.bound()
         if n_bad == 0 and (b is None or k <= b):
             return None
