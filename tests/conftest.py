@@ -4,9 +4,14 @@ The list names tests (node ids, relative to the repository) that took 6 s or mor
 a cold-cache run of the whole suite on the 2-core CI machine; they run with
 ``python -m pytest -m slow``, as the big cases marked in code do.  An entry without its
 closing ``]`` matches every parameter id it begins (ids with newlines in them)."""
+import os
 from pathlib import Path
 
 import pytest
+
+# ``tibrick run`` draws its time series in a second process (tibrick.plot.worker); the
+# suite runs the CLI hundreds of times, so it draws in-process, except where a test asks
+os.environ.setdefault("TIBRICK_PLOT_WORKER", "0")
 
 _LIST = Path(__file__).with_name("slow_tests.txt")
 

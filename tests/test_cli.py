@@ -299,7 +299,7 @@ def fake_simulator(monkeypatch):
     calls = []
     mod = types.ModuleType("tibrick.sim.run")
 
-    def run_scene(scene, out_dir, arch, precision, overwrite, quiet):
+    def run_scene(scene, out_dir, arch, precision, overwrite, quiet, plots=None):
         calls.append(dict(scene=scene, out_dir=out_dir, arch=arch, precision=precision,
                           overwrite=overwrite, quiet=quiet))
         if mod.fail is not None:

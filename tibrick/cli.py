@@ -13,6 +13,7 @@ errors go to stderr.  The modules doing the work are imported inside each comman
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import math
@@ -301,12 +302,26 @@ def cmd_run(args) -> int:
     from . import rundir, runtime
 
     out = rundir.check_out_dir(scene.output.dir, args.overwrite)
-    sim = _import("tibrick.sim.run", "the simulator", "run")
-    extra = {"force": True} if args.force else {}
-    with runtime.stdout_to_stderr():           # stdout: the JSON or the run directory, nothing else
-        summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch or "auto", precision=scene.precision,
-                                overwrite=args.overwrite, quiet=args.quiet, **extra)
+    with _plot_worker() as plots:              # matplotlib loads in a second process meanwhile
+        sim = _import("tibrick.sim.run", "the simulator", "run")
+        extra = {"force": True} if args.force else {}
+        with runtime.stdout_to_stderr():           # stdout: the JSON or the run directory, nothing else
+            summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch or "auto", precision=scene.precision,
+                                    overwrite=args.overwrite, quiet=args.quiet, plots=plots, **extra)
     return _run_output(args, summary, out)
+
+
+@contextlib.contextmanager
+def _plot_worker():
+    """:mod:`tibrick.plot.worker`'s drawing process for the run (None: draw in-process)."""
+    from .plot import worker
+
+    w = worker.start()
+    try:
+        yield w
+    finally:
+        if w is not None:
+            w.close()
 
 
 def _cmd_resume(args) -> int:
@@ -320,9 +335,11 @@ def _cmd_resume(args) -> int:
                          f"with the scene and options of {Path(args.resume) / 'scene.toml'} and its checkpoint")
     from . import runtime
 
-    sim = _import("tibrick.sim.run", "the simulator", "run")
-    with runtime.stdout_to_stderr():
-        summary = sim.resume(args.resume, arch=args.arch, quiet=args.quiet, handle_signals=True).summary
+    with _plot_worker() as plots:
+        sim = _import("tibrick.sim.run", "the simulator", "run")
+        with runtime.stdout_to_stderr():
+            summary = sim.resume(args.resume, arch=args.arch, quiet=args.quiet, handle_signals=True,
+                                 plots=plots).summary
     return _run_output(args, summary, Path(args.resume))
 
 

@@ -17,16 +17,38 @@ The snapshot readers :func:`list_snapshots`, :func:`load_snapshot` and
 """
 from __future__ import annotations
 
-from ..analysis.fields import source_point
-from ..analysis.fronts import profiles_from_snapshots
-from ..rundir import list_snapshots, read_snapshot as load_snapshot, snapshot_time
-from .animation import animate_snapshots, render_animation
-from .dispersion import plot_dispersion
-from .maps import (Raster, body_extent, default_overlays, raster_index, render_error_map, render_field,
-                   render_snapshot, render_triangles)
-from .profiles import render_profiles
+import importlib
+
+# name -> (module, attribute): loaded on first use (PEP 562), so that importing
+# tibrick.plot (``tibrick run`` starts tibrick.plot.worker first) costs nothing
+_LAZY = {
+    "source_point": ("..analysis.fields", "source_point"),
+    "profiles_from_snapshots": ("..analysis.fronts", "profiles_from_snapshots"),
+    "list_snapshots": ("..rundir", "list_snapshots"),
+    "load_snapshot": ("..rundir", "read_snapshot"),
+    "snapshot_time": ("..rundir", "snapshot_time"),
+    "animate_snapshots": (".animation", "animate_snapshots"),
+    "render_animation": (".animation", "render_animation"),
+    "plot_dispersion": (".dispersion", "plot_dispersion"),
+    "render_profiles": (".profiles", "render_profiles"),
+    **{n: (".maps", n) for n in ("Raster", "body_extent", "default_overlays", "raster_index", "render_error_map",
+                                  "render_field", "render_snapshot", "render_triangles")},
+}
 
 __all__ = ["Raster", "body_extent", "raster_index", "default_overlays", "render_field",
            "render_snapshot", "render_triangles", "render_error_map", "render_animation",
            "animate_snapshots", "render_profiles", "profiles_from_snapshots", "plot_dispersion",
            "list_snapshots", "load_snapshot", "snapshot_time", "source_point"]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        mod, attr = _LAZY[name]
+        value = getattr(importlib.import_module(mod, __name__), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -165,11 +165,12 @@ class _Ctx:
     resume: tuple | None = None          # (arrays, meta) of the checkpoint
     stop: _Stop | None = None
     keep: bool = False                   # the step loop began: the files stay, whatever happens
+    plots: object = None                 # run()'s plots: what draws the time series
 
 
 def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision: str | None = None,
         overwrite: bool = True, quiet: bool = True, write: bool = True, render: bool = True,
-        force: bool = False, handle_signals: bool = False, _resume=None) -> RunResult:
+        force: bool = False, handle_signals: bool = False, plots=None, _resume=None) -> RunResult:
     """Run a scene (a :class:`~tibrick.scene.Scene` or a TOML path) and return arrays.
 
     Args:
@@ -183,6 +184,9 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
       handle_signals: SIGINT / SIGTERM stop the run at the next chunk boundary with a
         checkpoint and ``summary.json`` ``"status": "interrupted"`` (raises
         :class:`~tibrick.errors.Interrupted`); ``tibrick run`` sets it.
+      plots: what draws ``energy.png`` and ``probes.png`` (an object with
+        ``render_run_series``, e.g. :class:`tibrick.plot.worker.PlotWorker`: ``tibrick
+        run``'s drawing process); default: this process.
 
     Checkpoints (``output.checkpoint_every``) and :func:`resume`: docs/interface.md.
     """
@@ -202,7 +206,7 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
     existed = out.exists()
     if write and _resume is None:
         rundir.prepare(out, overwrite)          # what tibrick wrote there last time is removed
-    ctx = _Ctx(force=bool(force), resume=_resume)
+    ctx = _Ctx(force=bool(force), resume=_resume, plots=plots)
     try:
         try:
             with _Stop(handle_signals) as stop:
@@ -226,7 +230,7 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
 
 
 def resume(run_dir, *, arch: str | None = None, quiet: bool = True, render: bool = True,
-           handle_signals: bool = False) -> RunResult:
+           handle_signals: bool = False, plots=None) -> RunResult:
     """Go on with the run in ``run_dir`` from its checkpoint (``checkpoint/state.npz``)
     to ``time.t_end``: the scene of its ``scene.toml``, the state, time, step, pulses,
     dissipated energies and the samples recorded so far.  On the CPU in f64 the files
@@ -247,7 +251,7 @@ def resume(run_dir, *, arch: str | None = None, quiet: bool = True, render: bool
     except FileNotFoundError:
         pass
     return run(scene, run_dir, arch=arch or meta.get("arch"), precision=meta["precision"], quiet=quiet,
-               render=render, force=bool(meta.get("force")), handle_signals=handle_signals,
+               render=render, force=bool(meta.get("force")), handle_signals=handle_signals, plots=plots,
                _resume=(arrays, meta))
 
 
@@ -665,7 +669,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         # a PDS run draws its strain maps per triangle, from its own strains (tibrick.plot.maps)
         t_write0 = time.perf_counter()
         tri = setup.system.term("pds").pds if scene.method == "pds" else None
-        _write(res, scene, out, frames, anim_field, pulses, render, decimals, tri)
+        _write(res, scene, out, frames, anim_field, pulses, render, decimals, tri, plots=ctx.plots)
         summary["write_s"] = time.perf_counter() - t_write0
     summary["wall_s"] = time.perf_counter() - t_wall0
     if write:
@@ -742,11 +746,11 @@ def _field(name, model, u):
 
 
 def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool,
-           decimals: int | None = None, pds=None):
+           decimals: int | None = None, pds=None, plots=None):
     """Every data file of the run directory, through :mod:`tibrick.rundir` (formats there);
     the pictures are added to its manifest.  ``pds``: a PDS-FEM run's
     :class:`~tibrick.operators.pds.PDS`, whose hydrostatic and max_shear maps are drawn
-    per triangle."""
+    per triangle.  ``plots``: :func:`run`'s."""
     rundir.write_energy(out, res.energy)          # scene.toml and the snapshots: written by _run already
     rundir.write_probes(out, res.probe_t, res.probes, res.probe_accel)
     if res.strips:
@@ -769,8 +773,9 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
     if render:                                      # energy.png, probes.png
         from ..plot.series import render_run_series
 
-        render_run_series(out, res.energy, res.probe_t, res.probes, pulse_end=res.summary.get("pulse_end"),
-                          probe_points=res.summary.get("probe_points") or (), name=scene.name)
+        draw = render_run_series if plots is None else plots.render_run_series
+        draw(out, res.energy, res.probe_t, res.probes, pulse_end=res.summary.get("pulse_end"),
+             probe_points=res.summary.get("probe_points") or (), name=scene.name)
     if not render or not res.snapshots:
         return
     from .. import plot as rnd
@@ -798,8 +803,8 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
 
 def run_scene(scene: Scene, out_dir=None, arch: str | None = None, precision: str | None = None,
               overwrite: bool = False, quiet: bool = False, force: bool = False,
-              handle_signals: bool = True) -> dict:
+              handle_signals: bool = True, plots=None) -> dict:
     """The ``tibrick run`` entry point: run and return ``summary.json``'s dict (SIGINT and
     SIGTERM stop it at the next chunk boundary with a checkpoint)."""
     return run(scene, out_dir, arch=arch, precision=precision, overwrite=overwrite, quiet=quiet, force=force,
-               handle_signals=handle_signals).summary
+               handle_signals=handle_signals, plots=plots).summary

@@ -1,0 +1,81 @@
+"""tibrick.plot.worker: ``tibrick run`` draws energy.png and probes.png in a second process
+that imported matplotlib while the run went on; the files are those of an in-process
+run, a failed write is the same OSError, and a dead worker means drawing in-process."""
+import errno
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tibrick import rundir
+from tibrick.plot import worker
+from tibrick.plot.series import render_run_series
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _series():
+    t = np.linspace(0.0, 1e-3, 11)
+    energy = {"t": t, "kinetic_u": np.sin(t * 3e3) ** 2, "kinetic_theta": 0.1 * t, "potential": np.cos(t * 3e3) ** 2,
+              "dissipated": 0 * t, "total": 1.0 + 0 * t}
+    probes = {"A": np.column_stack([t, 2 * t, 3 * t])}
+    pts = [{"name": "A", "body": 3, "xy": [0.0, 0.1]}]
+    return energy, t, probes, pts
+
+
+def test_worker_draws_the_same_files_as_this_process(tmp_path, monkeypatch):
+    monkeypatch.setenv(worker.ENV, "1")
+    energy, t, probes, pts = _series()
+    here, there = tmp_path / "here", tmp_path / "there"
+    a = render_run_series(here, energy, t, probes, pulse_end=4e-4, probe_points=pts, name="x")
+    w = worker.start()
+    assert w is not None
+    with w:
+        b = w.render_run_series(there, energy, t, probes, pulse_end=4e-4, probe_points=pts, name="x")
+    assert [Path(p).name for p in a] == [Path(p).name for p in b] == [rundir.ENERGY_PLOT, rundir.PROBES_PLOT]
+    for name in (rundir.ENERGY_PLOT, rundir.PROBES_PLOT):
+        assert (here / name).read_bytes() == (there / name).read_bytes()
+    assert rundir.read_manifest(there) == rundir.read_manifest(here) == sorted([rundir.ENERGY_PLOT, rundir.PROBES_PLOT])
+    assert w.proc is None                           # closed: the worker has exited
+
+
+def test_a_failed_write_in_the_worker_is_the_same_oserror(tmp_path, monkeypatch):
+    monkeypatch.setenv(worker.ENV, "1")
+    energy, t, probes, pts = _series()
+    (tmp_path / "f").write_text("a file where the run directory would be")
+    with worker.start() as w:
+        with pytest.raises(OSError) as got:
+            w.render_run_series(tmp_path / "f" / "run", energy, t, probes)
+    with pytest.raises(OSError) as want:
+        render_run_series(tmp_path / "f" / "run", energy, t, probes)
+    assert got.value.errno == want.value.errno == errno.ENOTDIR
+
+
+def test_a_dead_worker_means_drawing_here(tmp_path, monkeypatch):
+    monkeypatch.setenv(worker.ENV, "1")
+    energy, t, probes, pts = _series()
+    w = worker.start()
+    w.proc.kill()
+    w.proc.wait()
+    paths = w.render_run_series(tmp_path, energy, t, probes)
+    assert all(Path(p).is_file() for p in paths)
+    w.close()
+
+
+def test_off_by_the_environment(monkeypatch):
+    monkeypatch.setenv(worker.ENV, "0")
+    assert worker.start() is None
+
+
+def test_tibrick_run_with_the_worker_writes_the_pictures(tmp_path):
+    out = tmp_path / "run"
+    env = {"TIBRICK_PLOT_WORKER": "1", "PATH": "/usr/bin:/bin", "HOME": str(Path.home())}
+    r = subprocess.run([sys.executable, "-m", "tibrick", "run", str(ROOT / "scenes" / "thesis_ch4_wall.toml"), "--set", "wall.nx=41", "--set", "wall.ny=51",
+                        "--set", "time.t_end=2e-5", "--set", "output.snapshots=[]", "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, env={**env, "PYTHONPATH": str(ROOT)}, timeout=600)
+    assert r.returncode == 0, r.stderr
+    for name in (rundir.ENERGY_PLOT, rundir.PROBES_PLOT):
+        assert (out / name).stat().st_size > 1000
+        assert name in rundir.read_manifest(out)
