@@ -11,7 +11,6 @@ import re
 import subprocess
 import sys
 import types
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,7 @@ import pytest
 
 from tibrick import rundir
 from tibrick.cli import main
-from tibrick.errors import InputError, PlausibilityWarning
+from tibrick.errors import PlausibilityWarning
 from tibrick.scene import load, loads
 
 ROOT = Path(__file__).resolve().parents[1]

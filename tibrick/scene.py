@@ -969,8 +969,8 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                     shape=None, radius=None, **sizes)
     if "opening" in tw and spheres:
         raise c.err("wall.opening", tw["opening"],
-                    f'openings are cut from brick walls (wall.pattern = "running_bond" or "stack_bond"), '
-                    f'not from a hex_spheres packing')
+                    'openings are cut from brick walls (wall.pattern = "running_bond" or "stack_bond"), '
+                    'not from a hex_spheres packing')
     if "opening" in tw:
         wall = Wall(**{**{f.name: getattr(wall, f.name) for f in fields(wall)},
                        "opening": _openings(c, tw, wall, brick)})
