@@ -47,8 +47,15 @@ def _fused_against_kernel(sim):
     equal energy() there; returns the figures seen, for the bitwise comparison."""
     seen = []
     sim.advance(7)
+    u0, v0 = sim.snapshot()
+    sim.energy()                                 # commits nothing: the state is the same
+    u1, v1 = sim.snapshot()
+    assert np.array_equal(u0, u1) and np.array_equal(v0, v1)
     for n in (10, 3, 1):
-        want = sim.energy()
+        want = sim.energy_by_kernel()
+        step = sim.energy()                          # by a step that commits nothing
+        for k in KEYS + tuple(k for k in want if k.startswith("dissipated_")):
+            assert step[k] == pytest.approx(want[k], rel=1e-11, abs=1e-13 * abs(want["total"])), k
         t = sim.t
         sim.advance(n, energy=True)
         got = sim.energy_before()
@@ -59,14 +66,15 @@ def _fused_against_kernel(sim):
         assert got["finite"]
         seen += [want, got]
     names = [k for k in got if k.startswith("dissipated_")]
-    assert len(names) == 2 and got["dissipated"] > 0
+    assert (len(names) == 2 and got["dissipated"] > 0) if sim.D else (not names and got["dissipated"] == 0)
     return seen
 
 
-def test_fused_energy_equals_the_energy_kernel_and_is_the_same_with_one_and_two_threads():
+@pytest.mark.parametrize("damping", [DAMPING, None], ids=["damped", "undamped"])
+def test_fused_energy_equals_the_energy_kernel_and_is_the_same_with_one_and_two_threads(damping):
     out = []
     for threads in (1, 2):
-        sim = _sim(DAMPING, threads=threads)
+        sim = _sim(damping, threads=threads)
         assert sim.n_eblk >= 3 and sim.fuse_energy
         if threads == 1:
             with pytest.raises(RuntimeError, match="energy=True"):
@@ -75,3 +83,20 @@ def test_fused_energy_equals_the_energy_kernel_and_is_the_same_with_one_and_two_
     runtime.init("cpu", "f64")
     assert out[0] == out[1]                      # bit for bit: fixed-order sums
 
+
+
+def test_a_start_at_rest_skips_kernels_that_would_give_zeros():
+    """set_state() at rest before the pulse compiles no w kernel: w_0 and the half kicks
+    are exactly what _k_init_w and the energy kernel give there (zeros)."""
+    runtime.init("cpu", "f64")
+    model = build_wall("running_bond", 24, 16, **CH4)
+    model.fixed[:12] = True
+    pulse = Pulse(body=int(model.nearest_body(np.zeros(2))), dof=1, amplitude=1e-4, omega=2e5)
+    sim = Integrator(rbsm_system(model, DAMPING, pulses=(pulse,)), 1e-6, serial=False)
+    sim.set_state()
+    w = np.empty((model.n_bodies, 3))
+    sim._k_init_w(sim.t, w)
+    assert not w.any() and not sim.velocities().any()
+    e = sim.energy_by_kernel()
+    assert e["dissipated"] == 0.0 and e["total"] == 0.0
+    assert not sim._half0.any()

@@ -353,7 +353,10 @@ class Integrator:
     @ti.func
     def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template(), want):
         """Kick and drift of a free body of class c (``fast``: a FAST class); with
-        ``energy`` and ``want`` != 0 its share of step n's energies (else zeros)."""
+        ``energy`` and ``want`` != 0 its share of step n's energies (else zeros); with
+        ``want`` = 2 the dissipated-energy and base-work records are left as they are, and
+        so is w when the state keeps one w buffer (the step's u, and w with two buffers,
+        go to the buffer the state does not read: :meth:`energy`)."""
         q = 1 - p
         fs = [self._term_force(t, i, c, self.state.U, p, fast) for t in ti.static(self.stiff)]
         fd = [self._term_force(t, i, c, self.state.W, p, fast) for t in ti.static(self.damp)]
@@ -381,21 +384,29 @@ class Integrator:
         # on a prescribed DOF that is the pulse's (f(t_new) - f(t)) / dt, not the kick's wn (a DOF
         # held at zero after its pulse does no work; counting dt a there made the balance O(dt))
         wq = self._prescribe(i, fl, wn, t_new, 2)
-        for m in ti.static(range(len(self.damp))):
-            self.D[m][i] += -dt * ti.cast(fd[m].dot(0.5 * (wi + wq)), ti.f64)
-        for m in ti.static(range(len(self.diag))):
-            for k in ti.static(range(3)):
-                if ti.static(self.diag_beta[m][k] != 0.0):
-                    om = ti.cast(0.5 * (wi[k] + wq[k]), ti.f64)
-                    self.D[ti.static(len(self.damp) + m)][i] += 2.0 * ti.static(self.diag_beta[m][k]) \
-                        * ti.cast(self.cmass[c][k], ti.f64) * om * om
-        if ti.static(self.has_ground):          # the work of the inertial load -m a_g over the kick
-            g = self.ground.at(t_new - dt)
-            m0 = ti.cast(self.cmass[c][0], ti.f64)
-            self.WG[i] += -dt * m0 * (ti.cast(g[0], ti.f64) * ti.cast(0.5 * (wi[0] + wn[0]), ti.f64)
-                                      + ti.cast(g[1], ti.f64) * ti.cast(0.5 * (wi[1] + wn[1]), ti.f64))
+        commit = 1                              # want = 2: the energies only (Integrator.energy)
+        if ti.static(energy):
+            if want == 2:
+                commit = 0
+        if commit != 0:
+            for m in ti.static(range(len(self.damp))):
+                self.D[m][i] += -dt * ti.cast(fd[m].dot(0.5 * (wi + wq)), ti.f64)
+            for m in ti.static(range(len(self.diag))):
+                for k in ti.static(range(3)):
+                    if ti.static(self.diag_beta[m][k] != 0.0):
+                        om = ti.cast(0.5 * (wi[k] + wq[k]), ti.f64)
+                        self.D[ti.static(len(self.damp) + m)][i] += 2.0 * ti.static(self.diag_beta[m][k]) \
+                            * ti.cast(self.cmass[c][k], ti.f64) * om * om
+            if ti.static(self.has_ground):          # the work of the inertial load -m a_g over the kick
+                g = self.ground.at(t_new - dt)
+                m0 = ti.cast(self.cmass[c][0], ti.f64)
+                self.WG[i] += -dt * m0 * (ti.cast(g[0], ti.f64) * ti.cast(0.5 * (wi[0] + wn[0]), ti.f64)
+                                          + ti.cast(g[1], ti.f64) * ti.cast(0.5 * (wi[1] + wn[1]), ti.f64))
         un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
-        self.state.set_w(i, q, wq)
+        if ti.static(self.state.two_w):
+            self.state.set_w(i, q, wq)
+        elif commit != 0:                       # one w buffer: it is the state's own
+            self.state.set_w(i, q, wq)
         self.state.U[i, q] = un
         return e
 
@@ -474,9 +485,9 @@ class Integrator:
         """One step, over blocks of :attr:`eblock` bodies; when ``want`` != 0 it also
         writes the energies of its starting step into :attr:`eparts` (each block summed
         in body order by one thread, from the forces the step computes anyway:
-        :attr:`fuse_energy`), and their sum into ``eout`` (:meth:`_sum_blocks`).  With
-        ``want`` = 0 it costs what a step of :meth:`_k_par` does (measured), so it is
-        also the odd step of a chunk."""
+        :attr:`fuse_energy`), and their sum into ``eout`` (:meth:`_sum_blocks`); ``want``
+        = 2: the energies only (:meth:`_kick_drift`).  With ``want`` = 0 it costs what a
+        step of :meth:`_k_par` does (measured), so it is also the odd step of a chunk."""
         self._prepass(self.state.U, p0)
         for b in range(self.n_eblk):
             acc = ti.Vector.zero(ti.f64, self.n_e)
@@ -637,15 +648,21 @@ class Integrator:
         v[self.model.fixed] = 0.0
         self.state.reset(t)
         self._k_load(self.t, u.astype(self.npf), v.astype(self.npf))
-        w = np.empty((n, 3), self.npf)
-        self._k_init_w(self.t, w)
-        self._k_store_w(w)
+        # at rest before every pulse (the common start): a_n = 0 and every f(t) = f(t - dt) = 0,
+        # so w_n = v_n = 0 and the half kicks are 0, exactly what the kernels below give; a
+        # warm run then compiles neither (0.2 to 0.4 s of Taichi's per-process AST transform)
+        at_rest = (not self.has_ground and not u.any() and not v.any()
+                   and all(float(t) - p.t0 <= 0.0 for p in self.system.pulses))
+        if not at_rest:
+            w = np.empty((n, 3), self.npf)
+            self._k_init_w(self.t, w)
+            self._k_store_w(w)
         self._k_zero_diss()
         self._half0 = np.zeros(len(self.D))
         self._fused = None
         if self.has_ground:
             self._k_zero_ground()
-        if self.D or self.has_ground:            # dissipated counts from t: no half kick before it
+        if (self.D or self.has_ground) and not at_rest:     # dissipated counts from t: no half kick before it
             self._k_energy(self.t, self.state.parity, self._eout)
             acc = self._energy_sums()
             self._half0 = acc[7:7 + len(self.D)]
@@ -896,6 +913,20 @@ class Integrator:
         Reduced without atomics: per-block partial sums in a fixed order, so the
         same state gives the same bits with any number of threads.
         """
+        self._check_live()
+        if self.fuse_energy:
+            # a step that commits nothing (its u, w go to the buffer the state does not read,
+            # the dissipation records stay): the same sums as the fused sample, and a run
+            # compiles no energy kernel of its own
+            st = self.state
+            self._k_step1(st.t0 + st.step * self.dt, st.parity, 2, self._eout)
+        else:
+            self._k_energy(self.t, self.state.parity, self._eout)
+        return self._energy_dict(self._energy_sums(), self.t)
+
+    def energy_by_kernel(self) -> dict:
+        """:meth:`energy` from the energy kernel (the tables' forces, no step): the
+        reference the fused sums are tested against."""
         self._check_live()
         self._k_energy(self.t, self.state.parity, self._eout)
         return self._energy_dict(self._energy_sums(), self.t)
