@@ -164,3 +164,29 @@ def test_hex_circle_full_size_feasible():
     assert 4.6e5 < m.n_bodies < 4.8e5
     assert m.n_types == 3
     assert time.perf_counter() - t0 < 60
+
+
+def test_contacts_kept_between_runs_are_the_searched_ones(tmp_path, monkeypatch):
+    """find_contacts' disk cache: a second build loads what the first searched (the
+    same contacts, types and operators), and another packing does not hit it."""
+    import dataclasses
+
+    from tibrick.geometry import builder as bld
+
+    monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(bld, "CONTACTS_CACHE_MIN", 10)
+    kw = dict(a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
+    calls = []
+    search = bld._search_contacts
+    monkeypatch.setattr(bld, "_search_contacts", lambda *a: calls.append(1) or search(*a))
+    m1 = bld.build_wall("running_bond", 12, 9, edges="straight", **kw)
+    m2 = bld.build_wall("running_bond", 12, 9, edges="straight", **kw)
+    assert len(calls) == 1 and len(list((tmp_path / "contacts").glob("*.npz"))) == 1
+    for f in ("contact_a", "contact_b", "contact_type"):
+        assert np.array_equal(getattr(m1, f), getattr(m2, f)) and getattr(m1, f).dtype == getattr(m2, f).dtype
+    for c1, c2 in zip(m1.type_contacts, m2.type_contacts, strict=True):
+        for fld in dataclasses.fields(c1):
+            assert np.array_equal(np.asarray(getattr(c1, fld.name)), np.asarray(getattr(c2, fld.name)))
+    bld.build_wall("running_bond", 12, 9, edges="jagged", **kw)
+    bld.build_wall("stack_bond", 12, 9, **kw)
+    assert len(calls) == 3

@@ -38,7 +38,7 @@ def test_worker_draws_the_same_files_as_this_process(tmp_path, monkeypatch):
     for name in (rundir.ENERGY_PLOT, rundir.PROBES_PLOT):
         assert (here / name).read_bytes() == (there / name).read_bytes()
     assert rundir.read_manifest(there) == rundir.read_manifest(here) == sorted([rundir.ENERGY_PLOT, rundir.PROBES_PLOT])
-    assert w.proc is None                           # closed: the worker has exited
+    assert w.proc is None and not w.procs           # closed: the workers have exited
 
 
 def test_a_failed_write_in_the_worker_is_the_same_oserror(tmp_path, monkeypatch):
@@ -57,10 +57,12 @@ def test_a_dead_worker_means_drawing_here(tmp_path, monkeypatch):
     monkeypatch.setenv(worker.ENV, "1")
     energy, t, probes, pts = _series()
     w = worker.start()
-    w.proc.kill()
-    w.proc.wait()
+    w.procs[0].kill()                               # energy.png's worker
+    w.procs[0].wait()
     paths = w.render_run_series(tmp_path, energy, t, probes)
+    assert [Path(p).name for p in paths] == [rundir.ENERGY_PLOT, rundir.PROBES_PLOT]
     assert all(Path(p).is_file() for p in paths)
+    assert rundir.read_manifest(tmp_path) == sorted([rundir.ENERGY_PLOT, rundir.PROBES_PLOT])
     w.close()
 
 

@@ -1,8 +1,10 @@
 """A small on-disk cache of results that are costly to compute and cheap to key.
 
 Used for dt_crit (a Lanczos run of 1 to 20 s on large walls): the second run of the
-same scene finds it by a hash of what determines it (the assembled stiffness and
-damping matrices, the masses and the free DOFs), so a warm run pays the hash only.
+same scene finds it by a hash of what determines it (the contacts and their operators,
+or the assembled stiffness and damping matrices, the masses and the free DOFs), so a
+warm run pays the hash only; and for a packing's contacts (:func:`get_arrays`,
+:func:`put_arrays`: .npz entries; :func:`tibrick.geometry.builder.find_contacts`).
 
 Where: ``$TIBRICK_CACHE_DIR``, else ``~/.cache/tibrick``; ``TIBRICK_CACHE_DIR=off``
 (or an empty value) turns the cache off.  Entries are small JSON files named by the
@@ -85,5 +87,44 @@ def put(kind: str, k: str, value: dict) -> None:
         tmp = folder / f".{k}.{os.getpid()}.tmp"
         tmp.write_text(json.dumps({"version": VERSION, **value}))
         os.replace(tmp, folder / f"{k}.json")
+    except OSError:
+        pass
+
+
+ARRAYS_MAX_BYTES = 1 << 30        # the .npz entries of a kind together; the oldest go first beyond it
+
+
+def get_arrays(kind: str, k: str) -> dict | None:
+    """The arrays :func:`put_arrays` stored under ``k`` (None: a miss)."""
+    d = cache_dir()
+    if d is None:
+        return None
+    try:
+        with np.load(d / kind / f"{k}.npz", allow_pickle=False) as z:
+            if int(z["_version"]) != VERSION:
+                return None
+            return {name: z[name] for name in z.files if name != "_version"}
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def put_arrays(kind: str, k: str, arrays: dict) -> None:
+    """Store numpy arrays under ``k`` (an .npz; the kind's folder is kept under
+    :data:`ARRAYS_MAX_BYTES` by removing its oldest entries)."""
+    d = cache_dir()
+    if d is None:
+        return
+    try:
+        folder = d / kind
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f".{k}.{os.getpid()}.tmp.npz"
+        np.savez(tmp, _version=np.int64(VERSION), **arrays)
+        os.replace(tmp, folder / f"{k}.npz")
+        entries = sorted(folder.glob("*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
+        total = 0
+        for p in entries:
+            total += p.stat().st_size
+            if total > ARRAYS_MAX_BYTES:
+                p.unlink()
     except OSError:
         pass

@@ -255,10 +255,11 @@ def _run_dir_of(path: Path) -> Path:
     return parent.parent if parent.name in (SNAPSHOT_DIR, VTK_DIR, CHECKPOINT_DIR) else parent
 
 
-def write_figure(path, save: Callable[[Any], None]) -> Path:
+def write_figure(path, save: Callable[[Any], None], record: bool = True) -> Path:
     """A picture through ``save(file)`` (e.g. ``lambda f: fig.savefig(f, format="png")``),
-    written atomically and added to its run directory's manifest."""
-    return _atomic(path, save, binary=True)
+    written atomically and added to its run directory's manifest (``record=False``: the
+    caller records it, e.g. a drawing process beside the run, :mod:`tibrick.plot.worker`)."""
+    return _atomic(path, save, binary=True, record_it=record)
 
 
 def _write_text(path, text: str) -> Path:

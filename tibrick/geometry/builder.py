@@ -5,7 +5,8 @@
   jagged ones (full bricks only), and any edge held fixed.
 * :func:`build_hex_circle`: hexagonally packed spheres inside a circle (ch. 3).
 
-Contacts are found generically: candidate pairs come from a k-d tree (O(N log N)),
+Contacts are found generically (and kept in :mod:`tibrick.diskcache` for the next run of
+the same packing, :func:`find_contacts`): candidate pairs come from a k-d tree (O(N log N)),
 and :func:`tibrick.geometry.lattice.touching` decides each *class* of pair, a class being
 the two shapes and the centre offset (rounded to 1e-9 of a body size): a regular
 packing has a handful of classes however many bodies it has, so ``touching``
@@ -15,10 +16,10 @@ operators agree (for the springs and for the dashpots alike) share a *type*.
 from __future__ import annotations
 
 import math
+import sys
 from typing import Iterable, Mapping
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..operators import contact as _contact
@@ -43,6 +44,14 @@ def _dedupe_key(*mats: np.ndarray) -> bytes:
     return b"".join(p.tobytes() for p in parts)
 
 
+#: packings of this many bodies or more keep their contacts in tibrick.diskcache (a warm
+#: run of the ch. 4 wall, 146,570 bricks, loads 4 MB in 0.02 s instead of a 0.4 s search
+#: and the 0.1 to 0.3 s import of scipy.spatial); above CONTACTS_CACHE_MAX they are
+#: searched again (an entry would pass ~50 MB)
+CONTACTS_CACHE_MIN = 20_000
+CONTACTS_CACHE_MAX = 1_000_000
+
+
 def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray,
                   rtol: float = 1e-9):
     """All contacts of a packing.
@@ -54,11 +63,53 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
       (a, b, ctype, type_contacts, ops_n, ops_t): contact endpoints (C,) with
       a < b, their type ids (C,), and per type its representative contact and
       in-plane operators for (kn, kt) = (1, 0) and (0, 1), each (T, 6, 6).
+
+    Between CONTACTS_CACHE_MIN and CONTACTS_CACHE_MAX bodies the endpoints and types
+    are kept in :mod:`tibrick.diskcache`, keyed by the centres, the shapes, rtol and the
+    source of the code that finds them; a hit recomputes each type's contact from the
+    pair that made it, as the search does (the same bits).
     """
+    from .. import diskcache
+
     x = np.asarray(x, dtype=float)
+    shape_id = np.asarray(shape_id)
+    n = len(x)
+    k = None
+    if CONTACTS_CACHE_MIN <= n <= CONTACTS_CACHE_MAX:
+        from . import lattice, model as _model
+
+        k = diskcache.key("contacts", float(rtol), repr(tuple(shapes)), x, shape_id.astype(np.int64),
+                          *(diskcache.source_digest(m) for m in (sys.modules[__name__], lattice, _model, _contact)))
+        hit = diskcache.get_arrays("contacts", k)
+        if hit is not None:
+            types = []
+            for a, b in hit["rep"]:
+                c = touching(shapes[int(shape_id[a])], np.zeros(2), shapes[int(shape_id[b])], x[b] - x[a], rtol=rtol)
+                if c is None:                   # not what the search found: search again
+                    types = None
+                    break
+                types.append(c)
+            if types is not None:
+                ops_n = np.array([_contact.pair_matrix(c, 1.0, 0.0, plane=True) for c in types]).reshape(-1, 6, 6)
+                ops_t = np.array([_contact.pair_matrix(c, 0.0, 1.0, plane=True) for c in types]).reshape(-1, 6, 6)
+                return (hit["a"].astype(np.int64), hit["b"].astype(np.int64), hit["ctype"].astype(np.int32),
+                        tuple(types), ops_n, ops_t)
+    out, rep = _search_contacts(x, shapes, shape_id, rtol)
+    if k is not None:
+        small = np.int32 if n < 2**31 else np.int64
+        diskcache.put_arrays("contacts", k, {"a": out[0].astype(small), "b": out[1].astype(small),
+                                             "ctype": out[2].astype(np.int32), "rep": rep})
+    return out
+
+
+def _search_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray, rtol: float):
+    """:func:`find_contacts` by the k-d tree, and (T, 2) the pair (a, b) whose offset made
+    each type's representative contact."""
+    from scipy.spatial import cKDTree          # here: a warm run that hits the cache never imports it
+
     n = len(x)
     empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int32), (),
-             np.zeros((0, 6, 6)), np.zeros((0, 6, 6)))
+             np.zeros((0, 6, 6)), np.zeros((0, 6, 6))), np.zeros((0, 2), np.int64)
     if n < 2:
         return empty
     scale = max(max(s.half[:2]) if s.kind == "box" else s.radius for s in shapes)
@@ -77,6 +128,7 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
     ops_n: list[np.ndarray] = []
     ops_t: list[np.ndarray] = []
     type_ids: dict[bytes, int] = {}
+    rep: list[tuple[int, int]] = []
     for ci, fi in enumerate(first):
         sa, sb = shapes[int(classes[ci, 0])], shapes[int(classes[ci, 1])]
         c = touching(sa, np.zeros(2), sb, d[fi], rtol=rtol)
@@ -88,6 +140,7 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
         if tkey not in type_ids:
             type_ids[tkey] = len(type_contacts)
             type_contacts.append(c)
+            rep.append((int(pa[fi]), int(pb[fi])))
             ops_n.append(pn)
             ops_t.append(pt)
         type_of_class[ci] = type_ids[tkey]
@@ -96,7 +149,7 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
     if not type_contacts:
         return empty
     return (pa[keep], pb[keep], ctype[keep], tuple(type_contacts),
-            np.array(ops_n), np.array(ops_t))
+            np.array(ops_n), np.array(ops_t)), np.array(rep, np.int64).reshape(-1, 2)
 
 
 def build_model(pattern: str, x_raw: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray,

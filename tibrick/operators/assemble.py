@@ -15,7 +15,6 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..errors import InputError, NumericalError
 from ..geometry.model import Model
@@ -215,6 +214,8 @@ def static_solve(model: Model, f: np.ndarray, fixed: np.ndarray | None = None,
         raise InputError(f"load has {f.shape[0]} entries, the model has {model.n_dof} DOFs")
     free = np.flatnonzero(np.repeat(~fixed, 3))
     k = (stiffness_matrix(model) if stiffness is None else sp.csr_matrix(stiffness))[free][:, free].tocsc()
+    import scipy.sparse.linalg as spla         # here: 0.13 s of import a run without a static solve skips
+
     try:
         lu = spla.splu(k, permc_spec="COLAMD")
         uf = lu.solve(f[free])

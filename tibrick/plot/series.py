@@ -49,13 +49,13 @@ def _marker(t) -> str | None:
     return "." if len(t) <= 80 else None
 
 
-def _save(fig, path) -> str:
+def _save(fig, path, record: bool = True) -> str:
     fig.tight_layout()
-    return str(rundir.write_figure(path, lambda f: fig.savefig(f, format="png")))
+    return str(rundir.write_figure(path, lambda f: fig.savefig(f, format="png"), record=record))
 
 
 def render_energy(path_png, energy: Mapping[str, np.ndarray], *, pulse_end: float | None = None,
-                  title: str | None = None) -> str:
+                  title: str | None = None, record: bool = True) -> str:
     """``energy.png`` from ``{column: (n_e,)}`` (the columns of ``energy.csv``).
 
     ``pulse_end``: when the last pulse ends (s; ``summary.json``'s ``pulse_end``): a
@@ -107,11 +107,12 @@ def render_energy(path_png, energy: Mapping[str, np.ndarray], *, pulse_end: floa
     ax2.grid(alpha=0.3)
     ax2.set_xlabel("t (ms)")
     ax.set_title(title or "energy")
-    return _save(fig, path_png)
+    return _save(fig, path_png, record)
 
 
 def render_probes(path_png, t, probes: Mapping[str, np.ndarray], *, accel: Mapping[str, np.ndarray] | None = None,
-                  t_accel=None, where: Mapping[str, str] | None = None, title: str | None = None) -> str:
+                  t_accel=None, where: Mapping[str, str] | None = None, title: str | None = None,
+                  record: bool = True) -> str:
     """``probes.png``: u1, u2, theta3 (one panel each) of every probe against time.
 
     Args:
@@ -119,6 +120,7 @@ def render_probes(path_png, t, probes: Mapping[str, np.ndarray], *, accel: Mappi
       accel: {name: (m, 2)} (a1, a2, m/s^2) of the probes where an acceleration is
         recorded (at ``t_accel``, default ``t``): one more panel.
       where: {name: text} added to each probe's legend entry (e.g. its position).
+      record: add the file to the run directory's manifest (else the caller does).
     """
     if not probes:
         raise ValueError("no probes to draw")
@@ -152,20 +154,29 @@ def render_probes(path_png, t, probes: Mapping[str, np.ndarray], *, accel: Mappi
         _legend(ax)
     axes[-1].set_xlabel("t (ms)")
     axes[0].set_title(title or "probes")
-    return _save(fig, path_png)
+    return _save(fig, path_png, record)
 
 
-def render_run_series(run_dir, energy, probe_t, probes, *, pulse_end=None, probe_points=(),
-                      name: str | None = None) -> list[str]:
-    """``energy.png`` and, when the run has probes, ``probes.png`` in ``run_dir``."""
+def run_series_jobs(run_dir, energy, probe_t, probes, *, pulse_end=None, probe_points=(),
+                    name: str | None = None) -> list[tuple[str, tuple, dict]]:
+    """What :func:`render_run_series` draws, as (function name in this module, args,
+    kwargs): ``energy.png`` and, when the run has probes, ``probes.png``."""
     run_dir = Path(run_dir)
-    out = [render_energy(run_dir / rundir.ENERGY_PLOT, energy, pulse_end=pulse_end,
-                         title=f"{name}: energy" if name else None)]
+    jobs = [("render_energy", (run_dir / rundir.ENERGY_PLOT, energy),
+             {"pulse_end": pulse_end, "title": f"{name}: energy" if name else None})]
     if probes:
         def xy(v):                      # 1.1e-16 -> 0
             return f"{round(float(v), 9) + 0.0:.4g}"
         where = {p["name"]: f"(body {p['body']} at {xy(p['xy'][0])}, {xy(p['xy'][1])} m)" for p in probe_points
                  if "name" in p}
-        out.append(render_probes(run_dir / rundir.PROBES_PLOT, probe_t, probes, where=where,
-                                 title=f"{name}: probes" if name else None))
-    return out
+        jobs.append(("render_probes", (run_dir / rundir.PROBES_PLOT, probe_t, probes),
+                     {"where": where, "title": f"{name}: probes" if name else None}))
+    return jobs
+
+
+def render_run_series(run_dir, energy, probe_t, probes, *, pulse_end=None, probe_points=(),
+                      name: str | None = None) -> list[str]:
+    """``energy.png`` and, when the run has probes, ``probes.png`` in ``run_dir``."""
+    return [globals()[f](*a, **k) for f, a, k in run_series_jobs(run_dir, energy, probe_t, probes,
+                                                                 pulse_end=pulse_end, probe_points=probe_points,
+                                                                 name=name)]

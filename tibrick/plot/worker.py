@@ -1,19 +1,21 @@
-"""A drawing process beside a run: matplotlib is imported while the run goes on.
+"""Drawing processes beside a run: matplotlib is imported while the run goes on.
 
 Importing matplotlib and drawing a run's first figure costs about 0.5 to 0.7 s on this
-project's machine (the import, the font cache, the first text layout): a third of a
-warm ``tibrick run`` of the ch. 4 wall.  ``tibrick run`` therefore starts a worker (a
-fresh interpreter, :func:`start`) before it imports the simulator; the worker imports
+project's machine (the import, the font cache, the first text layout), and each of the
+two time-series figures 0.15 to 0.2 s more: a third of a warm ``tibrick run`` of the
+ch. 4 wall.  ``tibrick run`` therefore starts two workers (fresh interpreters,
+:func:`start`) before it imports the simulator; each imports
 :mod:`tibrick.plot.series` and draws a small figure into memory while the parent builds
 the model, compiles and steps, then waits on its stdin.  At the end the parent writes
-its data files first, then hands the worker the series to draw and waits for it, so the
-two processes never write the run directory (or its manifest) at the same time.
+its data files, then hands ``energy.png`` to one worker and ``probes.png`` to the other
+and waits for both; the workers write their files without touching the run's manifest,
+and the parent records them (one writer of the manifest at a time).
 
-Jobs and answers are pickles with an 8-byte length in front, on the worker's stdin and
+Jobs and answers are pickles with an 8-byte length in front, on a worker's stdin and
 stdout.  An answer is ``("ok", value)`` or ``("error", kind, args)``; an ``OSError``
 (a full disk) is raised again in the parent as the same ``OSError``, so a failed write
-gives the same exit 2 line as without the worker.  A worker that cannot start, dies or
-answers nonsense is not an error of the run: the parent draws in-process instead.
+gives the same exit 2 line as without the workers.  A worker that cannot start, dies or
+answers nonsense is not an error of the run: the parent draws that figure in-process.
 """
 from __future__ import annotations
 
@@ -48,51 +50,74 @@ def _recv(stream):
 
 
 class PlotWorker:
-    """The parent's handle: :meth:`render_run_series` (the same arguments as
-    :func:`tibrick.plot.series.render_run_series`), :meth:`close`."""
+    """The parent's handle on the drawing processes: :meth:`render_run_series` (the
+    same arguments as :func:`tibrick.plot.series.render_run_series`), :meth:`close`."""
 
-    def __init__(self, proc: subprocess.Popen):
-        self.proc = proc
+    def __init__(self, procs: list[subprocess.Popen]):
+        self.procs = list(procs)
 
-    def render_run_series(self, *args, **kwargs) -> list[str]:
-        """Draw ``energy.png`` and ``probes.png`` in the worker (in this process if the
-        worker has gone)."""
-        from .series import render_run_series
+    @property
+    def proc(self):
+        """The first process (None once closed)."""
+        return self.procs[0] if self.procs else None
 
-        if self.proc is None or self.proc.poll() is not None:
-            return render_run_series(*args, **kwargs)
-        try:
-            _send(self.proc.stdin, ("render_run_series", args, kwargs))
-            answer = _recv(self.proc.stdout)
-        except (OSError, EOFError, pickle.PickleError):
-            self.close()
-            return render_run_series(*args, **kwargs)
-        if answer[0] == "ok":
-            return answer[1]
-        _, kind, exc_args = answer
-        if kind == "OSError":
-            raise OSError(*exc_args)
-        self.close()                    # anything else: draw here, where it raises as it would have
-        return render_run_series(*args, **kwargs)
+    def render_run_series(self, run_dir, *args, **kwargs) -> list[str]:
+        """Draw ``energy.png`` and ``probes.png``, one per process, side by side; the
+        parent adds them to the manifest.  A drawing whose process has gone is drawn
+        here."""
+        from .. import rundir
+        from . import series
+
+        jobs = series.run_series_jobs(run_dir, *args, **kwargs)
+        sent = []
+        for k, (name, a, kw) in enumerate(jobs):
+            proc = self.procs[k] if k < len(self.procs) else None
+            if proc is not None and proc.poll() is None:
+                try:
+                    _send(proc.stdin, (name, a, {**kw, "record": False}))
+                    sent.append(proc)
+                    continue
+                except OSError:
+                    pass
+            sent.append(None)
+        paths, error = [], None
+        for (name, a, kw), proc in zip(jobs, sent):
+            answer = None
+            if proc is not None:
+                try:
+                    answer = _recv(proc.stdout)
+                except (OSError, EOFError, pickle.PickleError):
+                    answer = None
+            if answer is not None and answer[0] == "ok":
+                paths.append(answer[1])
+            elif answer is not None and answer[1] == "OSError":
+                error = error or OSError(*answer[2])
+            else:                       # no worker, or it failed otherwise: draw here, where it raises as it would
+                paths.append(getattr(series, name)(*a, **{**kw, "record": False}))
+        if paths:
+            rundir.record(run_dir, paths)
+        if error is not None:
+            raise error
+        return paths
 
     def close(self) -> None:
-        proc, self.proc = self.proc, None
-        if proc is None:
-            return
-        try:
-            proc.stdin.close()
-        except OSError:                 # it died: its pipe is broken
-            pass
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        if proc.stdout is not None:
+        procs, self.procs = self.procs, []
+        for proc in procs:
             try:
-                proc.stdout.close()
-            except OSError:
+                proc.stdin.close()
+            except OSError:                 # it died: its pipe is broken
                 pass
+        for proc in procs:
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            if proc.stdout is not None:
+                try:
+                    proc.stdout.close()
+                except OSError:
+                    pass
 
     def __enter__(self):
         return self
@@ -101,18 +126,25 @@ class PlotWorker:
         self.close()
 
 
-def start() -> PlotWorker | None:
-    """Start a worker (None when ``TIBRICK_PLOT_WORKER=0`` or it cannot start)."""
+#: drawing processes: energy.png and probes.png are drawn side by side
+PROCESSES = 2
+
+
+def start(n: int = PROCESSES) -> PlotWorker | None:
+    """Start ``n`` drawing processes (None when ``TIBRICK_PLOT_WORKER=0`` or none starts)."""
     if os.environ.get(ENV, "1").strip() == "0":
         return None
     env = dict(os.environ)
     env["PYTHONPATH"] = _ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    try:
-        proc = subprocess.Popen([sys.executable, "-m", "tibrick.plot.worker"], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, close_fds=True)
-    except OSError:
-        return None
-    return PlotWorker(proc)
+    procs = []
+    for _ in range(n):
+        try:
+            procs.append(subprocess.Popen([sys.executable, "-m", "tibrick.plot.worker"], stdin=subprocess.PIPE,
+                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env,
+                                          close_fds=True))
+        except OSError:
+            break
+    return PlotWorker(procs) if procs else None
 
 
 def _warm_up() -> None:
@@ -139,7 +171,7 @@ def serve(stdin=None, stdout=None) -> None:
     from . import series
 
     _warm_up()
-    jobs = {"render_run_series": series.render_run_series}
+    jobs = {"render_energy": series.render_energy, "render_probes": series.render_probes}
     while True:
         try:
             name, args, kwargs = _recv(stdin)

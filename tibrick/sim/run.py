@@ -771,9 +771,10 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
                                half=res.model.half, radius=shp.radius or None, nbr=res.model.neighbours(),
                                pds=pds, decimals=decimals)
     if render:                                      # energy.png, probes.png
-        from ..plot.series import render_run_series
-
-        draw = render_run_series if plots is None else plots.render_run_series
+        if plots is None:
+            from ..plot.series import render_run_series as draw
+        else:                                       # (no matplotlib, no scipy.spatial in this process)
+            draw = plots.render_run_series
         draw(out, res.energy, res.probe_t, res.probes, pulse_end=res.summary.get("pulse_end"),
              probe_points=res.summary.get("probe_points") or (), name=scene.name)
     if not render or not res.snapshots:
