@@ -6,7 +6,9 @@ two time-series figures 0.15 to 0.2 s more: a third of a warm ``tibrick run`` of
 ch. 4 wall.  ``tibrick run`` therefore starts two workers (fresh interpreters,
 :func:`start`) before it imports the simulator; each imports
 :mod:`tibrick.plot.series` and draws a small figure into memory while the parent builds
-the model, compiles and steps, then waits on its stdin.  At the end the parent writes
+the model, compiles and steps, then waits on its stdin (at nice 19: on the CPU it takes
+only what the run leaves; measured, at the default priority the two workers' imports
+slowed the parent's own imports by 0.3 s).  At the end the parent writes
 its data files, then hands ``energy.png`` to one worker and ``probes.png`` to the other
 and waits for both; the workers write their files without touching the run's manifest,
 and the parent records them (one writer of the manifest at a time).
@@ -134,6 +136,7 @@ def start(n: int = PROCESSES) -> PlotWorker | None:
     """Start ``n`` drawing processes (None when ``TIBRICK_PLOT_WORKER=0`` or none starts)."""
     if os.environ.get(ENV, "1").strip() == "0":
         return None
+    n = int(os.environ.get("TIBRICK_PLOT_PROCS", n))
     env = dict(os.environ)
     env["PYTHONPATH"] = _ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     procs = []
@@ -187,6 +190,10 @@ def serve(stdin=None, stdout=None) -> None:
 
 
 if __name__ == "__main__":
+    try:
+        os.nice(19)         # the run's own process (and its stepping threads) come first
+    except OSError:
+        pass
     serve()
     sys.stdout.flush()
     os._exit(0)             # no interpreter shutdown (0.2 s with matplotlib loaded): the parent waits on it
