@@ -46,7 +46,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..geometry import tessellation as tess
-from ..geometry.model import Model
+from ..geometry.model import Model, unique_rows
 
 NZ = 7          # z = (G11, G12, G21, G22, th_bar, g1, g2)
 
@@ -82,8 +82,8 @@ def _unique_rows(model: Model, tri: tess.Triangles) -> tuple[np.ndarray, np.ndar
     the inverse map (T,)."""
     key = np.column_stack([np.round(tri.rel.reshape(tri.n, 6) / (1e-9 * model.scale)),
                            model.shape_id[tri.corners]]).astype(np.int64)
-    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    return first, inv.reshape(-1)
+    _, first, inv = unique_rows(key)           # np.unique(axis=0)'s result, by 1-D sorts
+    return first, inv
 
 
 def overlap_weights(model: Model, tri: tess.Triangles) -> np.ndarray:
@@ -170,8 +170,7 @@ class PDS:
             return np.zeros((0, 9, 9))
         rows = np.column_stack([self.A.reshape(self.n, 6) / np.abs(self.A).max(), self.w,
                                 self.vol / self.vol.max(), self.vscale])
-        _, first, inv = np.unique(np.round(rows * 1e13).astype(np.int64), axis=0,
-                                  return_index=True, return_inverse=True)
+        _, first, inv = unique_rows(np.round(rows * 1e13).astype(np.int64))
         sub = PDS(n_bodies=self.n_bodies, corners=self.corners[first], rel=self.rel[first], A=self.A[first],
                   w=self.w[first], vol=self.vol[first], Dm=self.Dm, d=self.d, vscale=self.vscale[first])
         b = sub.strain_matrices()

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
+from ..geometry.model import unique_rows
 from ..operators.blocksparse import BlockSparse
 
 KINDS = ("stiffness", "damping", "diagonal")
@@ -379,8 +380,7 @@ def _triangle_groups(p, min_share: float = 0.1, max_groups: int = 4):
     scale = np.abs(p.A).max()
     key = np.column_stack([np.round(p.A.reshape(p.n, 6) / (1e-12 * scale)), np.round(p.w * 1e12),
                            np.round(p.vol / (1e-12 * p.vol.max())), np.round(p.vscale * 1e12)]).astype(np.int64)
-    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+    _, _, inv, cnt = unique_rows(key, return_counts=True)       # np.unique(axis=0)'s, by 1-D sorts
     big = [int(g) for g in np.argsort(-cnt)[:max_groups] if cnt[g] >= min_share * p.n]
     rank = np.full(len(cnt), len(big))
     rank[big] = np.arange(len(big))
