@@ -1,13 +1,14 @@
 """tibrick bench runs and its numbers are consistent (no timing assertions)."""
 import math
 
+import numpy as np
 import pytest
 
 from tibrick.bench import run_bench
 
 
 def test_bench_structure_and_accuracy():
-    res = run_bench(nx=24, ny=20, steps=20, e2e=False)
+    res = run_bench(nx=24, ny=20, steps=20, e2e=False, side_reps=3)
     codes = [r["code"] for r in res["rows"]]
     assert codes[0].startswith("scipy") and len(codes) == 5
     assert codes[3:] == ["tibrick PDS assembled (f64)", "tibrick PDS triangles (f64)"]
@@ -25,13 +26,20 @@ def test_bench_structure_and_accuracy():
     errs = [t["phase_err_at_omega_spin"] for t in res["speed_vs_error"]]
     assert errs == sorted(errs, reverse=True) and errs[-1] < 3e-3
     assert res["bandwidth_probe"]["bytes_per_body_step"] == 96
+    for p, nbytes in (("f64", 96), ("f32", 48)):            # kernel, probe (and scipy) in turn
+        sb = res["side_by_side"][p]
+        assert sb["reps"] == 3 and sb["bytes_per_body_step"] == nbytes
+        for key in ("kernel_body_steps_per_s", "probe_GB_per_s", "kernel_vs_roofline"):
+            assert 0 < sb[key]["q25"] <= sb[key]["median"] <= sb[key]["q75"]
+    assert res["side_by_side"]["f64"]["kernel_vs_scipy"]["median"] > 0 and "kernel_vs_scipy" not in \
+        res["side_by_side"]["f32"]
 
 
 def test_bench_end_to_end_rows():
     """``tibrick run`` in child processes (RBSM and PDS, default outputs): the rate from
     the difference of two runs, beside the kernel rate, and the fixed costs split
     from summary.json (the wall must hold the scene's probes: 1.9 m x 1.3 m)."""
-    res = run_bench(nx=32, ny=42, steps=10, e2e_steps=(20, 60), e2e_first=False)
+    res = run_bench(nx=32, ny=42, steps=10, e2e_steps=(20, 60), e2e_first=False, e2e_repeats=2, side_reps=2)
     rows = {r["code"]: r for r in res["rows"]}
     e2e = [r for c, r in rows.items() if c.startswith("tibrick run end to end")]
     assert [r["code"] for r in e2e] == ["tibrick run end to end, RBSM (f64, default outputs)",
@@ -39,12 +47,16 @@ def test_bench_end_to_end_rows():
     for r, method in zip(e2e, ("rbsm", "pds")):
         assert r["steps"] == [20, 60]
         # on so small a wall the 40 steps' difference can drown in the machine's noise (then nan)
-        w0, w1 = res["end_to_end"][method]["walls_s"]
-        nb = res["end_to_end"][method]["n_bodies"]
-        if w1 > w0:
-            assert r["body_steps_per_s"] == pytest.approx(40 * nb / (w1 - w0))
-        else:
-            assert math.isnan(r["body_steps_per_s"])
+        e = res["end_to_end"][method]
+        nb = e["n_bodies"]
+        rates = []
+        for pair in e["pairs"]:
+            w0, w1 = pair["walls_s"]
+            rates.append(40 * nb / (w1 - w0) if w1 > w0 else math.nan)
+            assert pair["rate"] == pytest.approx(rates[-1], nan_ok=True)
+        assert len(rates) == 2
+        if not all(math.isnan(x) for x in rates):
+            assert r["body_steps_per_s"] == pytest.approx(float(np.nanmedian(rates)))
         assert r["vs_kernel"] == pytest.approx(r["body_steps_per_s"] / rows[
             "tibrick RBSM (f64)" if method == "rbsm" else "tibrick PDS assembled (f64)"]["body_steps_per_s"], nan_ok=True)
     for method in ("rbsm", "pds"):

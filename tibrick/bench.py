@@ -11,7 +11,9 @@ bricks, 146,570 bodies) unless told otherwise:
 * the baseline a user would write: velocity Verlet with a scipy.sparse CSR
   product of the same assembled stiffness (``tibrick.operators.assemble``);
 * a bandwidth probe: a Taichi copy kernel over the same state size, giving the
-  roofline ``bandwidth / bytes per body-step``;
+  roofline ``bandwidth / bytes per body-step``; and ``side_by_side``: the kernel, the
+  probe and the scipy baseline timed in turn, repetition after repetition, the
+  medians of their ratios (this VM's speed drifts: only neighbours compare);
 * speed against error: the f32 run's deviation from the f64 run after the same
   steps, and for each time-step choice the Verlet phase error at omega_spin
   (the top of the spectrum) and at a 1.57e4 rad/s pulse, against the wall time
@@ -96,6 +98,76 @@ def taichi_run(model, dt, steps, u0, precision, system=None, label=None) -> dict
             "u": u}
 
 
+def side_by_side(model, dt, u0, precision: str, reps: int = 15, steps: int = 40, scipy_steps: int = 10) -> dict:
+    """The kernel against the copy probe (and, in f64, the scipy.sparse baseline),
+    interleaved: each repetition times ``steps`` Taichi steps, then the probe (and
+    ``scipy_steps`` scipy steps) right after, so that the machine's drift (30 % within
+    a minute on this VM) cancels in each ratio; the medians and quartiles of the
+    ratios over the repetitions.  The probe is timed as the kernel is (one median
+    statistic for both, not the probe's best)."""
+    from .sim import Integrator, rbsm_system
+
+    ti = runtime.taichi()
+    runtime.init("cpu", precision)
+    sim = Integrator(rbsm_system(model), dt)
+    sim.set_state(u0)
+    sim.advance(8)
+    ft = runtime.float_type()
+    n = model.n_bodies
+    a = ti.Vector.field(3, ft, shape=n)
+    b = ti.Vector.field(3, ft, shape=n)
+
+    @ti.kernel
+    def copy():
+        for i in range(n):
+            b[i] = a[i]
+
+    copy()
+    ti.sync()
+    item = 8 if precision == "f64" else 4
+    per_step = 4 * 3 * item
+    k_csr = invm = None
+    if precision == "f64":
+        k_csr = assemble.stiffness_matrix(model)
+        invm = 1.0 / assemble.mass_vector(model)
+        uu = u0.reshape(-1).copy()
+        vv = np.zeros_like(uu)
+    rate, gbs, roof, vs_scipy = [], [], [], []
+    copies = max(2, min(500, int(2e8 // n)))
+    for _ in range(reps):
+        ti.sync()
+        t0 = time.perf_counter()
+        sim.advance(steps, check=False)
+        ti.sync()
+        kr = n * steps / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for _ in range(copies):
+            copy()
+        ti.sync()
+        g = copies * n * 3 * item * 2 / (time.perf_counter() - t0)
+        rate.append(kr)
+        gbs.append(g)
+        roof.append(kr / (g / per_step))
+        if k_csr is not None:
+            acc = -invm * (k_csr @ uu)
+            t0 = time.perf_counter()
+            for _ in range(scipy_steps):
+                vv += 0.5 * dt * acc
+                uu += dt * vv
+                acc = -invm * (k_csr @ uu)
+                vv += 0.5 * dt * acc
+            vs_scipy.append(kr / (n * scipy_steps / (time.perf_counter() - t0)))
+
+    def stats(v):
+        return {"median": float(np.median(v)), "q25": float(np.quantile(v, 0.25)), "q75": float(np.quantile(v, 0.75))}
+
+    out = {"precision": precision, "reps": reps, "kernel_body_steps_per_s": stats(rate), "probe_GB_per_s": stats(gbs),
+           "bytes_per_body_step": per_step, "kernel_vs_roofline": stats(roof)}
+    if vs_scipy:
+        out["kernel_vs_scipy"] = stats(vs_scipy)
+    return out
+
+
 def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
     """Best copy bandwidth y = x over vec3 fields of ``n_bodies`` (GB/s) and the
     roofline it implies for a step that reads and writes u and v."""
@@ -144,17 +216,20 @@ def _run_child(scene: Path, out: Path, sets: list, env: dict) -> tuple[float, di
 
 
 def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long: int = 2200,
-               dt: float = 1.0e-6, scene: Path | None = None, first: bool = True) -> dict:
+               dt: float = 1.0e-6, scene: Path | None = None, first: bool = True, repeats: int = 3) -> dict:
     """``tibrick run`` end to end (see the module docstring) for each method: a first
-    run of ``short`` steps with empty caches, then ``short`` and ``long`` steps warm
-    (``first=False``: no first run, and the caches in force).
+    run of ``short`` steps with empty caches, then ``repeats`` pairs of a ``short`` and a
+    ``long`` run, warm (``first=False``: no first run, and the caches in force).
 
-    Returns {method: {"body_steps_per_s", "n_bodies", "runs": [...], "fixed_costs":
-    {"first": {...}, "warm": {...}}}}; a fixed cost is the run's wall time less its
-    steps at the end-to-end rate, split into build, dt_crit, compile (warm-up),
-    write and other (process start, imports, sampling set-up) from summary.json."""
+    Returns {method: {"body_steps_per_s", "n_bodies", "steps", "walls_s", "pairs",
+    "fixed_costs": {"first": {...}, "warm": {...}}}}: the rate is the median over the
+    pairs of (long - short) steps x bodies / (wall_long - wall_short); a fixed cost is
+    a run's wall time less its steps at that rate, split into build, dt_crit, compile
+    (warm-up), write and other (process start, imports, sampling set-up, exit) from
+    summary.json; "warm" holds the medians over the pairs' short runs."""
     scene = Path(scene or E2E_SCENE)
     out = {}
+    keys = ("build", "dt_crit", "warmup", "write")
     with tempfile.TemporaryDirectory(prefix="tibrick-bench-") as tmp:
         tmp = Path(tmp)
         env = dict(os.environ)
@@ -165,30 +240,42 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
         for method in methods:
             base = [f"wall.nx={nx}", f"wall.ny={ny}", f"time.dt={dt!r}", "output.snapshots=[]",
                     f"scene.method={method}"]
-            runs = {}
-            for label, n in ((("first", short),) if first else ()) + (("warm", short), ("long", long)):
-                wall, summ = _run_child(scene, tmp / f"{method}-{label}", base + [f"time.t_end={n * dt!r}"], env)
-                runs[label] = (n, wall, summ)
-            (n0, w0, _), (n1, w1, summ1) = runs["warm"], runs["long"]
-            nb = int(summ1["n_bodies"])
-            rate = (n1 - n0) * nb / (w1 - w0) if w1 > w0 else float("nan")
-            costs = {}
-            for label in runs:
-                if label == "long":
-                    continue
-                n, wall, summ = runs[label]
+
+            def child(label, n):
+                return _run_child(scene, tmp / f"{method}-{label}", base + [f"time.t_end={n * dt!r}"], env)
+
+            first_run = child("first", short) if first else None
+            pairs = []
+            for k in range(max(1, int(repeats))):
+                pairs.append((child(f"warm{k}", short), child(f"long{k}", long)))
+            nb = int(pairs[0][1][1]["n_bodies"])
+            rates = [(long - short) * nb / (w1 - w0) if w1 > w0 else float("nan")
+                     for (w0, _), (w1, _) in pairs]
+            rate = float(np.nanmedian(rates))
+
+            def costs(wall, summ, n):
+                parts = {f"{kk}_s": float(summ.get(f"{kk}_s") or 0.0) for kk in keys}
                 fixed = wall - n * nb / rate
-                parts = {k: float(summ.get(f"{k}_s") or 0.0) for k in ("build", "dt_crit", "warmup", "write")}
-                costs[label] = {"fixed_s": fixed, "wall_s": wall, **{f"{k}_s": v for k, v in parts.items()},
-                                "other_s": fixed - sum(parts.values())}
-            out[method] = {"n_bodies": nb, "body_steps_per_s": rate, "steps": [n0, n1],
-                           "kernel_body_steps_per_s": float(summ1["body_steps_per_s"]),
-                           "walls_s": [w0, w1], "fixed_costs": costs}
+                return {"fixed_s": fixed, "wall_s": wall, **parts, "other_s": fixed - sum(parts.values())}
+
+            warm = [costs(w0, s0, short) for (w0, s0), _ in pairs]
+            fixed_costs = {"warm": {kk: float(np.median([c[kk] for c in warm])) for kk in warm[0]}}
+            if first_run is not None:
+                fixed_costs = {"first": costs(first_run[0], first_run[1], short), **fixed_costs}
+            out[method] = {"n_bodies": nb, "body_steps_per_s": rate, "steps": [short, long],
+                           "kernel_body_steps_per_s": float(np.median([s1["body_steps_per_s"]
+                                                                       for _, (_, s1) in pairs])),
+                           "walls_s": [float(np.median([p[0][0] for p in pairs])),
+                                       float(np.median([p[1][0] for p in pairs]))],
+                           "pairs": [{"walls_s": [p[0][0], p[1][0]], "rate": r, "warm": c}
+                                     for p, r, c in zip(pairs, rates, warm)],
+                           "fixed_costs": fixed_costs}
     return out
 
 
 def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, e2e_steps=(200, 2200),
-              e2e_methods=("rbsm", "pds"), e2e_first: bool = True) -> dict:
+              e2e_methods=("rbsm", "pds"), e2e_first: bool = True, e2e_repeats: int = 3,
+              side_reps: int = 15) -> dict:
     """The benchmark table (see the module docstring); returns a JSON-able dict.
     ``e2e``: also time ``tibrick run`` end to end (:func:`end_to_end`: child processes)."""
     model = builder.build_wall(nx=nx, ny=ny, **CH4)
@@ -208,6 +295,7 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, 
         pds_rows.append(r)
     bw = bandwidth_probe(model.n_bodies, "f64")
     bw32 = bandwidth_probe(model.n_bodies, "f32")
+    sbs = {p: side_by_side(model, dt, u0, p, reps=side_reps) for p in ("f64", "f32")}
     ref = base["u"]
     norm = np.linalg.norm(ref)
     err64 = float(np.linalg.norm(t64["u"] - ref) / norm)
@@ -227,7 +315,7 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, 
                      "rel_diff_vs_rbsm_f64": float(np.linalg.norm(r["u"] - t64["u"]) / rnorm)})
     e2e_rows, fixed, e2e_res = [], {}, {}
     if e2e:
-        e2e_res = end_to_end(nx, ny, e2e_methods, *e2e_steps, dt=dt, first=e2e_first)
+        e2e_res = end_to_end(nx, ny, e2e_methods, *e2e_steps, dt=dt, first=e2e_first, repeats=e2e_repeats)
         for method, r in e2e_res.items():
             kernel = t64 if method == "rbsm" else next(x for x in pds_rows if "assembled" in x["code"])
             e2e_rows.append({"code": f"tibrick run end to end, {method.upper()} (f64, default outputs)",
@@ -252,7 +340,9 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, 
     return {"case": f"thesis ch.4 wall {nx} x {ny} ({model.n_bodies} bodies), {steps} steps of dt = {dt:g} s",
             "threads": runtime.settings().get("threads"), "rows": rows, "bandwidth_probe": bw,
             "bandwidth_probe_f32": bw32, "f32_over_f64": t32["body_steps_per_s"] / t64["body_steps_per_s"],
-            "fixed_costs": fixed, "end_to_end": e2e_res if e2e else {},
+            "fixed_costs": fixed, "end_to_end": e2e_res if e2e else {}, "side_by_side": sbs,
+            "f32_over_f64_side_by_side": sbs["f32"]["kernel_body_steps_per_s"]["median"]
+            / sbs["f64"]["kernel_body_steps_per_s"]["median"],
             "speed_vs_error": tradeoff,
             "notes": "f32 difference is against the f64 scipy path after the same steps; phase errors are "
                      "velocity Verlet's (2/dt) asin(omega dt / 2) / omega - 1"}

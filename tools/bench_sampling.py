@@ -1,51 +1,90 @@
 """Sampling overhead on the thesis ch. 4 wall (146,570 bricks): the default outputs' loop
-(energy, the two probes with accelerations and the two strips every 10 steps) against
-plain stepping, interleaved in one process, 5 repetitions; the energy taken by the
-energy kernel after each chunk ("old") or inside the next chunk's first launch
-("fused", what ``tibrick run`` does on the CPU).  CPU time of one thread per step
-(less sensitive to a loaded machine than wall time).
+(energy, the two probes with accelerations and the two strips every 10 steps, as
+``tibrick run`` does them) against plain stepping, interleaved in one process.
 
-    python tools/bench_sampling.py [f64|f32]      prints JSON (docs/performance.md, "Sampling")
+Each repetition times, back to back, 40 steps of each loop; the figure is the median
+over the repetitions of each loop's time over the plain stepping's of the same
+repetition (a ratio of neighbours: this VM's speed drifts by 30 % within a minute).
+Wall time with the run's threads (default: all), or with ``--threads 1`` CPU time.
+
+    python tools/bench_sampling.py [--precision f64|f32] [--reps 40] [--threads N]
+
+prints JSON (docs/performance.md, "Sampling").
 """
-import time, sys, json, numpy as np
+import argparse
+import json
+import time
+
+import numpy as np
 from scipy import sparse
+
 from tibrick import runtime
 from tibrick.scene import load
-from tibrick.sim.system import from_scene
 from tibrick.sim import Integrator
-from tibrick.sim.sampling import DeviceSampler
 from tibrick.sim.run import strip_weights
-runtime.init("cpu", sys.argv[1] if len(sys.argv) > 1 else "f64", threads=1)
+from tibrick.sim.sampling import DeviceSampler
+from tibrick.sim.system import from_scene
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--precision", default="f64")
+ap.add_argument("--reps", type=int, default=40)
+ap.add_argument("--threads", type=int, default=None)
+args = ap.parse_args()
+runtime.init("cpu", args.precision, threads=args.threads)
+clock = time.process_time if args.threads == 1 else time.perf_counter
 sc = load("scenes/thesis_ch4_wall.toml", ["wall.nx=338", "wall.ny=433"])
 setup = from_scene(sc)
-sim = Integrator(setup.system, 1e-6); sim.set_state(setup.u0); sim.warm_up()
+sim = Integrator(setup.system, 1e-6)
+sim.set_state(setup.u0)
+sim.warm_up()
 ti = runtime.taichi()
-N = sim.N
-w_p = sparse.csr_matrix((np.ones(2), (np.arange(2), [5, 77])), shape=(2, N))
-ps = DeviceSampler(w_p, 100000, accelerations=True)
+w_p = sparse.csr_matrix((np.ones(2), (np.arange(2), [5, 77])), shape=(2, sim.N))
+probes = DeviceSampler(w_p, 100000, accelerations=True)
 mats = [strip_weights(setup.model, setup.lattice, setup.source, d, 3)[1] for d in ("horizontal", "vertical")]
-ss = DeviceSampler(sparse.vstack(mats).tocsr(), 100000)
-def t(f):
-    ti.sync(); t0 = time.process_time(); f(); ti.sync(); return time.process_time() - t0
-def plain(): sim.advance(200, check=False)
-def old():
-    for _ in range(20):
-        sim.advance(10, check=False); sim.energy(); ps.sample(sim.state, sim); ss.sample(sim.state)
-def fused():
-    for _ in range(20):
-        sim.advance(10, check=False, energy=True); sim.energy_before(); ps.sample(sim.state, sim); ss.sample(sim.state)
+strips = DeviceSampler(sparse.vstack(mats).tocsr(), 100000)
+
+
+def plain():
+    sim.advance(40, check=False)
+
+
 def chunks():
-    for _ in range(20):
+    for _ in range(4):
         sim.advance(10, check=False)
-def energy_only():
-    for _ in range(20):
-        sim.advance(10, check=False, energy=True); sim.energy_before()
-res = {"plain": [], "old": [], "fused": [], "chunks_only": [], "fused_energy_only": []}
-for rep in range(5):
-    for k, f in (("plain", plain), ("old", old), ("fused", fused), ("chunks_only", chunks),
-                 ("fused_energy_only", energy_only)):
-        res[k].append(t(f) / 200)
-out = {k: {"median_ms": 1e3 * float(np.median(v)), "min_ms": 1e3 * min(v), "max_ms": 1e3 * max(v)} for k, v in res.items()}
-ratios = {k: [a / b for a, b in zip(res[k], res["plain"])] for k in res if k != "plain"}
-out["ratio_vs_plain"] = {k: {"median": float(np.median(v)), "min": min(v), "max": max(v)} for k, v in ratios.items()}
+
+
+def energy():
+    for _ in range(4):
+        sim.advance(10, check=False, energy=True)
+        sim.energy_before()
+
+
+def default():
+    for _ in range(4):
+        sim.advance(10, check=False, energy=True)
+        sim.energy_before()
+        probes.sample(sim.state, sim)
+        strips.sample(sim.state)
+
+
+loops = {"plain stepping (10 x 4-step launches)": plain, "10-step chunks, nothing sampled": chunks,
+         "10-step chunks, fused energy": energy, "default outputs (energy, probes, strips)": default}
+for f in loops.values():
+    f()
+res = {k: [] for k in loops}
+for _ in range(args.reps):
+    for k, f in loops.items():
+        ti.sync()
+        t0 = clock()
+        f()
+        ti.sync()
+        res[k].append((clock() - t0) / 40)
+base = res[next(iter(loops))]
+out = {"precision": args.precision, "threads": runtime.settings().get("threads"), "reps": args.reps,
+       "clock": "process_time" if clock is time.process_time else "wall",
+       "loops": {k: {"median_ms_per_step": 1e3 * float(np.median(v)),
+                     "ratio_to_plain_median": float(np.median([a / b for a, b in zip(v, base)])),
+                     "ratio_q25": float(np.quantile([a / b for a, b in zip(v, base)], 0.25)),
+                     "ratio_q75": float(np.quantile([a / b for a, b in zip(v, base)], 0.75))}
+               for k, v in res.items()}}
 print(json.dumps(out, indent=1))

@@ -274,9 +274,10 @@ class Integrator:
         return g
 
     @ti.func
-    def _velocity(self, i, c, p, t, a):
+    def _velocity(self, i, c, p, t, a, fast: ti.template() = False):
         """v_n = w_n + dt/2 a_n given a_n (all explicit terms); the diagonal terms'
-        share -rate w_n; zero on fixed bodies, f'(t) on prescribed DOFs."""
+        share -rate w_n; zero on fixed bodies, f'(t) on prescribed DOFs (``fast``: a
+        FAST class, never prescribed)."""
         fl = self.cflag[c]
         v = ti.Vector.zero(self.ft, 3)
         if fl & FIXED == 0:
@@ -285,7 +286,9 @@ class Integrator:
             for k in ti.static(range(3)):
                 if ti.static(self.beta[k] != 0.0):
                     acc[k] -= 2.0 * ti.static(self.beta[k] / self.dt) * w[k]
-            v = self._prescribe(i, fl, w + 0.5 * ti.static(self.dt) * acc, t, 1)
+            v = w + 0.5 * ti.static(self.dt) * acc
+            if ti.static(not fast):
+                v = self._prescribe(i, fl, v, t, 1)
         return v
 
     @ti.func
@@ -309,14 +312,14 @@ class Integrator:
         return e
 
     @ti.func
-    def _energy_body(self, i, c, p, t, a, fk, fd: ti.template(), w):
+    def _energy_body(self, i, c, p, t, a, fk, fd: ti.template(), w, fast: ti.template() = False):
         """Body i's share of the energies and momenta of step n (time t, buffer p),
         given its acceleration a_n (all explicit terms, as the kick uses it), its
         stiffness force fk, the explicit damping forces fd and w_n: the columns of
         :attr:`eparts` (see ``__init__``), in f64."""
         e = ti.Vector.zero(ti.f64, self.n_e)
         u = self.state.U[i, p]
-        v = self._velocity(i, c, p, t, a)
+        v = self._velocity(i, c, p, t, a, fast)
         if self.cflag[c] & FIXED == 0:
             # the first half of kick n (t_n - dt/2 .. t_n in velocity Verlet's half kicks) has
             # dissipated dt/2 P_n already; D (kicks 0 .. n-1) leaves it out: O(dt) otherwise
@@ -372,7 +375,7 @@ class Integrator:
         e = ti.Vector.zero(ti.f64, self.n_e)
         if ti.static(energy):                   # a of the terms alone, as _k_energy's (_velocity adds -a_g)
             if want != 0:
-                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi)
+                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi, fast)
         if ti.static(self.has_ground):
             a -= self.ground.at(t_new - dt)
         wn = wi + dt * a
@@ -383,7 +386,9 @@ class Integrator:
         # the work of the dissipative forces over the step, at the velocity the body really has:
         # on a prescribed DOF that is the pulse's (f(t_new) - f(t)) / dt, not the kick's wn (a DOF
         # held at zero after its pulse does no work; counting dt a there made the balance O(dt))
-        wq = self._prescribe(i, fl, wn, t_new, 2)
+        wq = wn
+        if ti.static(not fast):                 # a FAST class's flags are FAST alone: never prescribed
+            wq = self._prescribe(i, fl, wn, t_new, 2)
         commit = 1                              # want = 2: the energies only (Integrator.energy)
         if ti.static(energy):
             if want == 2:
@@ -402,7 +407,9 @@ class Integrator:
                 m0 = ti.cast(self.cmass[c][0], ti.f64)
                 self.WG[i] += -dt * m0 * (ti.cast(g[0], ti.f64) * ti.cast(0.5 * (wi[0] + wn[0]), ti.f64)
                                           + ti.cast(g[1], ti.f64) * ti.cast(0.5 * (wi[1] + wn[1]), ti.f64))
-        un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
+        un = self.state.U[i, p] + dt * wn
+        if ti.static(not fast):
+            un = self._prescribe(i, fl, un, t_new, 0)
         if ti.static(self.state.two_w):
             self.state.set_w(i, q, wq)
         elif commit != 0:                       # one w buffer: it is the state's own
