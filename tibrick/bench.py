@@ -100,11 +100,11 @@ def taichi_run(model, dt, steps, u0, precision, system=None, label=None) -> dict
 
 def side_by_side(model, dt, u0, precision: str, reps: int = 15, steps: int = 40, scipy_steps: int = 10) -> dict:
     """The kernel against the copy probe (and, in f64, the scipy.sparse baseline),
-    interleaved: each repetition times ``steps`` Taichi steps, then the probe (and
-    ``scipy_steps`` scipy steps) right after, so that the machine's drift (30 % within
-    a minute on this VM) cancels in each ratio; the medians and quartiles of the
-    ratios over the repetitions.  The probe is timed as the kernel is (one median
-    statistic for both, not the probe's best)."""
+    interleaved: each repetition times ``steps`` Taichi steps, then the probe right
+    after (then, in a second series, ``scipy_steps`` scipy steps and the kernel), so
+    that the machine's drift (30 % within a minute on this VM) cancels in each ratio;
+    the medians and quartiles of the ratios over the repetitions.  The probe is timed
+    as the kernel is (one median statistic for both, not the probe's best)."""
     from .sim import Integrator, rbsm_system
 
     ti = runtime.taichi()
@@ -134,12 +134,16 @@ def side_by_side(model, dt, u0, precision: str, reps: int = 15, steps: int = 40,
         vv = np.zeros_like(uu)
     rate, gbs, roof, vs_scipy = [], [], [], []
     copies = max(2, min(500, int(2e8 // n)))
-    for _ in range(reps):
+
+    def kernel_rate():
         ti.sync()
         t0 = time.perf_counter()
         sim.advance(steps, check=False)
         ti.sync()
-        kr = n * steps / (time.perf_counter() - t0)
+        return n * steps / (time.perf_counter() - t0)
+
+    for _ in range(reps):                   # the kernel and the probe (both in cache)
+        kr = kernel_rate()
         t0 = time.perf_counter()
         for _ in range(copies):
             copy()
@@ -148,7 +152,8 @@ def side_by_side(model, dt, u0, precision: str, reps: int = 15, steps: int = 40,
         rate.append(kr)
         gbs.append(g)
         roof.append(kr / (g / per_step))
-        if k_csr is not None:
+    if k_csr is not None:                   # then the kernel and scipy (whose 110 MB CSR empties the cache)
+        for _ in range(reps):
             acc = -invm * (k_csr @ uu)
             t0 = time.perf_counter()
             for _ in range(scipy_steps):
@@ -156,7 +161,8 @@ def side_by_side(model, dt, u0, precision: str, reps: int = 15, steps: int = 40,
                 uu += dt * vv
                 acc = -invm * (k_csr @ uu)
                 vv += 0.5 * dt * acc
-            vs_scipy.append(kr / (n * scipy_steps / (time.perf_counter() - t0)))
+            sr = n * scipy_steps / (time.perf_counter() - t0)
+            vs_scipy.append(kernel_rate() / sr)
 
     def stats(v):
         return {"median": float(np.median(v)), "q25": float(np.quantile(v, 0.25)), "q75": float(np.quantile(v, 0.75))}
