@@ -650,8 +650,26 @@ def _one_line_warning(message, category, filename, lineno, line=None):
     return f"tibrick: warning: {category.__name__}: {_one_line(message)}\n"
 
 
+def console() -> None:
+    """The ``tibrick`` command and ``python -m tibrick``: :func:`main`, then a quick exit.
+    Taichi is shut down first (its offline cache written, :func:`tibrick.runtime.finalize`),
+    and the interpreter's teardown, 0.1 s after a run (measured), is skipped."""
+    rc = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):       # a closed pipe: nothing more to say
+        pass
+    if "tibrick.runtime" in sys.modules:
+        try:
+            sys.modules["tibrick.runtime"].finalize()
+        except Exception:               # noqa: BLE001 - leave the normal way, which finalises it
+            sys.exit(rc)
+    os._exit(rc)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``tibrick`` console script; returns the exit status."""
+    """The command line (``argv``: default ``sys.argv[1:]``); returns the exit status."""
     os.environ.setdefault("MPLBACKEND", "Agg")
     argv = list(sys.argv[1:] if argv is None else argv)
     old_format = warnings.formatwarning

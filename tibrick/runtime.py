@@ -219,6 +219,18 @@ def is_initialized() -> bool:
     return _settings is not None
 
 
+def finalize() -> None:
+    """Shut Taichi down (its offline cache is written then); a later :func:`init` starts
+    it again.  For a process about to leave without the interpreter's teardown
+    (:func:`tibrick.cli.console`)."""
+    global _settings, _generation
+    if _settings is not None:
+        with stdout_to_stderr():
+            _ti().reset()
+        _settings = None
+        _generation += 1
+
+
 def settings() -> dict:
     """The settings in force (raises if Taichi was never initialised by tibrick)."""
     if _settings is None:
