@@ -98,6 +98,24 @@ def taichi_run(model, dt, steps, u0, precision, system=None, label=None) -> dict
             "u": u}
 
 
+def _copy_kernel(n: int):
+    """The bandwidth probe's kernel, y = x over two vec3 fields of n bodies in the
+    runtime's precision, compiled (called once)."""
+    ti = runtime.taichi()
+    ft = runtime.float_type()
+    a = ti.Vector.field(3, ft, shape=n)
+    b = ti.Vector.field(3, ft, shape=n)
+
+    @ti.kernel
+    def copy():
+        for i in range(n):
+            b[i] = a[i]
+
+    copy()
+    ti.sync()
+    return copy
+
+
 def side_by_side(model, dt, u0, precision: str, reps: int = 15, steps: int = 40, scipy_steps: int = 10) -> dict:
     """The kernel against the copy probe (and, in f64, the scipy.sparse baseline),
     interleaved: each repetition times ``steps`` Taichi steps, then the probe right
@@ -112,18 +130,8 @@ def side_by_side(model, dt, u0, precision: str, reps: int = 15, steps: int = 40,
     sim = Integrator(rbsm_system(model), dt)
     sim.set_state(u0)
     sim.advance(8)
-    ft = runtime.float_type()
     n = model.n_bodies
-    a = ti.Vector.field(3, ft, shape=n)
-    b = ti.Vector.field(3, ft, shape=n)
-
-    @ti.kernel
-    def copy():
-        for i in range(n):
-            b[i] = a[i]
-
-    copy()
-    ti.sync()
+    copy = _copy_kernel(n)
     item = 8 if precision == "f64" else 4
     per_step = 4 * 3 * item
     k_csr = invm = None
@@ -179,17 +187,7 @@ def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
     roofline it implies for a step that reads and writes u and v."""
     ti = runtime.taichi()
     runtime.init("cpu", precision, threads=threads)
-    ft = runtime.float_type()
-    a = ti.Vector.field(3, ft, shape=n_bodies)
-    b = ti.Vector.field(3, ft, shape=n_bodies)
-
-    @ti.kernel
-    def copy():
-        for i in range(n_bodies):
-            b[i] = a[i]
-
-    copy()
-    ti.sync()
+    copy = _copy_kernel(n_bodies)
     itemsize = 8 if precision == "f64" else 4
     reps = max(2, min(500, int(2e8 // n_bodies)))      # ~0.2 GB per timing, few launches
     best = 0.0

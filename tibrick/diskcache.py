@@ -81,14 +81,20 @@ def put(kind: str, k: str, value: dict) -> None:
     d = cache_dir()
     if d is None:
         return
+    _store(d / kind, f"{k}.json", lambda tmp: tmp.write_text(json.dumps({"version": VERSION, **value})))
+
+
+def _store(folder: Path, name: str, write) -> bool:
+    """``write(tmp_path)``, then renamed to folder / name (False when it failed: the
+    cache is skipped, never an error)."""
     try:
-        folder = d / kind
         folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / f".{k}.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps({"version": VERSION, **value}))
-        os.replace(tmp, folder / f"{k}.json")
+        tmp = folder / f".{name}.{os.getpid()}.tmp{Path(name).suffix}"
+        write(tmp)
+        os.replace(tmp, folder / name)
+        return True
     except OSError:
-        pass
+        return False
 
 
 ARRAYS_MAX_BYTES = 1 << 30        # the .npz entries of a kind together; the oldest go first beyond it
@@ -114,12 +120,10 @@ def put_arrays(kind: str, k: str, arrays: dict) -> None:
     d = cache_dir()
     if d is None:
         return
+    folder = d / kind
+    if not _store(folder, f"{k}.npz", lambda tmp: np.savez(tmp, _version=np.int64(VERSION), **arrays)):
+        return
     try:
-        folder = d / kind
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / f".{k}.{os.getpid()}.tmp.npz"
-        np.savez(tmp, _version=np.int64(VERSION), **arrays)
-        os.replace(tmp, folder / f"{k}.npz")
         entries = sorted(folder.glob("*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
         total = 0
         for p in entries:
