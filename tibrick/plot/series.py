@@ -20,7 +20,6 @@ import numpy as np
 
 from .. import rundir
 from ..vocab import DOFS
-from .maps import _mpl
 
 #: energy.csv's columns as drawn: (column, label, style)
 _ENERGY_CURVES = (("kinetic_u", "kinetic (translation)", "-"),
@@ -32,6 +31,8 @@ _UNITS = {"u1": "m", "u2": "m", "theta3": "rad"}
 
 
 def _figure(n_panels: int, width: float = 10.0, height: float = 2.4, dpi: int = 110):
+    from .maps import _mpl          # here: importing this module (tibrick.plot.worker's parent) stays light
+
     matplotlib, Figure, Canvas = _mpl()
     fig = Figure(figsize=(width, height * n_panels + 0.7), dpi=dpi)
     Canvas(fig)

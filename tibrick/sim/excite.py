@@ -176,6 +176,25 @@ class PulseTable:
         return r
 
     @ti.func
+    def accel(self, i, vec, t):
+        """vec with body i's prescribed DOFs set to the leapfrog's second difference
+        (w(t + dt) - w(t)) / dt, w(t) = (f(t) - f(t - dt)) / dt rounded to the state's float
+        type (:meth:`apply` of kind 2 at t + dt and t): one loop over the pulses where
+        three :meth:`apply` calls (and a mask) made three."""
+        out = vec
+        if ti.static(self.n > 0):
+            dt = ti.static(self.dt)
+            for k in ti.static(range(self.n)):
+                if self.body[k] == i:
+                    t1 = t + dt                       # (t + dt) - dt, as the step's own kind 2 has it
+                    hi = ti.cast((self._eval(k, t1, False) - self._eval(k, t1 - dt, False)) / dt, self.ft)
+                    lo = ti.cast((self._eval(k, t, False) - self._eval(k, t - dt, False)) / dt, self.ft)
+                    for d in ti.static(range(3)):
+                        if self.dof[k] == d:
+                            out[d] = (hi - lo) / dt
+        return out
+
+    @ti.func
     def apply(self, i, vec, t, kind: ti.template()):
         """vec with body i's prescribed DOFs set to f(t) (kind 0), f'(t) (kind 1) or the
         backward difference (f(t) - f(t - dt)) / dt (kind 2: the step's w)."""

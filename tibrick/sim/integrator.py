@@ -443,15 +443,8 @@ class Integrator:
                 if ti.static(self.beta[k] != 0.0):
                     a[k] -= 2.0 * ti.static(self.beta[k] / self.dt) * w[k]
             if ti.static(self.pulses.n > 0):
-                if fl & PRESCRIBED:
-                    z = ti.Vector.zero(self.ft, 3)
-                    one = ti.Vector([1.0, 1.0, 1.0], self.ft)
-                    lo0 = self._prescribe(i, fl, z, t, 2)        # prescribed DOFs: (f(t) - f(t - dt)) / dt
-                    lo1 = self._prescribe(i, fl, one, t, 2)      # the others keep 0 and 1: a mask
-                    hi = self._prescribe(i, fl, z, t + ti.static(self.dt), 2)
-                    for k in ti.static(range(3)):
-                        if lo0[k] == lo1[k]:
-                            a[k] = (hi[k] - lo0[k]) / ti.static(self.dt)
+                if fl & PRESCRIBED:                   # prescribed DOFs: the second difference of f
+                    a = self.pulses.accel(i, a, t)
         return a
 
     # ------------------------------------------------------------------ kernels

@@ -333,7 +333,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
     decimals = rundir.time_decimals(dt)
-    nbr, half = model.neighbours(), model.half
+    half = model.half                        # (model.neighbours(), cached, where a snapshot needs it)
 
     # ---- output schedule
     out_cfg = scene.output
@@ -461,7 +461,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                 u, v = sim.snapshot()
                 if total_frame:
                     u, v = sim.total(u, v)
-                path = rundir.write_snapshot(out, sim.t, model.x.copy(), u, v, nbr=nbr, half=half,
+                path = rundir.write_snapshot(out, sim.t, model.x.copy(), u, v, nbr=model.neighbours(), half=half,
                                              decimals=decimals)
                 kept += f", written to {path}"
                 partial_records()
@@ -545,7 +545,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             if ev in snap_steps:
                 snaps[sim.t] = {"x": model.x.copy(), "u": u, "v": v}
                 if write:                            # now: a run killed later keeps it
-                    rundir.write_snapshot(out, sim.t, model.x, u, v, nbr=nbr, half=half, decimals=decimals)
+                    rundir.write_snapshot(out, sim.t, model.x, u, v, nbr=model.neighbours(), half=half,
+                                          decimals=decimals)
             if ev in anim_steps:
                 frames.append((sim.t, _field(anim_field, model, u)))
         if write and (due_ck or stop):
