@@ -62,7 +62,11 @@ from .state import State
 from .terms import Context
 
 DEFAULT_LAYOUT = "aos"
-DEFAULT_BLOCK = 4          # steps per launch of the parallel kernel
+# steps per launch of the parallel kernel: each costs its AST transform in every process
+# (0.14 s a step); measured against 4 (50 interleaved repetitions, ch. 4 wall): plain
+# stepping 0.994 x, the default outputs' 10-step chunks 0.977 x (an energy step and three
+# launches of 3, no odd step), the warm-up 0.46 s against 0.66 s; 2 cost 7 % more stepping
+DEFAULT_BLOCK = 3
 SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
 ENERGY_BLOCK = {"cpu": 1024, "cuda": 64}   # the most bodies per partial sum of the energy reduction
 # Taichi 1.7's CPU backend runs a top-level loop of a few hundred iterations on one thread
@@ -91,7 +95,7 @@ class Integrator:
       dt_crit: the critical step if known; a dt above it raises NumericalError
         unless ``allow_unstable``.
       layout: "aos" | "soa" | "vec" storage of the per-body state.
-      block: steps per launch of the parallel kernel (even).
+      block: steps per launch of the parallel kernel (>= 1).
       serial: run the steps in one serial kernel (default: below SERIAL_BELOW bodies).
       fast: compile the dominant class's blocks in as constants.
       block_dim: Taichi block_dim of the step loop (0: Taichi's default).
@@ -108,8 +112,8 @@ class Integrator:
                  fuse_energy: bool | None = None):
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be a positive number, got {dt!r}")
-        if block < 2 or block % 2:
-            raise InputError(f"block must be an even number >= 2, got {block!r}")
+        if not isinstance(block, (int, np.integer)) or block < 1:
+            raise InputError(f"block must be an integer >= 1, got {block!r}")
         self.settings = runtime.ensure(arch, precision, threads)
         self._gen = runtime.generation()
         self.system = system
