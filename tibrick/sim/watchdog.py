@@ -35,7 +35,7 @@ import math
 import numpy as np
 import taichi as ti
 
-#: steps between two checks (16 launches of the parallel kernel's 4-step block)
+#: steps between two checks (a chunk boundary of the run loop, like a sample)
 EVERY = 64
 #: margin of the energy bound over the estimate for a stable run (module docstring)
 FACTOR = 10.0
