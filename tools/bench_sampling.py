@@ -67,7 +67,7 @@ def default():
         strips.sample(sim.state)
 
 
-loops = {"plain stepping (10 x 4-step launches)": plain, "10-step chunks, nothing sampled": chunks,
+loops = {"plain stepping (40 steps a call)": plain, "10-step chunks, nothing sampled": chunks,
          "10-step chunks, fused energy": energy, "default outputs (energy, probes, strips)": default}
 for f in loops.values():
     f()
