@@ -64,6 +64,18 @@ def _state(model, seed=0):
     return u
 
 
+def _scipy_verlet(k, invm, u, v, a, dt: float, steps: int):
+    """``steps`` of velocity Verlet with the CSR product ``k @ u`` (the baseline a user
+    would write), on u and v in place, from the acceleration ``a`` of u; returns the
+    last acceleration."""
+    for _ in range(steps):
+        v += 0.5 * dt * a
+        u += dt * v
+        a = -invm * (k @ u)
+        v += 0.5 * dt * a
+    return a
+
+
 def scipy_baseline(model, dt, steps, u0) -> dict:
     k = assemble.stiffness_matrix(model)
     invm = 1.0 / assemble.mass_vector(model)
@@ -71,11 +83,7 @@ def scipy_baseline(model, dt, steps, u0) -> dict:
     v = np.zeros_like(u)
     a = -invm * (k @ u)
     t0 = time.perf_counter()
-    for _ in range(steps):
-        v += 0.5 * dt * a
-        u += dt * v
-        a = -invm * (k @ u)
-        v += 0.5 * dt * a
+    _scipy_verlet(k, invm, u, v, a, dt, steps)
     wall = time.perf_counter() - t0
     return {"code": "scipy.sparse CSR velocity Verlet", "nnz": int(k.nnz),
             "body_steps_per_s": steps * model.n_bodies / wall, "u": u.reshape(-1, 3)}
@@ -161,14 +169,10 @@ def side_by_side(model, dt, u0, precision: str, reps: int = 15, steps: int = 40,
         gbs.append(g)
         roof.append(kr / (g / per_step))
     if k_csr is not None:                   # then the kernel and scipy (whose 110 MB CSR empties the cache)
+        acc = -invm * (k_csr @ uu)
         for _ in range(reps):
-            acc = -invm * (k_csr @ uu)
             t0 = time.perf_counter()
-            for _ in range(scipy_steps):
-                vv += 0.5 * dt * acc
-                uu += dt * vv
-                acc = -invm * (k_csr @ uu)
-                vv += 0.5 * dt * acc
+            acc = _scipy_verlet(k_csr, invm, uu, vv, acc, dt, scipy_steps)
             sr = n * scipy_steps / (time.perf_counter() - t0)
             vs_scipy.append(kernel_rate() / sr)
 
