@@ -313,7 +313,7 @@ def cmd_run(args) -> int:
 
 @contextlib.contextmanager
 def _plot_worker():
-    """:mod:`tibrick.plot.worker`'s drawing process for the run (None: draw in-process)."""
+    """:mod:`tibrick.plot.worker`'s drawing processes for the run (None: draw in-process)."""
     from .plot import worker
 
     w = worker.start()

@@ -917,15 +917,14 @@ class Integrator:
         Reduced without atomics: per-block partial sums in a fixed order, so the
         same state gives the same bits with any number of threads.
         """
+        if not self.fuse_energy:
+            return self.energy_by_kernel()
         self._check_live()
-        if self.fuse_energy:
-            # a step that commits nothing (its u, w go to the buffer the state does not read,
-            # the dissipation records stay): the same sums as the fused sample, and a run
-            # compiles no energy kernel of its own
-            st = self.state
-            self._k_step1(st.t0 + st.step * self.dt, st.parity, 2, self._eout)
-        else:
-            self._k_energy(self.t, self.state.parity, self._eout)
+        # a step that commits nothing (its u, w go to the buffer the state does not read,
+        # the dissipation records stay): the same sums as the fused sample, and a run
+        # compiles no energy kernel of its own
+        st = self.state
+        self._k_step1(st.t0 + st.step * self.dt, st.parity, 2, self._eout)
         return self._energy_dict(self._energy_sums(), self.t)
 
     def energy_by_kernel(self) -> dict:
