@@ -31,12 +31,14 @@ def small_blocks(monkeypatch):
     monkeypatch.setitem(integ.ENERGY_BLOCK, "cpu", 64)          # several blocks on a small wall
 
 
-def _sim(damping, threads=None, fuse=True):
+def _sim(damping, threads=None, fuse=True, layout="aos"):
     runtime.init("cpu", "f64", threads=threads)
     model = build_wall("running_bond", 24, 16, **CH4)           # 392 bodies: 7 energy blocks
     model.fixed[:12] = True                                      # part of the bottom course held
     pulse = Pulse(body=int(model.nearest_body(np.zeros(2))), dof=1, amplitude=1e-4, omega=2e5)
-    sim = Integrator(rbsm_system(model, damping, pulses=(pulse,)), 1e-6, serial=False, fuse_energy=fuse)
+    sim = Integrator(rbsm_system(model, damping, pulses=(pulse,)), 1e-6, serial=False, fuse_energy=fuse,
+                     layout=layout)
+    assert sim.lanes_path == (layout == "lanes")
     rng = np.random.default_rng(3)
     sim.set_state(1e-7 * rng.standard_normal((model.n_bodies, 3)), 1e-4 * rng.standard_normal((model.n_bodies, 3)))
     return sim
@@ -70,11 +72,12 @@ def _fused_against_kernel(sim):
     return seen
 
 
+@pytest.mark.parametrize("layout", ["aos", "lanes"])
 @pytest.mark.parametrize("damping", [DAMPING, None], ids=["damped", "undamped"])
-def test_fused_energy_equals_the_energy_kernel_and_is_the_same_with_one_and_two_threads(damping):
+def test_fused_energy_equals_the_energy_kernel_and_is_the_same_with_one_and_two_threads(damping, layout):
     out = []
     for threads in (1, 2):
-        sim = _sim(damping, threads=threads)
+        sim = _sim(damping, threads=threads, layout=layout)
         assert sim.n_eblk >= 3 and sim.fuse_energy
         if threads == 1:
             with pytest.raises(RuntimeError, match="energy=True"):

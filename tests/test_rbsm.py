@@ -117,12 +117,13 @@ def test_free_body_forces_balance(name, request):
 
 
 def test_layouts_and_kernels_agree(wall_fixed):
-    """AoS, SoA and vec layouts, serial and parallel kernels, fast path on and off:
-    the same trajectory."""
+    """AoS, SoA, vec and lanes layouts, serial and parallel kernels, fast path on and
+    off: the same trajectory."""
     m = wall_fixed
     u0 = random_u(m, 3)
     ref = None
-    for layout, serial, fast in [("aos", True, True), ("soa", False, True), ("vec", True, False)]:
+    for layout, serial, fast in [("aos", True, True), ("soa", False, True), ("vec", True, False),
+                                 ("lanes", False, True), ("lanes", True, False)]:
         sim = rbsm(m, 2e-7, layout=layout, serial=serial, fast=fast, block=2,
                    pulses=[Pulse.at(m, "center", "u1", 1e-4, 2e5)])
         sim.set_state(u0)

@@ -33,5 +33,5 @@ BRANCHES = ("p", "s", "r")                      # dispersion branches (r: the ro
 WAVES = ("p", "s")                              # wave types of speeds and fronts
 ENERGY_COLUMNS = ("t", "kinetic_u", "kinetic_theta", "potential", "dissipated", "total")   # energy.csv
 ENERGY_EXTRA = ("work_base",)                   # energy.csv columns written only when they apply (ground motion)
-LAYOUTS = ("aos", "soa", "vec")                 # device storage of the per-body state
+LAYOUTS = ("aos", "soa", "vec", "lanes")                 # device storage of the per-body state
 OMEGA0_RATIO_MAX = 0.98      # damping.omega0_ratio at most this: G(omega0) is singular at omega_spin (Ch. 6)

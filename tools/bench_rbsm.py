@@ -154,7 +154,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="default layout only; no serial/full run")
     ap.add_argument("--json", default=None, help="write all results to this file")
     args = ap.parse_args(argv)
-    from tibrick.sim.integrator import DEFAULT_BLOCK, DEFAULT_LAYOUT
+    from tibrick.sim.integrator import DEFAULT_BLOCK, default_layout
     from tibrick.vocab import LAYOUTS
 
     block = args.block or DEFAULT_BLOCK
@@ -166,7 +166,7 @@ def main(argv=None):
 
     base = bench_scipy(max(args.steps // 4, 10), args.repeat)
     show(base)
-    layouts = (DEFAULT_LAYOUT,) if args.quick else LAYOUTS
+    layouts = (default_layout("cpu", True),) if args.quick else LAYOUTS
     for threads in (1, 2):
         for precision in ("f64", "f32"):
             for r in _sub("bench_taichi", threads=threads, precision=precision, layouts=list(layouts),

@@ -7,7 +7,7 @@ over the repetitions of each loop's time over the plain stepping's of the same
 repetition (a ratio of neighbours: this VM's speed drifts by 30 % within a minute).
 Wall time with the run's threads (default: all), or with ``--threads 1`` CPU time.
 
-    python tools/bench_sampling.py [--precision f64|f32] [--reps 40] [--threads N]
+    python tools/bench_sampling.py [--precision f64|f32] [--reps 40] [--threads N] [--layout L]
 
 prints JSON (docs/performance.md, "Sampling").
 """
@@ -29,12 +29,13 @@ ap = argparse.ArgumentParser()
 ap.add_argument("--precision", default="f64")
 ap.add_argument("--reps", type=int, default=40)
 ap.add_argument("--threads", type=int, default=None)
+ap.add_argument("--layout", default=None, help="the state's layout (default: the integrator's)")
 args = ap.parse_args()
 runtime.init("cpu", args.precision, threads=args.threads)
 clock = time.process_time if args.threads == 1 else time.perf_counter
 sc = load("scenes/thesis_ch4_wall.toml", ["wall.nx=338", "wall.ny=433"])
 setup = from_scene(sc)
-sim = Integrator(setup.system, 1e-6)
+sim = Integrator(setup.system, 1e-6, **({"layout": args.layout} if args.layout else {}))
 sim.set_state(setup.u0)
 sim.warm_up()
 ti = runtime.taichi()

@@ -61,7 +61,17 @@ from .excite import GroundTable, PulseTable
 from .state import State
 from .terms import Context
 
+# the state's layout: "lanes" on the CPU's parallel path (groups of the dominant class
+# stepped 2 (f64) or 4 (f32) bodies wide: the ch. 4 wall's steps 1.22 to 1.31 x faster in
+# f64, 1.27 x in f32, measured interleaved against "aos"), "aos" elsewhere
 DEFAULT_LAYOUT = "aos"
+
+
+def default_layout(arch: str, lanes_ok: bool) -> str:
+    """The layout an integrator takes when none is given (DEFAULT_LAYOUT): "lanes" on
+    the CPU when its group path can run (``lanes_ok``: the parallel path, one dominant
+    class with static offsets, every force term with ``force_lanes``)."""
+    return "lanes" if arch == "cpu" and lanes_ok else DEFAULT_LAYOUT
 # steps per launch of the parallel kernel: each costs its AST transform in every process
 # (0.14 s a step); measured against 4 (50 interleaved repetitions, ch. 4 wall): plain
 # stepping 0.994 x, the default outputs' 10-step chunks 0.977 x (an energy step and three
@@ -76,11 +86,14 @@ ENERGY_MIN_BLOCKS = {"cpu": 2048, "cuda": 1}
 ENERGY_MIN_BLOCK = 16
 
 
-def energy_block(n: int, arch: str) -> int:
+def energy_block(n: int, arch: str, lanes: int = 1) -> int:
     """Bodies per partial sum of the energy reduction for n bodies: ENERGY_BLOCK, made
-    smaller (down to ENERGY_MIN_BLOCK) so that there are ENERGY_MIN_BLOCKS blocks."""
+    smaller (down to ENERGY_MIN_BLOCK) so that there are ENERGY_MIN_BLOCKS blocks, then
+    rounded up to a multiple of ``lanes`` (the "lanes" state's groups: powers of 2 that
+    divide ENERGY_MIN_BLOCK and ENERGY_BLOCK)."""
     key = "cpu" if arch == "cpu" else "cuda"
-    return max(ENERGY_MIN_BLOCK, min(ENERGY_BLOCK[key], -(-n // ENERGY_MIN_BLOCKS[key])))
+    b = max(ENERGY_MIN_BLOCK, min(ENERGY_BLOCK[key], -(-n // ENERGY_MIN_BLOCKS[key])))
+    return -(-b // lanes) * lanes
 
 
 @ti.data_oriented
@@ -94,7 +107,8 @@ class Integrator:
         keep the current settings, default cpu / f64).
       dt_crit: the critical step if known; a dt above it raises NumericalError
         unless ``allow_unstable``.
-      layout: "aos" | "soa" | "vec" storage of the per-body state.
+      layout: "aos" | "soa" | "vec" | "lanes" storage of the per-body state (None:
+        :func:`default_layout`).
       block: steps per launch of the parallel kernel (>= 1).
       serial: run the steps in one serial kernel (default: below SERIAL_BELOW bodies).
       fast: compile the dominant class's blocks in as constants.
@@ -106,7 +120,7 @@ class Integrator:
     """
 
     def __init__(self, system, dt: float, precision: str | None = None, arch: str | None = None,
-                 dt_crit: float | None = None, allow_unstable: bool = False, layout: str = DEFAULT_LAYOUT,
+                 dt_crit: float | None = None, allow_unstable: bool = False, layout: str | None = None,
                  block: int = DEFAULT_BLOCK, serial: bool | None = None, threads: int | None = None,
                  fast: bool = True, block_dim: int = 0, t_max: float | None = None,
                  fuse_energy: bool | None = None):
@@ -161,6 +175,13 @@ class Integrator:
             self.fast_invm = [float(1.0 / v) for v in model.mass_diag()[fast_rep]]
         self.n_classes = len(tab["flags"])
 
+        # the "lanes" state's group path: groups of L bodies all of the one dominant class
+        # (static offsets) step with L-wide arithmetic (_kick_drift_lanes), the others body
+        # by body; every force term must have force_lanes
+        lanes_ok = bool(self.has_fast and static_off and not self.serial
+                        and all(hasattr(t, "force_lanes") for t in self.stiff + self.damp))
+        if layout is None:
+            layout = default_layout(self.settings["arch"], lanes_ok)
         self.state = State(n, self.dt, self.ft, self.npf, two_w=bool(self.damp), layout=layout)
         self.pulses = PulseTable(system.pulses, self.dt, self.ft)
         ground = getattr(system, "ground", None)
@@ -195,7 +216,7 @@ class Integrator:
         # load -m a_g, and its work WG over kicks 0 .. n-1.
         self._ng = 7 + 2 * len(self.dissipative)
         self.n_e = self._ng + (2 if self.has_ground else 0)
-        self.eblock = energy_block(n, self.settings["arch"])
+        self.eblock = energy_block(n, self.settings["arch"], self.state.lanes)
         self.n_eblk = (n + self.eblock - 1) // self.eblock
         self.eparts = ti.field(ti.f64, shape=(self.n_eblk, self.n_e))
         self._eout = np.zeros(self.n_e, np.float64)       # their sum, written by the kernels in place
@@ -208,15 +229,26 @@ class Integrator:
         self._half0 = np.zeros(len(self.dissipative))                       # its value at set_state
         mass = model.mass_diag()[tab["rep"]]
         invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
+        L = self.state.lanes
+        self.lanes_path = bool(layout == "lanes" and lanes_ok and not self.pre)
+        self.n_groups = self.state.groups if layout == "lanes" else 0
+        gfast = np.zeros(1, np.int32)
+        if self.lanes_path:
+            fast_body = np.zeros(self.n_groups * L, bool)
+            fast_body[:n] = tab["flags"][tab["cls"]] == FAST
+            gfast = fast_body.reshape(self.n_groups, L).all(axis=1).astype(np.int32)
+            self.fast_mass = [float(v) for v in model.mass_diag()[fast_rep]]
+        self.gfast = ti.field(ti.i32, shape=len(gfast))
+        self.fast_groups = int(gfast.sum()) if self.lanes_path else 0
         self._k_upload(tab["cls"], np.ascontiguousarray(model.x, dtype=self.npf), tab["flags"],
-                       np.column_stack([invm, mass]).astype(self.npf))
+                       np.column_stack([invm, mass]).astype(self.npf), gfast)
         self.wall_s = 0.0
         self.body_steps = 0
 
     # ------------------------------------------------------------------ setup
     @ti.kernel
     def _k_upload(self, cls: ti.types.ndarray(), x: ti.types.ndarray(), flags: ti.types.ndarray(),
-                  cf: ti.types.ndarray()):
+                  cf: ti.types.ndarray(), gfast: ti.types.ndarray()):
         for i in range(self.N):
             self.state.tag[i] = cls[i]
             self.X[i] = ti.Vector([x[i, 0], x[i, 1]])
@@ -225,6 +257,8 @@ class Integrator:
             for k in ti.static(range(3)):
                 self.cinvm[c][k] = cf[c, k]
                 self.cmass[c][k] = cf[c, 3 + k]
+        for g in range(gfast.shape[0]):
+            self.gfast[g] = gfast[g]
         self._zero_diss()
 
     def _check_live(self):
@@ -296,9 +330,10 @@ class Integrator:
         return v
 
     @ti.func
-    def _step_body(self, i, p, t_new, energy: ti.template(), want=0):
+    def _step_body(self, i, p, t_new, energy: ti.template(), want=0, fast: ti.template() = True):
         """One leapfrog step of body i: reads buffer p, writes buffer 1 - p.  One branch
-        picks the compiled-in blocks (FAST classes) or the tables (the others).  With
+        picks the compiled-in blocks (FAST classes) or the tables (the others; all of
+        them without ``fast``: the bodies of "lanes" groups not all FAST).  With
         ``energy`` (compiled in) and ``want`` != 0 (at run time) it also returns body
         i's share of the energies of step n (:meth:`_energy_body`), from the same
         forces; zeros otherwise."""
@@ -306,7 +341,7 @@ class Integrator:
         fl = self.cflag[c]
         e = ti.Vector.zero(ti.f64, self.n_e)
         if fl & FIXED == 0:
-            if ti.static(self.has_fast):
+            if ti.static(self.has_fast and fast):
                 if fl == FAST:
                     e = self._kick_drift(i, c, fl, p, t_new, True, energy, want)
                 else:
@@ -418,7 +453,99 @@ class Integrator:
             self.state.set_w(i, q, wq)
         elif commit != 0:                       # one w buffer: it is the state's own
             self.state.set_w(i, q, wq)
-        self.state.U[i, q] = un
+        self.state.set_u(i, q, un)
+        return e
+
+    @ti.func
+    def _step_group(self, g, p, t_new, energy: ti.template(), want=0):
+        """One step of group g's L bodies ("lanes" state): all of the dominant class ->
+        :meth:`_kick_drift_lanes`, else body by body by the tables (:meth:`_step_body`);
+        with ``energy`` and ``want`` != 0 the group's share of the energies (the
+        bodies' shares added in body order), zeros otherwise."""
+        L = ti.static(self.state.lanes)
+        e = ti.Vector.zero(ti.f64, self.n_e)
+        if self.gfast[g] != 0:
+            e = self._kick_drift_lanes(g, p, t_new, energy, want)
+        else:
+            for lane in range(L):                   # a run-time loop: one copy of the body code
+                i = g * L + lane
+                if i < self.N:
+                    e += self._step_body(i, p, t_new, energy, want, False)
+        return e
+
+    @ti.func
+    def _kick_drift_lanes(self, g, p, t_new, energy: ti.template(), want):
+        """:meth:`_kick_drift` (``fast``) of the L bodies of group g, each quantity an
+        L-vector per component: the same kick, drift and dissipation records; with
+        ``energy`` and ``want`` != 0 the group's share of step n's energies
+        (:meth:`_energy_body` per body, from the forces of the step)."""
+        L = ti.static(self.state.lanes)
+        st = self.state
+        q = 1 - p
+        dt = ti.static(self.dt)
+        fk = ti.Matrix.zero(self.ft, 3, L)
+        for t in ti.static(self.stiff):
+            fk += t.force_lanes(g, st.U, p)
+        fd = [t.force_lanes(g, st.W, p) for t in ti.static(self.damp)]
+        f = fk
+        for m in ti.static(range(len(self.damp))):
+            f += fd[m]
+        gacc = ti.Vector.zero(self.ft, 3)
+        if ti.static(self.has_ground):
+            gacc = self.ground.at(t_new - dt)
+        wi = [st.W.lanes(k, g, p, 0) for k in ti.static(range(3))]
+        a = [ti.Vector([f[k, lane] for lane in ti.static(range(L))]) * ti.static(self.fast_invm[k])
+             for k in ti.static(range(3))]
+        e = ti.Vector.zero(ti.f64, self.n_e)
+        if ti.static(energy):                   # a of the terms alone, as in _kick_drift
+            if want != 0:
+                for lane in ti.static(range(L)):
+                    i = g * L + lane
+                    al = ti.Vector([a[k][lane] for k in ti.static(range(3))])
+                    fkl = ti.Vector([fk[k, lane] for k in ti.static(range(3))])
+                    fdl = [ti.Vector([fd[m][k, lane] for k in ti.static(range(3))])
+                           for m in ti.static(range(len(self.damp)))]
+                    wl = ti.Vector([wi[k][lane] for k in ti.static(range(3))])
+                    e += self._energy_body(i, st.tag[i], p, t_new - dt, al, fkl, fdl, wl, True)
+        wn = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
+        for k in ti.static(range(3)):
+            ak = a[k]
+            if ti.static(self.has_ground and k < 2):
+                ak -= gacc[k]
+            if ti.static(self.beta[k] != 0.0):
+                b = ti.static(self.beta[k])
+                wn[k] = (wi[k] * (1.0 - b) + dt * ak) / (1.0 + b)
+            else:
+                wn[k] = wi[k] + dt * ak
+        commit = 1                              # want = 2: the energies only (Integrator.energy)
+        if ti.static(energy):
+            if want == 2:
+                commit = 0
+        if commit != 0:
+            for m in ti.static(range(len(self.damp))):
+                for lane in ti.static(range(L)):
+                    pw = fd[m][0, lane] * (0.5 * (wi[0][lane] + wn[0][lane]))
+                    for k in ti.static(range(1, 3)):
+                        pw += fd[m][k, lane] * (0.5 * (wi[k][lane] + wn[k][lane]))
+                    self.D[m][g * L + lane] += -dt * ti.cast(pw, ti.f64)
+            for m in ti.static(range(len(self.diag))):
+                for k in ti.static(range(3)):
+                    if ti.static(self.diag_beta[m][k] != 0.0):
+                        for lane in ti.static(range(L)):
+                            om = ti.cast(0.5 * (wi[k][lane] + wn[k][lane]), ti.f64)
+                            self.D[ti.static(len(self.damp) + m)][g * L + lane] += \
+                                ti.static(2.0 * self.diag_beta[m][k] * self.fast_mass[k]) * om * om
+            if ti.static(self.has_ground):
+                for lane in ti.static(range(L)):
+                    self.WG[g * L + lane] += ti.static(-self.dt * self.fast_mass[0]) * (
+                        ti.cast(gacc[0], ti.f64) * ti.cast(0.5 * (wi[0][lane] + wn[0][lane]), ti.f64)
+                        + ti.cast(gacc[1], ti.f64) * ti.cast(0.5 * (wi[1][lane] + wn[1][lane]), ti.f64))
+        for k in ti.static(range(3)):
+            st.U.set_group(k, g, q, st.U.lanes(k, g, p, 0) + dt * wn[k])
+            if ti.static(st.two_w):
+                st.W.set_group(k, g, q, wn[k])
+            elif commit != 0:                   # one w buffer: it is the state's own
+                st.W.set_group(k, g, q, wn[k])
         return e
 
     @ti.func
@@ -481,8 +608,12 @@ class Integrator:
             self._prepass(self.state.U, (p0 + s) % 2)
             if ti.static(self.block_dim > 0):
                 ti.loop_config(block_dim=self.block_dim)
-            for i in range(self.N):
-                self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt, False)
+            if ti.static(self.lanes_path):
+                for g in range(self.n_groups):
+                    self._step_group(g, (p0 + s) % 2, t0 + (s + 1) * self.dt, False)
+            else:
+                for i in range(self.N):
+                    self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt, False)
 
     @ti.kernel
     def _k_step1(self, t0: ti.f64, p0: ti.i32, want: ti.i32, eout: ti.types.ndarray()):
@@ -495,8 +626,13 @@ class Integrator:
         self._prepass(self.state.U, p0)
         for b in range(self.n_eblk):
             acc = ti.Vector.zero(ti.f64, self.n_e)
-            for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
-                acc += self._step_body(i, p0, t0 + self.dt, True, want)
+            if ti.static(self.lanes_path):      # blocks of whole groups: eblock is a multiple of L
+                gb = ti.static(self.eblock // self.state.lanes)
+                for g in range(b * gb, ti.min(b * gb + gb, self.n_groups)):
+                    acc += self._step_group(g, p0, t0 + self.dt, True, want)
+            else:
+                for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
+                    acc += self._step_body(i, p0, t0 + self.dt, True, want)
             if want != 0:
                 for k in ti.static(range(self.n_e)):
                     self.eparts[b, k] = acc[k]
@@ -583,11 +719,11 @@ class Integrator:
         """u -> u[., 0] (prescribed DOFs: f(t)), v -> w[., 0]; buffers 1 zeroed."""
         for i in range(self.N):
             ui = ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft)
-            self.state.U[i, 0] = self._prescribe(i, self.cflag[self.state.tag[i]], ui, t, 0)
-            self.state.U[i, 1] = ti.Vector.zero(self.ft, 3)
+            self.state.set_u(i, 0, self._prescribe(i, self.cflag[self.state.tag[i]], ui, t, 0))
+            self.state.set_u(i, 1, ti.Vector.zero(self.ft, 3))
             self.state.set_w(i, 0, ti.Vector([v[i, 0], v[i, 1], v[i, 2]], self.ft))
             if ti.static(self.state.two_w):
-                self.state.W[i, 1] = ti.Vector.zero(self.ft, 3)
+                self.state.set_w(i, 1, ti.Vector.zero(self.ft, 3))
 
     @ti.kernel
     def _k_init_w(self, t: ti.f64, out: ti.types.ndarray()):

@@ -12,7 +12,13 @@ state is u_n and w_n = v_{n - 1/2}:
 * ``t``, ``step``: the time and the number of steps since ``t0``.
 
 Layouts: "aos" (per body: u, w, tag together), "vec" (one array of vec3 per
-buffer) and "soa" (one array per component).
+buffer), "soa" (one array per component) and "lanes": groups of L consecutive
+bodies, each component of a group's u (per buffer) and w a vector of L lanes,
+``Uc[k][g, p][l]`` = u_k of body g L + l (L = :data:`LANE_BYTES` / the float's size:
+2 in f64, 4 in f32).  On "lanes" the integrator steps the groups whose bodies are
+all of the dominant class with L-wide arithmetic (:mod:`tibrick.sim.integrator`);
+``U`` and ``W`` are then :class:`LaneView` s, read per body as the other layouts'
+fields are.
 
 Readers (samplers, energy, checkpoints) use :meth:`State.u_field` and
 :attr:`State.parity` on the device, and :meth:`to_numpy` / :meth:`from_numpy`
@@ -24,6 +30,87 @@ import taichi as ti
 
 from ..errors import InputError
 from ..vocab import LAYOUTS
+
+# the widest vector Taichi 1.7's CPU backend forms: it optimises for a generic x86-64
+# target (SSE2, 128-bit registers; seen in its LLVM IR, whatever the host has), so a
+# group of 2 f64 or 4 f32 bodies is one register per component (measured on the ch. 4
+# wall's step: docs/performance.md)
+LANE_BYTES = 16
+
+
+def lanes_for(npf) -> int:
+    """Bodies per group of the "lanes" layout for numpy float type npf."""
+    return LANE_BYTES // np.dtype(npf).itemsize
+
+
+@ti.data_oriented
+class LaneView:
+    """Per-body view of a "lanes" quantity: ``view[i, p]`` (two buffers) or ``view[i]``
+    (one) is body i's vec3, from ``comps[k][i // L, p][i % L]``.
+
+    comps: 3 fields of L-lane vectors, shape (G, 2) or (G,); ft: their float type.
+    """
+
+    def __init__(self, comps, lanes: int, two: bool, ft):
+        self.comps, self.L, self.two, self.ft = comps, int(lanes), bool(two), ft
+        self.shift = self.L.bit_length() - 1
+
+    def __getitem__(self, idx):
+        if isinstance(idx, tuple):
+            return self._get(idx[0], idx[1])
+        return self._get(idx, 0)
+
+    @ti.func
+    def _get(self, i, p):
+        g = i >> ti.static(self.shift)
+        l = i & ti.static(self.L - 1)
+        r = ti.Vector.zero(self.ft, 3)
+        for k in ti.static(range(3)):
+            if ti.static(self.two):
+                r[k] = self.comps[k][g, p][l]
+            else:
+                r[k] = self.comps[k][g][l]
+        return r
+
+    @ti.func
+    def lanes(self, k: ti.template(), g, p, off: ti.template()):
+        """Component k of bodies g L + l + off, l = 0 .. L-1, as an L-vector: one group
+        read when L divides off, else two and a lane shift (compile-time)."""
+        q, r = ti.static(off // self.L, off % self.L)
+        a = self._group(k, g + q, p)
+        out = a
+        if ti.static(r > 0):
+            b = self._group(k, g + q + 1, p)
+            out = ti.Vector([(a, b)[ti.static(int(l + r >= self.L))][ti.static((l + r) % self.L)]
+                             for l in ti.static(range(self.L))])
+        return out
+
+    @ti.func
+    def _group(self, k: ti.template(), g, p):
+        r = ti.Vector.zero(self.ft, self.L)
+        if ti.static(self.two):
+            r = self.comps[k][g, p]
+        else:
+            r = self.comps[k][g]
+        return r
+
+    @ti.func
+    def set_group(self, k: ti.template(), g, p, value):
+        """Component k of group g's L bodies := value (an L-vector)."""
+        if ti.static(self.two):
+            self.comps[k][g, p] = value
+        else:
+            self.comps[k][g] = value
+
+    @ti.func
+    def set(self, i, p, value):
+        g = i >> ti.static(self.shift)
+        l = i & ti.static(self.L - 1)
+        for k in ti.static(range(3)):
+            if ti.static(self.two):
+                self.comps[k][g, p][l] = value[k]
+            else:
+                self.comps[k][g][l] = value[k]
 
 
 @ti.data_oriented
@@ -43,15 +130,28 @@ class State:
             raise InputError(f"layout {layout!r}; allowed: {', '.join(LAYOUTS)}")
         self.n, self.dt, self.ft, self.npf = int(n), float(dt), ft, npf
         self.two_w, self.layout = bool(two_w), layout
-        self.U = ti.Vector.field(3, ft)
-        self.W = ti.Vector.field(3, ft)
         self.tag = ti.field(ti.i32)
+        self.lanes = lanes_for(npf) if layout == "lanes" else 1
+        if layout == "lanes":
+            L = self.lanes
+            self.groups = -(-n // L) + 1         # one more: a group's neighbour groups stay in bounds
+            self.Uc = [ti.Vector.field(L, ft) for _ in range(3)]
+            self.Wc = [ti.Vector.field(L, ft) for _ in range(3)]
+            group = ti.root.dense(ti.i, self.groups)
+            group.dense(ti.j, 2).place(*self.Uc)     # a group's three components side by side
+            (group.dense(ti.j, 2) if two_w else group).place(*self.Wc)
+            ti.root.dense(ti.i, n).place(self.tag)
+            self.U = LaneView(self.Uc, L, True, ft)
+            self.W = LaneView(self.Wc, L, two_w, ft)
+        else:
+            self.U = ti.Vector.field(3, ft)
+            self.W = ti.Vector.field(3, ft)
         if layout == "aos":
             body = ti.root.dense(ti.i, n)
             body.dense(ti.j, 2).place(self.U)
             (body.dense(ti.j, 2) if two_w else body).place(self.W)
             body.place(self.tag)
-        else:
+        elif layout != "lanes":
             parts = (lambda f: [f]) if layout == "vec" else \
                 (lambda f: [f.get_scalar_field(k) for k in range(3)])
             for f in parts(self.U):
@@ -93,10 +193,20 @@ class State:
 
     @ti.func
     def set_w(self, i, p, value):
-        if ti.static(self.two_w):
+        if ti.static(self.layout == "lanes"):
+            self.W.set(i, p, value)
+        elif ti.static(self.two_w):
             self.W[i, p] = value
         else:
             self.W[i] = value
+
+    @ti.func
+    def set_u(self, i, p, value):
+        """u of body i in buffer p := value."""
+        if ti.static(self.layout == "lanes"):
+            self.U.set(i, p, value)
+        else:
+            self.U[i, p] = value
 
     @ti.kernel
     def _k_get(self, p: ti.i32, u: ti.types.ndarray(), w: ti.types.ndarray()):
@@ -116,11 +226,11 @@ class State:
     def _k_put(self, u: ti.types.ndarray(), w: ti.types.ndarray()):
         """u -> U[., 0], w -> W[., 0]; the second buffers zeroed."""
         for i in range(self.n):
-            self.U[i, 0] = ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft)
-            self.U[i, 1] = ti.Vector.zero(self.ft, 3)
+            self.set_u(i, 0, ti.Vector([u[i, 0], u[i, 1], u[i, 2]], self.ft))
+            self.set_u(i, 1, ti.Vector.zero(self.ft, 3))
             self.set_w(i, 0, ti.Vector([w[i, 0], w[i, 1], w[i, 2]], self.ft))
             if ti.static(self.two_w):
-                self.W[i, 1] = ti.Vector.zero(self.ft, 3)
+                self.set_w(i, 1, ti.Vector.zero(self.ft, 3))
 
     # ---------------------------------------------------------------- host side
     def displacements(self) -> np.ndarray:

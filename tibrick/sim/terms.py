@@ -20,6 +20,8 @@ stiffness or damping term provides the Taichi functions
 
     force(i, c, src, p) -> (3,) vector      the force on body i of class c, src[., p] the field read
     force_fast(i, c, src, p)                the same for bodies of the dominant class (default: force)
+    force_lanes(g, src, p) -> (3, L)        optional: the force on the L bodies of group g of a "lanes"
+                                            state (all of the dominant class, its offsets static)
 
 where ``src`` is the state's u (stiffness) or w (damping) field with buffer
 index ``p``.  Terms on a :class:`~tibrick.operators.blocksparse.BlockSparse`
@@ -179,6 +181,25 @@ class BlockSparseTerm:
                 uj = src[j, p]
                 for r, q, val in ti.static(self.fast_C[s]):
                     f[r] -= val * uj[q]
+        return f
+
+    @ti.func
+    def force_lanes(self, g, src: ti.template(), p):
+        """``force_fast`` on the L bodies g L + l of a "lanes" state at once (src a
+        :class:`~tibrick.sim.state.LaneView`): a (3, L) matrix, column l body g L + l.
+        Only with static offsets (the integrator checks :attr:`static_off`)."""
+        L = ti.static(src.L)
+        f = ti.Matrix.zero(self.ft, 3, L)
+        ui = [src.lanes(k, g, p, 0) for k in ti.static(range(3))]
+        for r, q, val in ti.static(self.fast_S):
+            for lane in ti.static(range(L)):
+                f[r, lane] -= val * ui[q][lane]
+        for s in ti.static(range(len(self.fast_has))):
+            if ti.static(self.fast_has[s]):
+                uj = [src.lanes(k, g, p, self.fast_off[s]) for k in ti.static(range(3))]
+                for r, q, val in ti.static(self.fast_C[s]):
+                    for lane in ti.static(range(L)):
+                        f[r, lane] -= val * uj[q][lane]
         return f
 
 

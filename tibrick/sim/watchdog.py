@@ -133,11 +133,11 @@ class Watchdog:
     def _k_restore(self):
         st = self.sim.state
         for i in range(ti.static(self.sim.N)):
-            st.U[i, 0] = self.Ug[i]
-            st.U[i, 1] = ti.Vector.zero(self.sim.ft, 3)
+            st.set_u(i, 0, self.Ug[i])
+            st.set_u(i, 1, ti.Vector.zero(self.sim.ft, 3))
             st.set_w(i, 0, self.Wg[i])
             if ti.static(st.two_w):
-                st.W[i, 1] = ti.Vector.zero(self.sim.ft, 3)
+                st.set_w(i, 1, ti.Vector.zero(self.sim.ft, 3))
 
     def check(self) -> dict | None:
         """Check the current state; None when it is good, else a dict: ``reason``, ``body``,

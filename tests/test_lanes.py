@@ -1,0 +1,110 @@
+"""The "lanes" state layout (issue 14): groups of L bodies (2 in f64, 4 in f32) whose
+components are L-vectors, stepped L-wide when the whole group is of the dominant class.
+
+"Fast path equals reference path": the lanes layout's trajectory, energies, dissipated
+energies and base work equal those of the AoS layout (the per-body path), in f64 and
+f32 with a tolerance per dtype, on walls whose body count is no multiple of L (a
+partial last group) with fixed, prescribed and edge bodies (groups that are not all
+FAST), for springs alone, with dashpots and rotational damping, under ground motion,
+and for assembled PDS.  (That its bits do not depend on the thread count is
+tests/test_energy_sampling.py's, for both layouts.)
+"""
+import numpy as np
+import pytest
+
+from tibrick import runtime
+from tibrick.geometry.builder import build_wall
+from tibrick.sim import Integrator
+from tibrick.sim.excite import GroundMotion, Pulse
+from tibrick.sim.state import LANE_BYTES, lanes_for
+from tibrick.sim.system import System, pds_system, rbsm_system
+from tibrick.theory.continuum import LatticeModel
+
+CH4 = dict(a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
+DAMPING = {"rotational_zeta": 0.05, "mortar_d": 2e4, "mortar_dbar": 1e4}
+TOL = {"f64": 1e-12, "f32": 2e-5}
+NX, NY = 22, 15                                   # 337 bodies: no multiple of 2 or 4
+
+
+def _model(kind):
+    model = build_wall("running_bond", NX, NY, **CH4)
+    assert model.n_bodies % 4 != 0
+    if kind == "ground":
+        model.fixed[model.edge_bodies("bottom")] = True          # the base
+    else:
+        model.fixed[:9] = True
+    return model
+
+
+def _system(kind, model):
+    if kind == "pds":
+        lat = LatticeModel.bricks(length=0.06, height=0.03, thickness=0.04, density=CH4["density"],
+                                  k=CH4["k"], h=CH4["h"])
+        return pds_system(model, lat)
+    pulse = Pulse(body=int(model.nearest_body(np.zeros(2))), dof=1, amplitude=1e-4, omega=2e5)
+    if kind == "ground":
+        t = np.linspace(0.0, 1e-3, 11)
+        a = np.column_stack([np.sin(4e3 * t), np.cos(3e3 * t)]) * 50.0
+        base = rbsm_system(model, DAMPING)
+        return System(base.model, base.terms, (), ground=GroundMotion(t, a))
+    return rbsm_system(model, DAMPING if kind == "damped" else None, pulses=(pulse,))
+
+
+def _run(kind, precision, layout, threads=None, steps=47):
+    runtime.init("cpu", precision, threads=threads)
+    model = _model(kind)
+    sim = Integrator(_system(kind, model), 2e-7, serial=False, layout=layout, block=3)
+    rng = np.random.default_rng(5)
+    sim.set_state(1e-7 * rng.standard_normal((model.n_bodies, 3)), 1e-4 * rng.standard_normal((model.n_bodies, 3)))
+    energies = []
+    for n in (10, 7, 3, 17, 10):                  # fused energy steps, odd steps, 3-step launches
+        sim.advance(n, energy=True)
+        energies.append(sim.energy_before())
+    assert sum((10, 7, 3, 17, 10)) == steps
+    energies.append(sim.energy())
+    u, v = sim.snapshot()
+    return sim, u, v, energies
+
+
+def _numbers(e):
+    return {k: v for k, v in e.items() if isinstance(v, float)}
+
+
+@pytest.mark.parametrize("kind,precision", [("springs", "f64"), ("springs", "f32"), ("damped", "f64"),
+                                            ("damped", "f32"), ("ground", "f64"), ("pds", "f64")])
+def test_lanes_equal_the_per_body_path(kind, precision):
+    ref, u0, v0, e0 = _run(kind, precision, "aos")
+    sim, u1, v1, e1 = _run(kind, precision, "lanes")
+    runtime.init("cpu", "f64")
+    assert not ref.lanes_path and sim.lanes_path
+    L = lanes_for(sim.npf)
+    assert L == LANE_BYTES // (8 if precision == "f64" else 4)
+    assert 0 < sim.fast_groups < sim.n_groups - 1    # some groups L-wide, some body by body
+    tol = TOL[precision]
+    np.testing.assert_allclose(u1, u0, rtol=0, atol=tol * np.abs(u0).max())
+    np.testing.assert_allclose(v1, v0, rtol=0, atol=tol * np.abs(v0).max())
+    scale = max(abs(e0[-1]["total"]), 1e-300)
+    for a, b in zip(e0, e1):
+        na, nb = _numbers(a), _numbers(b)
+        assert na.keys() == nb.keys()
+        for k in na:
+            assert nb[k] == pytest.approx(na[k], rel=10 * tol, abs=10 * tol * scale), k
+    if kind in ("damped", "ground"):
+        assert e1[-1]["dissipated"] > 0
+    if kind == "ground":
+        assert abs(e1[-1]["work_base"]) > 0
+
+
+def test_lanes_fall_back_to_the_per_body_path_without_static_offsets():
+    """A term without force_lanes, or no single dominant class: the lanes state is
+    stepped body by body (and still right)."""
+    runtime.init("cpu", "f64")
+    model = build_wall("running_bond", 6, 5, **CH4)              # too small for one class to dominate
+    sim = Integrator(rbsm_system(model), 2e-7, serial=False, layout="lanes", fast=False)
+    assert not sim.lanes_path
+    ref = Integrator(rbsm_system(model), 2e-7, serial=False, layout="aos", fast=False)
+    u = 1e-7 * np.random.default_rng(1).standard_normal((model.n_bodies, 3))
+    for s in (sim, ref):
+        s.set_state(u)
+        s.advance(9)
+    np.testing.assert_allclose(sim.displacements(), ref.displacements(), rtol=0, atol=1e-13 * np.abs(u).max())
