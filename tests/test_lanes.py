@@ -1,4 +1,4 @@
-"""The "lanes" state layout (issue 14): groups of L bodies (2 in f64, 4 in f32) whose
+"""The "lanes" state layout (issue 14): groups of L = 4 bodies whose
 components are L-vectors, stepped L-wide when the whole group is of the dominant class.
 
 "Fast path equals reference path": the lanes layout's trajectory, energies, dissipated
@@ -16,7 +16,7 @@ from tibrick import runtime
 from tibrick.geometry.builder import build_wall
 from tibrick.sim import Integrator
 from tibrick.sim.excite import GroundMotion, Pulse
-from tibrick.sim.state import LANE_BYTES, lanes_for
+from tibrick.sim.state import LANES
 from tibrick.sim.system import System, pds_system, rbsm_system
 from tibrick.theory.continuum import LatticeModel
 
@@ -77,8 +77,7 @@ def test_lanes_equal_the_per_body_path(kind, precision):
     sim, u1, v1, e1 = _run(kind, precision, "lanes")
     runtime.init("cpu", "f64")
     assert not ref.lanes_path and sim.lanes_path
-    L = lanes_for(sim.npf)
-    assert L == LANE_BYTES // (8 if precision == "f64" else 4)
+    assert sim.state.lanes == LANES
     assert 0 < sim.fast_groups < sim.n_groups - 1    # some groups L-wide, some body by body
     tol = TOL[precision]
     np.testing.assert_allclose(u1, u0, rtol=0, atol=tol * np.abs(u0).max())

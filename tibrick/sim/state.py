@@ -14,8 +14,7 @@ state is u_n and w_n = v_{n - 1/2}:
 Layouts: "aos" (per body: u, w, tag together), "vec" (one array of vec3 per
 buffer), "soa" (one array per component) and "lanes": groups of L consecutive
 bodies, each component of a group's u (per buffer) and w a vector of L lanes,
-``Uc[k][g, p][l]`` = u_k of body g L + l (L = :data:`LANE_BYTES` / the float's size:
-2 in f64, 4 in f32).  On "lanes" the integrator steps the groups whose bodies are
+``Uc[k][g, p][l]`` = u_k of body g L + l (L = :data:`LANES`).  On "lanes" the integrator steps the groups whose bodies are
 all of the dominant class with L-wide arithmetic (:mod:`tibrick.sim.integrator`);
 ``U`` and ``W`` are then :class:`LaneView` s, read per body as the other layouts'
 fields are.
@@ -31,16 +30,12 @@ import taichi as ti
 from ..errors import InputError
 from ..vocab import LAYOUTS
 
-# the widest vector Taichi 1.7's CPU backend forms: it optimises for a generic x86-64
-# target (SSE2, 128-bit registers; seen in its LLVM IR, whatever the host has), so a
-# group of 2 f64 or 4 f32 bodies is one register per component (measured on the ch. 4
-# wall's step: docs/performance.md)
-LANE_BYTES = 16
-
-
-def lanes_for(npf) -> int:
-    """Bodies per group of the "lanes" layout for numpy float type npf."""
-    return LANE_BYTES // np.dtype(npf).itemsize
+# bodies per group of the "lanes" layout.  Taichi 1.7 vectorises for the CPU that LLVM 15
+# names for the host, and it names this machine's (AMD family 26) "generic" x86-64: SSE2,
+# 128-bit vectors (seen in the IR); measured on the ch. 4 wall's step against "aos"
+# (interleaved, two runs): f64 2 lanes 1.23-1.26 x, 4 lanes 1.31-1.34 x; f32 4 lanes
+# 1.24-1.25 x, 8 lanes 1.28-1.30 x (and 0.16 s more compilation per process)
+LANES = 4
 
 
 @ti.data_oriented
@@ -131,7 +126,7 @@ class State:
         self.n, self.dt, self.ft, self.npf = int(n), float(dt), ft, npf
         self.two_w, self.layout = bool(two_w), layout
         self.tag = ti.field(ti.i32)
-        self.lanes = lanes_for(npf) if layout == "lanes" else 1
+        self.lanes = LANES if layout == "lanes" else 1
         if layout == "lanes":
             L = self.lanes
             self.groups = -(-n // L) + 1         # one more: a group's neighbour groups stay in bounds
