@@ -237,7 +237,7 @@ class Integrator:
             fast_body = np.zeros(self.n_groups * L, bool)
             fast_body[:n] = tab["flags"][tab["cls"]] == FAST
             gfast = fast_body.reshape(self.n_groups, L).all(axis=1).astype(np.int32)
-            self.fast_mass = [float(v) for v in model.mass_diag()[fast_rep]]
+            self.fast_mass = [float(self.npf(v)) for v in model.mass_diag()[fast_rep]]   # as cmass holds it
         self.gfast = ti.field(ti.i32, shape=len(gfast))
         self.fast_groups = int(gfast.sum()) if self.lanes_path else 0
         self._k_upload(tab["cls"], np.ascontiguousarray(model.x, dtype=self.npf), tab["flags"],
@@ -478,40 +478,43 @@ class Integrator:
         """:meth:`_kick_drift` (``fast``) of the L bodies of group g, each quantity an
         L-vector per component: the same kick, drift and dissipation records; with
         ``energy`` and ``want`` != 0 the group's share of step n's energies
-        (:meth:`_energy_body` per body, from the forces of the step)."""
+        (:meth:`_energy_body` per body, in a run-time loop over the lanes: one copy of
+        its code, from the forces of the step)."""
         L = ti.static(self.state.lanes)
         st = self.state
         q = 1 - p
+        pw_, qw_ = p * ti.static(int(st.two_w)), q * ti.static(int(st.two_w))   # w's buffers (one: 0)
         dt = ti.static(self.dt)
         fk = ti.Matrix.zero(self.ft, 3, L)
         for t in ti.static(self.stiff):
             fk += t.force_lanes(g, st.U, p)
-        fd = [t.force_lanes(g, st.W, p) for t in ti.static(self.damp)]
+        fdm = [t.force_lanes(g, st.W, p) for t in ti.static(self.damp)]
         f = fk
         for m in ti.static(range(len(self.damp))):
-            f += fd[m]
+            f += fdm[m]
         gacc = ti.Vector.zero(self.ft, 3)
         if ti.static(self.has_ground):
             gacc = self.ground.at(t_new - dt)
-        wi = [st.W.lanes(k, g, p, 0) for k in ti.static(range(3))]
+        # per component k an L-vector over the lanes (one Taichi statement each)
+        wi = [st.Wc[k][g, pw_] for k in ti.static(range(3))]
         a = [ti.Vector([f[k, lane] for lane in ti.static(range(L))]) * ti.static(self.fast_invm[k])
              for k in ti.static(range(3))]
         e = ti.Vector.zero(ti.f64, self.n_e)
         if ti.static(energy):                   # a of the terms alone, as in _kick_drift
             if want != 0:
-                for lane in ti.static(range(L)):
+                for lane in range(L):
                     i = g * L + lane
-                    al = ti.Vector([a[k][lane] for k in ti.static(range(3))])
-                    fkl = ti.Vector([fk[k, lane] for k in ti.static(range(3))])
-                    fdl = [ti.Vector([fd[m][k, lane] for k in ti.static(range(3))])
+                    fdl = [ti.Vector([fdm[m][k, lane] for k in ti.static(range(3))])
                            for m in ti.static(range(len(self.damp)))]
-                    wl = ti.Vector([wi[k][lane] for k in ti.static(range(3))])
-                    e += self._energy_body(i, st.tag[i], p, t_new - dt, al, fkl, fdl, wl, True)
+                    e += self._energy_body(i, st.tag[i], p, t_new - dt,
+                                           ti.Vector([a[k][lane] for k in ti.static(range(3))]),
+                                           ti.Vector([fk[k, lane] for k in ti.static(range(3))]), fdl,
+                                           ti.Vector([wi[k][lane] for k in ti.static(range(3))]), True)
         wn = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
         for k in ti.static(range(3)):
             ak = a[k]
             if ti.static(self.has_ground and k < 2):
-                ak -= gacc[k]
+                ak = a[k] - gacc[k]
             if ti.static(self.beta[k] != 0.0):
                 b = ti.static(self.beta[k])
                 wn[k] = (wi[k] * (1.0 - b) + dt * ak) / (1.0 + b)
@@ -522,30 +525,31 @@ class Integrator:
             if want == 2:
                 commit = 0
         if commit != 0:
+            mid = [0.5 * (wi[k] + wn[k]) for k in ti.static(range(3))]
             for m in ti.static(range(len(self.damp))):
+                pw = ti.Vector([fdm[m][0, lane] for lane in ti.static(range(L))]) * mid[0]
+                for k in ti.static(range(1, 3)):
+                    pw += ti.Vector([fdm[m][k, lane] for lane in ti.static(range(L))]) * mid[k]
                 for lane in ti.static(range(L)):
-                    pw = fd[m][0, lane] * (0.5 * (wi[0][lane] + wn[0][lane]))
-                    for k in ti.static(range(1, 3)):
-                        pw += fd[m][k, lane] * (0.5 * (wi[k][lane] + wn[k][lane]))
-                    self.D[m][g * L + lane] += -dt * ti.cast(pw, ti.f64)
+                    self.D[m][g * L + lane] += -dt * ti.cast(pw[lane], ti.f64)
             for m in ti.static(range(len(self.diag))):
                 for k in ti.static(range(3)):
                     if ti.static(self.diag_beta[m][k] != 0.0):
+                        om = ti.cast(mid[k], ti.f64)
+                        dk = ti.static(2.0 * self.diag_beta[m][k] * self.fast_mass[k]) * om * om
                         for lane in ti.static(range(L)):
-                            om = ti.cast(0.5 * (wi[k][lane] + wn[k][lane]), ti.f64)
-                            self.D[ti.static(len(self.damp) + m)][g * L + lane] += \
-                                ti.static(2.0 * self.diag_beta[m][k] * self.fast_mass[k]) * om * om
+                            self.D[ti.static(len(self.damp) + m)][g * L + lane] += dk[lane]
             if ti.static(self.has_ground):
+                wg = ti.static(-self.dt * self.fast_mass[0]) * (
+                    ti.cast(gacc[0], ti.f64) * ti.cast(mid[0], ti.f64) + ti.cast(gacc[1], ti.f64) * ti.cast(mid[1], ti.f64))
                 for lane in ti.static(range(L)):
-                    self.WG[g * L + lane] += ti.static(-self.dt * self.fast_mass[0]) * (
-                        ti.cast(gacc[0], ti.f64) * ti.cast(0.5 * (wi[0][lane] + wn[0][lane]), ti.f64)
-                        + ti.cast(gacc[1], ti.f64) * ti.cast(0.5 * (wi[1][lane] + wn[1][lane]), ti.f64))
+                    self.WG[g * L + lane] += wg[lane]
         for k in ti.static(range(3)):
-            st.U.set_group(k, g, q, st.U.lanes(k, g, p, 0) + dt * wn[k])
+            st.Uc[k][g, q] = st.Uc[k][g, p] + dt * wn[k]
             if ti.static(st.two_w):
-                st.W.set_group(k, g, q, wn[k])
+                st.Wc[k][g, qw_] = wn[k]
             elif commit != 0:                   # one w buffer: it is the state's own
-                st.W.set_group(k, g, q, wn[k])
+                st.Wc[k][g, qw_] = wn[k]
         return e
 
     @ti.func

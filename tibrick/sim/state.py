@@ -26,6 +26,7 @@ on the host (raw u_n and w_n, t0 and the step count).
 
 import numpy as np
 import taichi as ti
+from taichi.lang import impl as _ti_impl
 
 from ..errors import InputError
 from ..vocab import LAYOUTS
@@ -43,7 +44,9 @@ class LaneView:
     """Per-body view of a "lanes" quantity: ``view[i, p]`` (two buffers) or ``view[i]``
     (one) is body i's vec3, from ``comps[k][i // L, p][i % L]``.
 
-    comps: 3 fields of L-lane vectors, shape (G, 2) or (G,); ft: their float type.
+    comps: 3 fields of L-lane vectors, shape (G, 2) (``two``) or (G, 1); ft: their
+    float type.  The group code (``force_lanes``, ``Integrator._kick_drift_lanes``) reads and
+    writes ``comps`` directly.
     """
 
     def __init__(self, comps, lanes: int, two: bool, ft):
@@ -51,61 +54,21 @@ class LaneView:
         self.shift = self.L.bit_length() - 1
 
     def __getitem__(self, idx):
-        if isinstance(idx, tuple):
-            return self._get(idx[0], idx[1])
-        return self._get(idx, 0)
-
-    @ti.func
-    def _get(self, i, p):
-        g = i >> ti.static(self.shift)
-        l = i & ti.static(self.L - 1)
-        r = ti.Vector.zero(self.ft, 3)
-        for k in ti.static(range(3)):
-            if ti.static(self.two):
-                r[k] = self.comps[k][g, p][l]
-            else:
-                r[k] = self.comps[k][g][l]
-        return r
-
-    @ti.func
-    def lanes(self, k: ti.template(), g, p, off: ti.template()):
-        """Component k of bodies g L + l + off, l = 0 .. L-1, as an L-vector: one group
-        read when L divides off, else two and a lane shift (compile-time)."""
-        q, r = ti.static(off // self.L, off % self.L)
-        a = self._group(k, g + q, p)
-        out = a
-        if ti.static(r > 0):
-            b = self._group(k, g + q + 1, p)
-            out = ti.Vector([(a, b)[ti.static(int(l + r >= self.L))][ti.static((l + r) % self.L)]
-                             for l in ti.static(range(self.L))])
-        return out
-
-    @ti.func
-    def _group(self, k: ti.template(), g, p):
-        r = ti.Vector.zero(self.ft, self.L)
-        if ti.static(self.two):
-            r = self.comps[k][g, p]
-        else:
-            r = self.comps[k][g]
-        return r
-
-    @ti.func
-    def set_group(self, k: ti.template(), g, p, value):
-        """Component k of group g's L bodies := value (an L-vector)."""
-        if ti.static(self.two):
-            self.comps[k][g, p] = value
-        else:
-            self.comps[k][g] = value
+        """Body i's vec3 (called by Taichi while it compiles a read ``view[i, p]``).  The
+        loads are built here with Taichi 1.7's ``impl.subscript``, not by a ti.func: a
+        ti.func's AST is transformed again at every use (about 3 ms each, in every
+        process), and kernels read the state at many places."""
+        i, p = idx if isinstance(idx, tuple) else (idx, 0)
+        g, lane = i >> self.shift, i & (self.L - 1)
+        sub = _ti_impl.subscript
+        return ti.Vector([sub(None, sub(None, c, g, p if self.two else 0), lane) for c in self.comps])
 
     @ti.func
     def set(self, i, p, value):
         g = i >> ti.static(self.shift)
         l = i & ti.static(self.L - 1)
         for k in ti.static(range(3)):
-            if ti.static(self.two):
-                self.comps[k][g, p][l] = value[k]
-            else:
-                self.comps[k][g][l] = value[k]
+            self.comps[k][g, p * ti.static(int(self.two))][l] = value[k]
 
 
 @ti.data_oriented
@@ -134,7 +97,7 @@ class State:
             self.Wc = [ti.Vector.field(L, ft) for _ in range(3)]
             group = ti.root.dense(ti.i, self.groups)
             group.dense(ti.j, 2).place(*self.Uc)     # a group's three components side by side
-            (group.dense(ti.j, 2) if two_w else group).place(*self.Wc)
+            group.dense(ti.j, 2 if two_w else 1).place(*self.Wc)
             ti.root.dense(ti.i, n).place(self.tag)
             self.U = LaneView(self.Uc, L, True, ft)
             self.W = LaneView(self.Wc, L, two_w, ft)

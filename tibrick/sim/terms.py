@@ -183,24 +183,38 @@ class BlockSparseTerm:
                     f[r] -= val * uj[q]
         return f
 
+    def lane_plan(self, lanes: int) -> list:
+        """The dominant class's blocks for :meth:`force_lanes` with ``lanes`` lanes: per
+        block with nonzeros (the diagonal first, then the neighbours), (q, r, entries)
+        with the neighbour's offset q lanes + r and its (row, col, value) entries."""
+        out = [(0, 0, self.fast_S)] if self.fast_S else []
+        for s, has in enumerate(self.fast_has):
+            if has and self.fast_C[s]:
+                q, r = divmod(self.fast_off[s], lanes)
+                out.append((q, r, self.fast_C[s]))
+        return out
+
     @ti.func
     def force_lanes(self, g, src: ti.template(), p):
         """``force_fast`` on the L bodies g L + l of a "lanes" state at once (src a
         :class:`~tibrick.sim.state.LaneView`): a (3, L) matrix, column l body g L + l.
-        Only with static offsets (the integrator checks :attr:`static_off`)."""
+        Only with static offsets (the integrator checks :attr:`static_off`).  A
+        neighbour at offset q L + r is read from groups g + q and g + q + 1, lane l + r
+        (compile-time; LLVM drops the second read when r = 0), and each entry is one
+        L-vector statement: Taichi transforms a kernel's Python AST in every process,
+        so the code is written for few statements and no helper ti.func (about 3 ms a
+        use)."""
         L = ti.static(src.L)
-        f = ti.Matrix.zero(self.ft, 3, L)
-        ui = [src.lanes(k, g, p, 0) for k in ti.static(range(3))]
-        for r, q, val in ti.static(self.fast_S):
-            for lane in ti.static(range(L)):
-                f[r, lane] -= val * ui[q][lane]
-        for s in ti.static(range(len(self.fast_has))):
-            if ti.static(self.fast_has[s]):
-                uj = [src.lanes(k, g, p, self.fast_off[s]) for k in ti.static(range(3))]
-                for r, q, val in ti.static(self.fast_C[s]):
-                    for lane in ti.static(range(L)):
-                        f[r, lane] -= val * uj[q][lane]
-        return f
+        pp = p * ti.static(int(src.two))
+        f = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
+        for q, r, entries in ti.static(self.lane_plan(src.L)):
+            lo = [src.comps[k][g + q, pp] for k in ti.static(range(3))]
+            hi = [src.comps[k][g + q + 1, pp] for k in ti.static(range(3))]
+            u = [ti.Vector([(lo, hi)[ti.static(int(lane + r >= L))][k][ti.static((lane + r) % L)]
+                            for lane in ti.static(range(L))]) for k in ti.static(range(3))]
+            for row, k, val in ti.static(entries):
+                f[row] -= val * u[k]
+        return ti.Matrix.rows([f[0], f[1], f[2]])
 
 
 class DiagonalDamping:
