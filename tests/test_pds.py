@@ -312,3 +312,31 @@ def test_blocksparse_from_matrix_roundtrip():
     bs = from_matrix(k)
     assert abs(bs.to_scipy() - k).max() <= 1e-12 * abs(k).max()
     assert bs.ns == 6 and len(bs.cross) < 0.2 * m.n_bodies * 6
+
+
+def test_pds_kept_between_runs_is_the_built_one(tmp_path, monkeypatch):
+    """pds.build's and pds.assembled's disk cache: a second build loads what the first
+    computed (the same arrays and dtypes, the same operator), and other tensors or
+    another packing do not hit it."""
+    monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(pds, "CACHE_MIN", 10)
+    calls = []
+    grad = pds.gradient_operators
+    monkeypatch.setattr(pds, "gradient_operators", lambda *a: calls.append(1) or grad(*a))
+    m = _wall("straight")
+    p1 = pds.build(m, LAT.tensors, LAT.cell.thickness)
+    k1 = pds.assembled(p1)
+    p2 = pds.build(m, LAT.tensors, LAT.cell.thickness)
+    k2 = pds.assembled(p2)
+    assert len(calls) == 1
+    assert len(list((tmp_path / "pds").glob("*.npz"))) == 1 == len(list((tmp_path / "pds-assembled").glob("*.npz")))
+    for f in pds._FIELDS:
+        a, b = getattr(p1, f), getattr(p2, f)
+        assert np.array_equal(a, b) and a.dtype == b.dtype, f
+    assert p1.d == p2.d and p1.n_bodies == p2.n_bodies
+    assert (abs(k1.to_scipy() - k2.to_scipy())).max() == 0.0
+    assert (abs(k2.to_scipy() - p1.matrix())).max() <= 1e-12 * abs(p1.matrix()).max()
+    stiffer = LatticeModel.bricks(length=0.065, height=0.035, thickness=0.04, k=2e12)
+    pds.build(m, stiffer.tensors, stiffer.cell.thickness)
+    pds.build(_wall("jagged"), LAT.tensors, LAT.cell.thickness)
+    assert len(calls) == 3

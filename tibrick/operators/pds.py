@@ -258,15 +258,73 @@ def v_scale(A: np.ndarray, w: np.ndarray, v: np.ndarray, d: float) -> np.ndarray
     return np.minimum(1.0, smax)
 
 
+#: discretisations of this many bodies (up to CACHE_MAX) and their assembled operators are
+#: kept in tibrick.diskcache: a warm run of the ch. 4 wall (146,570 bricks) loads them
+#: instead of 1.0 s of triangles, gradients and weights and 1.2 s of assembly (measured
+#: in docs/performance.md); smaller ones take under 0.2 s, larger entries would pass ~0.3 GB
+CACHE_MIN, CACHE_MAX = 20000, 1_000_000
+_FIELDS = ("corners", "rel", "A", "w", "vol", "Dm", "vscale")
+
+
+def _cached(n: int) -> bool:
+    return CACHE_MIN <= n <= CACHE_MAX
+
+
+def _sources() -> tuple:
+    import sys
+
+    from .. import diskcache
+    from . import blocksparse
+    from ..geometry import model as _model
+
+    return tuple(diskcache.source_digest(m) for m in (sys.modules[__name__], tess, _model, blocksparse))
+
+
 def build(model: Model, tensors, thickness: float) -> PDS:
     """The PDS of a model with the lattice's continuum tensors (per cell volume) and
-    the cell thickness t (m): triangles, A, w and t Psi."""
+    the cell thickness t (m): triangles, A, w and t Psi.  Kept in :mod:`tibrick.diskcache`
+    (CACHE_MIN to CACHE_MAX bodies), keyed by the packing (centres, shapes, fixed
+    bodies, contacts), the tensors, t and the source of the code that builds it."""
+    from .. import diskcache
+
+    k = None
+    if _cached(model.n_bodies):
+        k = diskcache.key("pds", model.pattern, model.x, repr(model.shapes), model.shape_id, model.fixed,
+                          model.contact_a, model.contact_b, model.contact_type, repr(model.type_contacts),
+                          np.asarray(tensors.c, float), np.asarray(tensors.q, float), float(tensors.d),
+                          np.asarray(tensors.v, float), float(thickness), *_sources())
+        hit = diskcache.get_arrays("pds", k)
+        if hit is not None and set(_FIELDS) | {"d"} <= set(hit):
+            return PDS(n_bodies=model.n_bodies, d=float(hit["d"]), **{f: hit[f] for f in _FIELDS})
     tri = tess.require_triangles(model)
     area = tri.area()
     dm, d = material(tensors)
     A, w = gradient_operators(tri.rel), overlap_weights(model, tri)
-    return PDS(n_bodies=model.n_bodies, corners=tri.corners.astype(np.int64), rel=tri.rel, A=A, w=w,
-               vol=thickness * area, Dm=dm, d=d, vscale=v_scale(A, w, np.asarray(tensors.v), d))
+    out = PDS(n_bodies=model.n_bodies, corners=tri.corners.astype(np.int64), rel=tri.rel, A=A, w=w,
+              vol=thickness * area, Dm=dm, d=d, vscale=v_scale(A, w, np.asarray(tensors.v), d))
+    if k is not None:
+        diskcache.put_arrays("pds", k, {**{f: getattr(out, f) for f in _FIELDS}, "d": np.float64(d)})
+    return out
+
+
+def assembled(p: PDS):
+    """K of ``p`` as a :class:`~tibrick.operators.blocksparse.BlockSparse` (the 3x3 blocks
+    of :meth:`PDS.block_matrix`, compressed); kept in :mod:`tibrick.diskcache` as
+    :func:`build` is, keyed by the discretisation's arrays."""
+    from .. import diskcache
+    from .blocksparse import BlockSparse, from_matrix
+
+    names = ("col", "cross_id", "cross", "diag_id", "diag")
+    k = None
+    if _cached(p.n_bodies):
+        k = diskcache.key("pds-assembled", p.n_bodies, float(p.d), *(getattr(p, f) for f in _FIELDS), *_sources())
+        hit = diskcache.get_arrays("pds-assembled", k)
+        if hit is not None and set(names) <= set(hit):
+            return BlockSparse(**{f: hit[f] for f in names})
+    op = from_matrix(p.block_matrix())
+    if k is not None:
+        diskcache.put_arrays("pds-assembled", k, {f: getattr(op, f) for f in names})
+    return op
 
 
 def bloch_matrix(cell, tensors, xi) -> np.ndarray:

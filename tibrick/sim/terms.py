@@ -251,9 +251,9 @@ class PDSAssembled(BlockSparseTerm):
     per-triangle outputs (strains)."""
 
     def __init__(self, pds, name: str = "pds"):
-        from ..operators.blocksparse import from_matrix
+        from ..operators.pds import assembled
 
-        super().__init__(from_matrix(pds.block_matrix()), "stiffness", name)
+        super().__init__(assembled(pds), "stiffness", name)
         self.pds = pds
 
 
