@@ -502,14 +502,7 @@ class Integrator:
         e = ti.Vector.zero(ti.f64, self.n_e)
         if ti.static(energy):                   # a of the terms alone, as in _kick_drift
             if want != 0:
-                for lane in range(L):
-                    i = g * L + lane
-                    fdl = [ti.Vector([fdm[m][k, lane] for k in ti.static(range(3))])
-                           for m in ti.static(range(len(self.damp)))]
-                    e += self._energy_body(i, st.tag[i], p, t_new - dt,
-                                           ti.Vector([a[k][lane] for k in ti.static(range(3))]),
-                                           ti.Vector([fk[k, lane] for k in ti.static(range(3))]), fdl,
-                                           ti.Vector([wi[k][lane] for k in ti.static(range(3))]), True)
+                e = self._energy_lanes(g, p, t_new - dt, a, fk, fdm, wi)
         wn = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
         for k in ti.static(range(3)):
             ak = a[k]
@@ -553,6 +546,72 @@ class Integrator:
         return e
 
     @ti.func
+    def _energy_lanes(self, g, p, t, a, fk, fdm: ti.template(), wi: ti.template()):
+        """:meth:`_energy_body` of the L bodies of group g, all of the dominant class (free,
+        never prescribed), summed over the lanes: a, wi (3 L-vectors each) the terms'
+        acceleration and w_n, fk and fdm[m] (3, L) the stiffness and damping forces.
+        Computed per component as L-vectors (f64 for the sums), so that the energy step
+        of a "lanes" state costs about what its plain step does."""
+        L = ti.static(self.state.lanes)
+        st = self.state
+        dt = ti.static(self.dt)
+        m0, m2 = ti.static(self.fast_mass[0], self.fast_mass[2])
+        gacc = ti.Vector.zero(self.ft, 3)
+        if ti.static(self.has_ground):
+            gacc = self.ground.at(t)
+        x = [ti.Vector([ti.cast(self.X[g * L + lane][d], ti.f64) for lane in ti.static(range(L))])
+             for d in ti.static(range(2))]
+        kin_u = ti.Vector.zero(ti.f64, L)
+        kin_t = ti.Vector.zero(ti.f64, L)
+        pot = ti.Vector.zero(ti.f64, L)
+        nrm = ti.Vector.zero(ti.f64, L)
+        ang = ti.Vector.zero(ti.f64, L)
+        mom = [ti.Vector.zero(ti.f64, L) for _ in ti.static(range(2))]
+        half = [ti.Vector.zero(ti.f64, L) for _ in ti.static(range(len(self.damp) + len(self.diag)))]
+        gh = ti.Vector.zero(ti.f64, L)
+        for k in ti.static(range(3)):
+            acc = a[k]
+            if ti.static(self.has_ground and k < 2):
+                acc = a[k] - gacc[k]
+            if ti.static(self.beta[k] != 0.0):
+                acc = acc - ti.static(2.0 * self.beta[k] / self.dt) * wi[k]
+            vk = wi[k] + ti.static(0.5 * self.dt) * acc
+            v64 = ti.cast(vk, ti.f64)
+            uk = st.Uc[k][g, p]
+            fkk = ti.Vector([fk[k, lane] for lane in ti.static(range(L))])
+            if ti.static(k < 2):
+                kin_u += ti.static(0.5 * m0) * v64 * v64
+                mom[k] += m0 * v64
+                ang += (m0 * x[0] * v64) if ti.static(k == 1) else (-m0 * x[1] * v64)
+            else:
+                kin_t += ti.static(0.5 * m2) * v64 * v64
+                ang += m2 * v64
+            pot += -0.5 * ti.cast(uk * fkk, ti.f64)
+            nrm += ti.cast(uk * uk + wi[k] * wi[k], ti.f64)
+            wv = wi[k] + vk
+            for m in ti.static(range(len(self.damp))):
+                fdk = ti.Vector([fdm[m][k, lane] for lane in ti.static(range(L))])
+                half[m] += -0.25 * dt * ti.cast(fdk * wv, ti.f64)
+            for m in ti.static(range(len(self.diag))):
+                if ti.static(self.diag_beta[m][k] != 0.0):
+                    half[ti.static(len(self.damp) + m)] += ti.static(self.diag_beta[m][k] * self.fast_mass[k]) \
+                        * v64 * v64
+            if ti.static(self.has_ground and k < 2):
+                gh += ti.static(-0.25 * self.dt * m0) * ti.cast(gacc[k] * wv, ti.f64)
+        e = ti.Vector.zero(ti.f64, self.n_e)
+        e[0], e[1], e[2] = kin_u.sum(), kin_t.sum(), pot.sum()
+        e[3], e[4], e[5], e[6] = mom[0].sum(), mom[1].sum(), ang.sum(), nrm.sum()
+        for j in ti.static(range(len(self.D))):
+            e[ti.static(7 + j)] = half[j].sum()
+            for lane in ti.static(range(L)):
+                e[ti.static(7 + len(self.D) + j)] += self.D[j][g * L + lane]
+        if ti.static(self.has_ground):
+            e[ti.static(self._ng)] = gh.sum()
+            for lane in ti.static(range(L)):
+                e[ti.static(self._ng + 1)] += self.WG[g * L + lane]
+        return e
+
+    @ti.func
     def _accel_tables(self, i, c, p):
         """a_n from every explicit term by the tables, and the stiffness force alone."""
         fk = self._sum([t.force(i, c, self.state.U, p) for t in ti.static(self.stiff)])
@@ -593,17 +652,23 @@ class Integrator:
 
     @ti.kernel
     def _k_accel_rows(self, t: ti.f64, p: ti.i32, s: ti.i32, indptr: ti.template(), col: ti.template(),
-                      wt: ti.template(), out: ti.template()):
+                      wt: ti.template(), out: ti.template(), uout: ti.template(), with_u: ti.template()):
         """out[s, r] = sum_e wt[e] a_n(col[e]) over row r's entries (a CSR row per probe):
-        pass 1, if any, then only the sampled bodies."""
+        pass 1, if any, then only the sampled bodies; ``with_u``: uout[s, r] the same sum
+        of u_n."""
         self._prepass(self.state.U, p)
         if ti.static(self.serial_reduce):               # the CPU: a few rows, one thread
             ti.loop_config(serialize=True)
         for r in range(indptr.shape[0] - 1):
             acc = ti.Vector.zero(self.ft, 3)
+            uacc = ti.Vector.zero(self.ft, 3)
             for e in range(indptr[r], indptr[r + 1]):
                 acc += wt[e] * self._accel_body(col[e], p, t)
+                if ti.static(with_u):
+                    uacc += wt[e] * self.state.U[col[e], p]
             out[s, r] = acc
+            if ti.static(with_u):
+                uout[s, r] = uacc
 
     @ti.kernel
     def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
@@ -960,13 +1025,16 @@ class Integrator:
         self._k_accel(self.t, self.state.parity, out)
         return out.astype(np.float64)
 
-    def sample_accelerations(self, indptr, col, weights, out, slot: int) -> None:
+    def sample_accelerations(self, indptr, col, weights, out, slot: int, u_out=None) -> None:
         """``out[slot, r] = sum_e weights[e] a_n(col[e])`` on the device for the CSR rows
         (``indptr`` (R + 1,), ``col``, ``weights`` Taichi fields; ``out`` a (S, R) vec3
         field), computing a_n (:meth:`accelerations`) only for those bodies after pass 1
-        of the terms that have one (:class:`~tibrick.sim.sampling.DeviceSampler`)."""
+        of the terms that have one (:class:`~tibrick.sim.sampling.DeviceSampler`); with
+        ``u_out`` (a field like ``out``) also ``u_out[slot, r] = sum_e weights[e] u_n(col[e])``
+        in the same launch (a launch costs 40 to 85 us on the CPU)."""
         self._check_live()
-        self._k_accel_rows(self.t, self.state.parity, int(slot), indptr, col, weights, out)
+        self._k_accel_rows(self.t, self.state.parity, int(slot), indptr, col, weights, out,
+                           out if u_out is None else u_out, u_out is not None)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
         """(u_n, v_n), each (N, 3) float64."""

@@ -9,8 +9,8 @@ host; :meth:`DeviceSampler.to_numpy` fetches the whole record once at the end.
 
 With ``accelerations=True`` (probes) each sample also records ``W @ a_n``, the
 integrator's acceleration at that step (:meth:`tibrick.sim.integrator.Integrator.
-sample_accelerations`: one kernel, pass 1 of the terms that have one, then only
-the sampled bodies), fetched by :meth:`DeviceSampler.accelerations`.
+sample_accelerations`: one kernel for u and a_n, pass 1 of the terms that have one,
+then only the sampled bodies), fetched by :meth:`DeviceSampler.accelerations`.
 """
 
 import numpy as np
@@ -71,9 +71,10 @@ class DeviceSampler:
         if self.with_accel and (integrator is None or integrator.state is not state):
             raise ValueError("an acceleration sampler needs the integrator of the state it samples")
         if self.n_rows:
-            self._gather(self.count, state.u_field(), state.parity)
-            if self.with_accel:
-                integrator.sample_accelerations(self.indptr, self.col, self.w, self.abuf, self.count)
+            if self.with_accel:                   # u and a_n in one launch
+                integrator.sample_accelerations(self.indptr, self.col, self.w, self.abuf, self.count, self.buf)
+            else:
+                self._gather(self.count, state.u_field(), state.parity)
         self.count += 1
 
     def records(self) -> dict:
