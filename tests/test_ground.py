@@ -205,7 +205,7 @@ def test_work_base_is_the_work_of_the_base_reactions(tmp_path, method, damping):
 
     sys_ = from_scene(sc).system
     n, dt = time_steps(4 * T1, 0.9 * sys_.dt_crit())
-    snaps = np.arange(0, n + 1, 2) * dt
+    snaps = np.minimum(np.arange(0, n + 1, 2) * dt, sc.time.t_end)   # n dt can pass t_end by an ulp
     res = run(sc.replace(output={"snapshots": [float(s) for s in snaps[1:]]}))
     model = res.model
     K, C = sys_.stiffness_matrix(), sys_.damping_matrix()

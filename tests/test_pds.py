@@ -340,3 +340,23 @@ def test_pds_kept_between_runs_is_the_built_one(tmp_path, monkeypatch):
     pds.build(m, stiffer.tensors, stiffer.cell.thickness)
     pds.build(_wall("jagged"), LAT.tensors, LAT.cell.thickness)
     assert len(calls) == 3
+
+
+@pytest.mark.parametrize("kernel", ["assembled", "triangles"])
+def test_dt_crit_kept_between_runs_is_the_computed_one(tmp_path, monkeypatch, kernel):
+    """System.dt_crit's disk cache for PDS (keyed by the block tables when every term is
+    block-sparse, else by the assembled K): a second system of the same operator loads
+    the first's dt_crit without solving; another operator does not hit it."""
+    from tibrick.sim import system as sysmod
+
+    monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
+    solves = []
+    real = sysmod.System._dt_crit
+    monkeypatch.setattr(sysmod.System, "_dt_crit", lambda self, *a: solves.append(1) or real(self, *a))
+    m = _wall("straight", 6, 5, fixed=["bottom"])
+    d1 = pds_system(m, LAT, kernel=kernel).dt_crit()
+    d2 = pds_system(m, LAT, kernel=kernel).dt_crit()
+    assert d1 == d2 and len(solves) == 1
+    stiffer = LatticeModel.bricks(length=0.065, height=0.035, thickness=0.04, k=2e12)
+    d3 = pds_system(m, stiffer, kernel=kernel).dt_crit()
+    assert len(solves) == 2 and d3 < d1

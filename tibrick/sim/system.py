@@ -115,7 +115,16 @@ class System:
             pairs = ("pairs", m.n_bodies, m.contact_a, m.contact_b, m.contact_type,
                      rbsm.pair_operators(m, m.k, m.h))
             return _cached_dt_crit(m, tol, pairs, lambda: assemble.dt_crit(m, tol), ("omega_max", tol))
-        mats = (self.stiffness_matrix(),) + ((self.damping_matrix(),) if damp else ())
+        # terms on block-sparse operators are keyed by their tables (the assembled PDS of the
+        # ch. 4 wall: 11 MB, no assembly; the CSR took 0.3 s to build and hash), others by K
+        if all(type(t).matrix is BlockSparseTerm.matrix for t in stiff + damp):
+            from .. import diskcache
+            from ..operators import blocksparse
+
+            mats = (diskcache.source_digest(blocksparse),) + tuple(
+                x for t in stiff + damp for x in (t.kind, t.op.col, t.op.cross_id, t.op.cross, t.op.diag_id, t.op.diag))
+        else:
+            mats = (self.stiffness_matrix(),) + ((self.damping_matrix(),) if damp else ())
         return _cached_dt_crit(self.model, tol, mats, lambda: self._dt_crit(stiff, damp, tol))
 
     def _dt_crit(self, stiff, damp, tol):
