@@ -31,11 +31,12 @@ from taichi.lang import impl as _ti_impl
 from ..errors import InputError
 from ..vocab import LAYOUTS
 
-# bodies per group of the "lanes" layout.  Taichi 1.7 vectorises for the CPU that LLVM 15
-# names for the host, and it names this machine's (AMD family 26) "generic" x86-64: SSE2,
-# 128-bit vectors (seen in the IR); measured on the ch. 4 wall's step against "aos"
-# (interleaved, two runs): f64 2 lanes 1.23-1.26 x, 4 lanes 1.31-1.34 x; f32 4 lanes
-# 1.24-1.25 x, 8 lanes 1.28-1.30 x (and 0.16 s more compilation per process)
+# bodies per group of the "lanes" layout.  Taichi 1.7.4 compiles CPU kernels for baseline
+# x86-64 on every host ("target-cpu"="x86-64", SSE2: 128-bit vectors, no FMA, seen in the IR on
+# an AVX-512 Zen 5 and an AVX2 Zen 3); measured on the ch. 4 wall's step against "aos"
+# (interleaved): Zen 5 f64 2 lanes 1.23-1.26 x, 4 lanes 1.31-1.34 x, f32 4 lanes 1.24-1.25 x,
+# 8 lanes 1.28-1.30 x (and 0.16 s more compilation per process); Zen 3 f64 1.25 / 1.23 /
+# 1.23 x with 2 / 4 / 8 lanes, f32 1.13 / 1.13 / 1.18 x (medians, wide quartiles)
 LANES = 4
 
 
