@@ -1,6 +1,7 @@
-"""tibrick.plot.worker: ``tibrick run`` draws energy.png and probes.png in a second process
-that imported matplotlib while the run went on; the files are those of an in-process
-run, a failed write is the same OSError, and a dead worker means drawing in-process."""
+"""tibrick.plot.worker: ``tibrick run`` draws energy.png, probes.png and the snapshots'
+field maps in drawing processes that imported matplotlib while the run went on; the files
+are those of an in-process run, a failed write is the same OSError, and a dead worker means
+drawing in-process."""
 import errno
 import subprocess
 import sys
@@ -81,3 +82,64 @@ def test_tibrick_run_with_the_worker_writes_the_pictures(tmp_path):
     for name in (rundir.ENERGY_PLOT, rundir.PROBES_PLOT):
         assert (out / name).stat().st_size > 1000
         assert name in rundir.read_manifest(out)
+
+
+def _snapshots(run, times=(0.0005, 0.001, 0.0015)):
+    """A run directory with snapshots of a 30 x 24 brick wall (a ring of u2)."""
+    from tibrick.geometry.builder import build_wall
+
+    x = build_wall(nx=30, ny=24, pattern="running_bond").x
+    (run / "snapshots").mkdir(parents=True)
+    for t in times:
+        r = np.hypot(x[:, 0] - x[:, 0].mean(), x[:, 1] - x[:, 1].mean())
+        u = np.zeros((len(x), 3))
+        u[:, 1] = np.exp(-((r - 4000.0 * t * 0.05) / 0.05) ** 2)
+        np.savez(run / "snapshots" / f"t_{t:g}.npz", x=x, u=u, v=np.zeros_like(u))
+    return run
+
+
+@pytest.mark.parametrize("kill", [None, 0])
+def test_snapshot_maps_in_the_workers_are_those_drawn_here(tmp_path, monkeypatch, kill):
+    """Half of the snapshots to each worker (and, with one killed, its half drawn here):
+    the same files, bytes, order and details as :func:`render_snapshot` in this process."""
+    from tibrick.plot import render_snapshot
+    from tibrick.theory.continuum import LatticeModel
+
+    monkeypatch.setenv(worker.ENV, "1")
+    lm = LatticeModel.bricks()
+    here, there = _snapshots(tmp_path / "here"), _snapshots(tmp_path / "there")
+    fields = ["umag", "u2", "hydrostatic"]
+    want_d, got_d = [], []
+    want = render_snapshot(here, fields, lm, source_xy="center", details=want_d, width_px=400)
+    with worker.start() as w:
+        if kill is not None:
+            w.procs[kill].kill()
+            w.procs[kill].wait()
+        got = w.render_snapshots(there, fields, lm, source_xy="center", details=got_d, width_px=400)
+    assert [Path(p).name for p in got] == [Path(p).name for p in want]
+    assert len(got) == 9
+    for p in want:
+        assert (here / Path(p).name).read_bytes() == (there / Path(p).name).read_bytes()
+    def strip(d):
+        return [{k: v for k, v in e.items() if k != "path"} for e in d]
+    assert strip(got_d) == strip(want_d)
+    assert [Path(e["path"]).name for e in got_d] == [Path(p).name for p in got]
+
+
+def test_a_failed_map_write_in_the_worker_is_the_same_oserror(tmp_path, monkeypatch):
+    from tibrick.theory.continuum import LatticeModel
+
+    monkeypatch.setenv(worker.ENV, "1")
+    run = _snapshots(tmp_path / "run")
+    (tmp_path / "f").write_text("a file where the pictures would go")
+    with worker.start() as w:
+        with pytest.raises(OSError) as got:
+            w.render_snapshots(run, ["umag"], LatticeModel.bricks(), out_dir=tmp_path / "f" / "x", width_px=300)
+    assert got.value.errno == errno.ENOTDIR
+
+
+def test_split_keeps_the_order():
+    assert worker._split([1, 2, 3, 4, 5], 2) == [[1, 2, 3], [4, 5]]
+    assert worker._split([1], 2) == [[1]]
+    assert worker._split([], 2) == [[]]
+    assert sum(worker._split(list(range(7)), 3), []) == list(range(7))

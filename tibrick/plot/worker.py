@@ -10,8 +10,11 @@ the model, compiles and steps, then waits on its stdin (at nice 19: on the CPU i
 only what the run leaves; measured, at the default priority the two workers' imports
 slowed the parent's own imports by 0.3 s).  At the end the parent writes
 its data files, then hands ``energy.png`` to one worker and ``probes.png`` to the other
-and waits for both; the workers write their files without touching the run's manifest,
-and the parent records them (one writer of the manifest at a time).
+and waits for both, then the snapshots' field maps, half of the snapshots to each
+(:meth:`PlotWorker.render_snapshots`: matplotlib and scipy.spatial are then never imported
+in the run's own process, and two snapshots are drawn at once); the workers write their
+files without touching the run's manifest, and the parent records them (one writer of the
+manifest at a time).
 
 Jobs and answers are pickles with an 8-byte length in front, on a worker's stdin and
 stdout.  An answer is ``("ok", value)`` or ``("error", kind, args)``; an ``OSError``
@@ -102,6 +105,51 @@ class PlotWorker:
             raise error
         return paths
 
+    def render_snapshots(self, run_dir, fields, lm=None, *, details: list | None = None, **kwargs) -> list[str]:
+        """The field maps of a run's snapshots (:func:`tibrick.plot.maps.render_snapshot`
+        with the same arguments), the snapshots split into consecutive runs, one per live
+        process, drawn side by side; the paths in snapshot order, then field order, as
+        drawn in-process, and ``details`` extended in that order.  The parent records
+        them in the manifest.  A share whose process has gone or failed is drawn here."""
+        from .. import rundir
+
+        files = [str(f) for _, f in rundir.list_snapshots(run_dir)]
+        live = [p for p in self.procs if p.poll() is None][:len(files)]
+        kw = {**kwargs, "fields": list(fields), "lm": lm}
+        shares = [list(a) for a in _split(files, max(1, len(live)))]
+        sent = []
+        for k, share in enumerate(shares):
+            proc = live[k] if k < len(live) else None
+            if proc is not None:
+                try:
+                    _send(proc.stdin, ("render_snapshots", (share, kw), {}))
+                    sent.append(proc)
+                    continue
+                except (OSError, pickle.PickleError, TypeError, AttributeError):
+                    pass
+            sent.append(None)
+        paths, error = [], None
+        for share, proc in zip(shares, sent):
+            answer = None
+            if proc is not None:
+                try:
+                    answer = _recv(proc.stdout)
+                except (OSError, EOFError, pickle.PickleError):
+                    answer = None
+            if answer is not None and answer[0] == "ok":
+                got, dets = answer[1]
+            elif answer is not None and answer[1] == "OSError":
+                error = error or OSError(*answer[2])
+                continue
+            else:                       # no worker, or it failed otherwise: draw here, where it raises as it would
+                got, dets = _render_snapshots(share, kw)
+            paths += got
+            if details is not None:
+                details.extend(dets)
+        if error is not None:
+            raise error
+        return paths
+
     def close(self) -> None:
         procs, self.procs = self.procs, []
         for proc in procs:
@@ -128,7 +176,31 @@ class PlotWorker:
         self.close()
 
 
-#: drawing processes: energy.png and probes.png are drawn side by side
+def _split(items: list, n: int) -> list[list]:
+    """``items`` in ``n`` consecutive runs of sizes differing by at most one (none empty
+    unless ``items`` is)."""
+    n = max(1, min(n, len(items)))
+    q, r = divmod(len(items), n)
+    out, i = [], 0
+    for k in range(n):
+        j = i + q + (1 if k < r else 0)
+        out.append(items[i:j])
+        i = j
+    return out
+
+
+def _render_snapshots(files: list, kw: dict) -> tuple[list[str], list[dict]]:
+    """The maps of these snapshot files: (paths, details), in file order, then field order."""
+    from .maps import render_snapshot
+
+    paths, details = [], []
+    for f in files:
+        paths += render_snapshot(f, details=details, **kw)
+    return paths, details
+
+
+#: drawing processes: energy.png and probes.png are drawn side by side, and so are the
+#: snapshots' field maps (half of the snapshots each)
 PROCESSES = 2
 
 
@@ -154,9 +226,9 @@ def _warm_up() -> None:
     """Import what drawing needs and draw a small figure into memory (fonts, text layout)."""
     import io
 
-    from .maps import _mpl
+    from . import maps          # the field maps' module too (scipy.spatial: 0.3 s), while the run goes on
 
-    _, Figure, Canvas = _mpl()
+    _, Figure, Canvas = maps._mpl()
     fig = Figure(figsize=(3, 2), dpi=50)
     Canvas(fig)
     ax = fig.subplots(2, 1, sharex=True)[0]
@@ -174,7 +246,8 @@ def serve(stdin=None, stdout=None) -> None:
     from . import series
 
     _warm_up()
-    jobs = {"render_energy": series.render_energy, "render_probes": series.render_probes}
+    jobs = {"render_energy": series.render_energy, "render_probes": series.render_probes,
+            "render_snapshots": _render_snapshots}
     while True:
         try:
             name, args, kwargs = _recv(stdin)

@@ -184,9 +184,10 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
       handle_signals: SIGINT / SIGTERM stop the run at the next chunk boundary with a
         checkpoint and ``summary.json`` ``"status": "interrupted"`` (raises
         :class:`~tibrick.errors.Interrupted`); ``tibrick run`` sets it.
-      plots: what draws ``energy.png`` and ``probes.png`` (an object with
-        ``render_run_series``, e.g. :class:`tibrick.plot.worker.PlotWorker`: ``tibrick
-        run``'s drawing process); default: this process.
+      plots: what draws ``energy.png``, ``probes.png`` and the snapshots' field maps (an
+        object with ``render_run_series`` and ``render_snapshots``, e.g.
+        :class:`tibrick.plot.worker.PlotWorker`: ``tibrick run``'s drawing processes);
+        default: this process.
 
     Checkpoints (``output.checkpoint_every``) and :func:`resume`: docs/interface.md.
     """
@@ -780,17 +781,21 @@ def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, 
              probe_points=res.summary.get("probe_points") or (), name=scene.name)
     if not render or not res.snapshots:
         return
-    from .. import plot as rnd
-
     src = tuple(res.model.x[pulses[0].body]) if pulses else "center"
     overlay = bool(pulses) and scene.output.overlay_fronts
     details: list = []
-    res.images = rnd.render_snapshot(out, scene.output.fields, res.lattice, source_xy=src,
-                                     overlay=overlay, nbr=res.model.neighbours(), details=details, pds=pds)
+    if plots is None:
+        from ..plot import render_snapshot as maps
+    else:                                           # side by side in the drawing processes
+        maps = plots.render_snapshots
+    res.images = maps(out, scene.output.fields, res.lattice, source_xy=src,
+                      overlay=overlay, nbr=res.model.neighbours(), details=details, pds=pds)
     rundir.record(out, res.images)
     res.summary["images"] = [{"file": Path(d["path"]).name, "field": d["field"], "t": d["t"],
                               "max_abs": d["vmax"], "unit": d["unit"]} for d in details]
     if frames:
+        from .. import plot as rnd
+
         kind = res.lattice.cell.shape.kind
         over = None
         if overlay:
