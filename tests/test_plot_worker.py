@@ -120,8 +120,10 @@ def test_snapshot_maps_in_the_workers_are_those_drawn_here(tmp_path, monkeypatch
     assert len(got) == 9
     for p in want:
         assert (here / Path(p).name).read_bytes() == (there / Path(p).name).read_bytes()
+
     def strip(d):
         return [{k: v for k, v in e.items() if k != "path"} for e in d]
+
     assert strip(got_d) == strip(want_d)
     assert [Path(e["path"]).name for e in got_d] == [Path(p).name for p in got]
 
