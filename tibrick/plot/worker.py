@@ -66,27 +66,24 @@ class PlotWorker:
         """The first process (None once closed)."""
         return self.procs[0] if self.procs else None
 
-    def render_run_series(self, run_dir, *args, **kwargs) -> list[str]:
-        """Draw ``energy.png`` and ``probes.png``, one per process, side by side; the
-        parent adds them to the manifest.  A drawing whose process has gone is drawn
-        here."""
-        from .. import rundir
-        from . import series
-
-        jobs = series.run_series_jobs(run_dir, *args, **kwargs)
+    def _dispatch(self, jobs: list, procs: list) -> tuple[list, OSError | None]:
+        """Each job ``(name, args, kwargs, here)`` to its process (``procs[k]``; None: no
+        process), side by side; returns the answers in job order and the first OSError a
+        worker reported (its job gives no answer).  A job whose process has gone, or that
+        failed there otherwise, runs here (``here(*args, **kwargs)``), where it raises as
+        it would."""
         sent = []
-        for k, (name, a, kw) in enumerate(jobs):
-            proc = self.procs[k] if k < len(self.procs) else None
+        for (name, a, kw, _), proc in zip(jobs, procs):
             if proc is not None and proc.poll() is None:
                 try:
-                    _send(proc.stdin, (name, a, {**kw, "record": False}))
+                    _send(proc.stdin, (name, a, kw))
                     sent.append(proc)
                     continue
-                except OSError:
+                except (OSError, pickle.PickleError, TypeError, AttributeError):
                     pass
             sent.append(None)
-        paths, error = [], None
-        for (name, a, kw), proc in zip(jobs, sent):
+        answers, error = [], None
+        for (_, a, kw, here), proc in zip(jobs, sent):
             answer = None
             if proc is not None:
                 try:
@@ -94,11 +91,24 @@ class PlotWorker:
                 except (OSError, EOFError, pickle.PickleError):
                     answer = None
             if answer is not None and answer[0] == "ok":
-                paths.append(answer[1])
+                answers.append(answer[1])
             elif answer is not None and answer[1] == "OSError":
                 error = error or OSError(*answer[2])
-            else:                       # no worker, or it failed otherwise: draw here, where it raises as it would
-                paths.append(getattr(series, name)(*a, **{**kw, "record": False}))
+            else:                       # no worker, or it failed otherwise: run here
+                answers.append(here(*a, **kw))
+        return answers, error
+
+    def render_run_series(self, run_dir, *args, **kwargs) -> list[str]:
+        """Draw ``energy.png`` and ``probes.png``, one per process, side by side; the
+        parent adds them to the manifest.  A drawing whose process has gone is drawn
+        here."""
+        from .. import rundir
+        from . import series
+
+        jobs = [(name, a, {**kw, "record": False}, getattr(series, name))
+                for name, a, kw in series.run_series_jobs(run_dir, *args, **kwargs)]
+        procs = [self.procs[k] if k < len(self.procs) else None for k in range(len(jobs))]
+        paths, error = self._dispatch(jobs, procs)
         if paths:
             rundir.record(run_dir, paths)
         if error is not None:
@@ -116,38 +126,15 @@ class PlotWorker:
         files = [str(f) for _, f in rundir.list_snapshots(run_dir)]
         live = [p for p in self.procs if p.poll() is None][:len(files)]
         kw = {**kwargs, "fields": list(fields), "lm": lm}
-        shares = [list(a) for a in _split(files, max(1, len(live)))]
-        sent = []
-        for k, share in enumerate(shares):
-            proc = live[k] if k < len(live) else None
-            if proc is not None:
-                try:
-                    _send(proc.stdin, ("render_snapshots", (share, kw), {}))
-                    sent.append(proc)
-                    continue
-                except (OSError, pickle.PickleError, TypeError, AttributeError):
-                    pass
-            sent.append(None)
-        paths, error = [], None
-        for share, proc in zip(shares, sent):
-            answer = None
-            if proc is not None:
-                try:
-                    answer = _recv(proc.stdout)
-                except (OSError, EOFError, pickle.PickleError):
-                    answer = None
-            if answer is not None and answer[0] == "ok":
-                got, dets = answer[1]
-            elif answer is not None and answer[1] == "OSError":
-                error = error or OSError(*answer[2])
-                continue
-            else:                       # no worker, or it failed otherwise: draw here, where it raises as it would
-                got, dets = _render_snapshots(share, kw)
+        jobs = [("render_snapshots", (share, kw), {}, _render_snapshots) for share in _split(files, len(live))]
+        answers, error = self._dispatch(jobs, live + [None] * (len(jobs) - len(live)))
+        if error is not None:
+            raise error
+        paths = []
+        for got, dets in answers:
             paths += got
             if details is not None:
                 details.extend(dets)
-        if error is not None:
-            raise error
         return paths
 
     def close(self) -> None:
