@@ -213,9 +213,9 @@ def _warm_up() -> None:
     """Import what drawing needs and draw a small figure into memory (fonts, text layout)."""
     import io
 
-    from . import maps          # the field maps' module too (scipy.spatial: 0.3 s), while the run goes on
+    from .maps import _mpl      # the field maps' module, scipy.spatial with it (the time series use it too)
 
-    _, Figure, Canvas = maps._mpl()
+    _, Figure, Canvas = _mpl()
     fig = Figure(figsize=(3, 2), dpi=50)
     Canvas(fig)
     ax = fig.subplots(2, 1, sharex=True)[0]
