@@ -22,6 +22,7 @@ FRAMES = ("relative", "total")                  # output.frame: outputs relative
 DOFS = ("u1", "u2", "theta3")                   # per-body generalised coordinates, in this order
 STRIPS = ("horizontal", "vertical")             # [analysis] strips
 FIELDS = ("umag", "u1", "u2", "theta3", "hydrostatic", "max_shear")   # output.fields
+STRAIN_FIELDS = ("hydrostatic", "max_shear")   # the fields that need the neighbour table (strains)
 SIGNED_FIELDS = ("u1", "u2", "theta3", "hydrostatic")
 FIELD_UNITS = {"umag": "m", "u1": "m", "u2": "m", "theta3": "rad", "hydrostatic": "", "max_shear": ""}  # strains: 1
 ANIMATIONS = ("none", "mp4", "gif")

@@ -53,7 +53,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..vocab import DOFS, FIELDS as FIELD_NAMES, SIGNED_FIELDS
+from ..vocab import DOFS, FIELDS as FIELD_NAMES, SIGNED_FIELDS, STRAIN_FIELDS
 
 MIN_SLOTS = 6
 
@@ -316,7 +316,7 @@ def field(name: str, x: np.ndarray, u: np.ndarray, nbr=None, *, shape_kind: str 
         return np.hypot(u[:, 0], u[:, 1])
     if name in DOFS:
         return u[:, DOFS.index(name)].copy()
-    if name in ("hydrostatic", "max_shear"):
+    if name in STRAIN_FIELDS:
         if nbr is None:
             if shape_kind is None:
                 raise ValueError(f"field {name!r} needs nbr or shape_kind to find neighbours")
@@ -329,14 +329,14 @@ def fields(names, x, u, nbr=None, *, shape_kind=None, half=None, radius=None) ->
     """Several fields at once; neighbours and strains are computed once."""
     names = list(names)
     out = {}
-    if any(nm in ("hydrostatic", "max_shear") for nm in names):
+    if any(nm in STRAIN_FIELDS for nm in names):
         if nbr is None:
             if shape_kind is None:
                 raise ValueError("strain fields need nbr or shape_kind to find neighbours")
             nbr = neighbour_table(x, shape_kind, half, radius)
         st = strain_fields(x, u, nbr)
     for nm in names:
-        out[nm] = st[nm] if nm in ("hydrostatic", "max_shear") else field(nm, x, u)
+        out[nm] = st[nm] if nm in STRAIN_FIELDS else field(nm, x, u)
     return out
 
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from .. import rundir
 from ..errors import InputError
+from ..vocab import STRAIN_FIELDS
 from ..analysis import fields as _fields
 from .maps import _field_figure, _scale, _title, default_overlays
 
@@ -110,7 +111,7 @@ def animate_snapshots(run_dir, field: str, out_path, lm=None, source_xy="center"
         snap = rundir.read_snapshot(f)
         if x is None:
             x = np.asarray(snap["x"], float)
-            if field in ("hydrostatic", "max_shear"):
+            if field in STRAIN_FIELDS:
                 tab = _fields.neighbour_table(x, shape_kind, half, radius)
         frames.append((snap["t"] if snap["t"] is not None else float(len(frames)),
                        _fields.field(field, x, snap["u"], tab)))

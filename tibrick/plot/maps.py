@@ -53,7 +53,7 @@ from scipy.spatial import cKDTree
 from .. import rundir
 from ..analysis import fields as _fields
 from ..analysis import fronts as _fronts
-from ..vocab import FIELD_UNITS
+from ..vocab import FIELD_UNITS, STRAIN_FIELDS
 
 # figure margins in pixels: left, right (colour bar), top (title), bottom (axis label)
 _MARGINS = (78, 120, 44, 54)
@@ -596,10 +596,10 @@ def render_snapshot(run_dir_or_npz, fields: Iterable[str] = ("umag",), lm=None,
     raster = None
     tab = None
     geom = None
-    strains = any(fn in ("hydrostatic", "max_shear") for fn in fields)
+    strains = any(fn in STRAIN_FIELDS for fn in fields)
     tri_fields = [fn for fn in fields if fn in TRIANGLE_FRONTS] if pds is not None else []
     body_fields = [fn for fn in fields if fn not in tri_fields]
-    strains = strains and any(fn in ("hydrostatic", "max_shear") for fn in body_fields)
+    strains = strains and any(fn in STRAIN_FIELDS for fn in body_fields)
     verts = None
     for ts, f in snaps:
         snap = rundir.read_snapshot(f)

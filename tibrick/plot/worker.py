@@ -31,6 +31,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from ..vocab import STRAIN_FIELDS
+
 _ROOT = str(Path(__file__).resolve().parent.parent.parent)    # the folder that holds the tibrick package
 _LEN = struct.Struct("<Q")
 # set to "0" to draw in the run's own process (no worker)
@@ -126,6 +128,8 @@ class PlotWorker:
         files = [str(f) for _, f in rundir.list_snapshots(run_dir)]
         live = [p for p in self.procs if p.poll() is None][:len(files)]
         kw = {**kwargs, "fields": list(fields), "lm": lm}
+        if not any(f in STRAIN_FIELDS for f in kw["fields"]):
+            kw.pop("nbr", None)     # only the strain fields read it (N x 6 ints: not worth a pickle)
         jobs = [("render_snapshots", (share, kw), {}, _render_snapshots) for share in _split(files, len(live))]
         answers, error = self._dispatch(jobs, live + [None] * (len(jobs) - len(live)))
         if error is not None:

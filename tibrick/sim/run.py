@@ -33,7 +33,7 @@ from ..errors import InputError, Interrupted, NumericalError
 from ..geometry.model import Model
 from ..scene import Scene, load as load_scene
 from ..theory.continuum import LatticeModel
-from ..vocab import ENERGY_COLUMNS, ENERGY_EXTRA
+from ..vocab import ENERGY_COLUMNS, ENERGY_EXTRA, STRAIN_FIELDS
 from . import watchdog
 from .integrator import Integrator
 from .sampling import DeviceSampler
@@ -744,7 +744,7 @@ def locate_points(scene, model: Model, pulses=()) -> dict:
 def _field(name, model, u):
     from ..analysis.fields import field as fld
 
-    return fld(name, model.x, u, model.neighbours() if name in ("hydrostatic", "max_shear") else None)
+    return fld(name, model.x, u, model.neighbours() if name in STRAIN_FIELDS else None)
 
 
 def _write(res: RunResult, scene: Scene, out: Path, frames, anim_field, pulses, render: bool,
