@@ -69,7 +69,8 @@ def taichi():
     sets it), and anything else printed during the import goes to standard error.
     """
     mod = sys.modules.get("taichi")
-    if mod is not None:
+    if mod is not None:                 # imported before tibrick: its patches all the same
+        _short_source_info()
         return mod
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
     with stdout_to_stderr():
@@ -102,6 +103,66 @@ def _short_source_info() -> None:
 
     get_pos_info._tibrick_short = True
     ctx.get_pos_info = get_pos_info
+    _cached_source()
+
+
+def _cached_source() -> None:
+    """Read each kernel's and ``ti.func``'s source once per process.
+
+    Taichi 1.7 inlines a ``ti.func`` by parsing its source anew at every call site
+    (``kernel_impl._get_tree_and_ctx``: ``inspect.getsourcefile`` and
+    ``getsourcelines``, which look the module up and tokenize the file, and a
+    ``textwrap.fill`` of every line): on the ch. 4 wall 278 such reads in a warm
+    run, a fifth of the kernels' transform.  A function's source cannot change
+    within a process (Python compiled it from what was read), so both reads are
+    kept per function object (weakly: a redefined function is read afresh) and
+    each line's fill per text; the tree is still parsed anew each time (Taichi's
+    transform annotates it).  Idempotent; a Taichi without these names keeps
+    its own."""
+    import textwrap
+    import types
+    import weakref
+
+    try:
+        import taichi.lang.kernel_impl as ki
+    except ImportError:
+        return
+    if getattr(ki.getsourcelines, "_tibrick_cached", False) or not all(
+            hasattr(ki, n) for n in ("getsourcelines", "getsourcefile", "textwrap")):
+        return
+    read_lines, read_file = ki.getsourcelines, ki.getsourcefile
+    lines: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+    files: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+    filled: dict = {}
+
+    def getsourcelines(obj):
+        try:
+            src, start = lines[obj]
+        except (KeyError, TypeError):
+            src, start = read_lines(obj)
+            with contextlib.suppress(TypeError):      # not weakly referable: not kept
+                lines[obj] = (tuple(src), start)
+        return list(src), start
+
+    def getsourcefile(obj):
+        try:
+            return files[obj]
+        except (KeyError, TypeError):
+            f = read_file(obj)
+            with contextlib.suppress(TypeError):
+                files[obj] = f
+            return f
+
+    def fill(text, **kw):
+        key = (text, tuple(sorted(kw.items())))
+        out = filled.get(key)
+        if out is None:
+            out = filled[key] = textwrap.fill(text, **kw)
+        return out
+
+    getsourcelines._tibrick_cached = True
+    ki.getsourcelines, ki.getsourcefile = getsourcelines, getsourcefile
+    ki.textwrap = types.SimpleNamespace(fill=fill, dedent=textwrap.dedent)
 
 
 def _quiet_init(ti, **kwargs) -> None:

@@ -1,0 +1,77 @@
+"""tibrick.runtime's patches of Taichi's source handling (``_short_source_info``,
+``_cached_source``): each function's source is read once per process, a kernel built
+from it is the same, and Taichi's errors still name the file, line and text."""
+import importlib.util
+import inspect
+import sys
+
+import numpy as np
+import pytest
+
+from tibrick import runtime
+
+
+def _module(tmp_path, name, text):
+    path = tmp_path / f"{name}.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod, path
+
+
+SOURCE = '''
+import taichi as ti
+
+@ti.func
+def twice(a):
+    return {factor} * a
+
+@ti.kernel
+def five_uses(x: ti.types.ndarray()):
+    for i in range(x.shape[0]):
+        x[i] = twice(x[i]) + twice(1.0) + twice(2.0) + twice(twice(3.0))
+'''
+
+
+def test_a_func_inlined_at_five_sites_is_read_once(tmp_path, monkeypatch):
+    runtime.init("cpu", "f64")
+    mod, _ = _module(tmp_path, "tb_src_once", SOURCE.format(factor="2.0"))
+    calls = []
+    real = inspect.getsourcelines
+
+    def counting(obj):
+        calls.append(getattr(obj, "__name__", obj))
+        return real(obj)
+
+    monkeypatch.setattr(inspect, "getsourcelines", counting)
+    x = np.array([1.0, 4.0])
+    mod.five_uses(x)
+    np.testing.assert_allclose(x, [2 + 2 + 4 + 12, 8 + 2 + 4 + 12])
+    assert calls.count("twice") == 1 and calls.count("five_uses") == 1, calls
+
+
+def test_a_redefined_func_is_read_afresh(tmp_path):
+    runtime.init("cpu", "f64")
+    a, _ = _module(tmp_path, "tb_src_a", SOURCE.format(factor="2.0"))
+    x = np.array([1.0])
+    a.five_uses(x)
+    assert x[0] == pytest.approx(20.0)
+    b, _ = _module(tmp_path, "tb_src_b", SOURCE.format(factor="3.0"))   # same names, new text
+    y = np.array([1.0])
+    b.five_uses(y)
+    assert y[0] == pytest.approx(3 + 3 + 6 + 27)
+
+
+def test_taichi_errors_still_name_file_line_and_text(tmp_path):
+    runtime.init("cpu", "f64")
+    ti = runtime.taichi()
+    bad = SOURCE.format(factor="2.0").replace("return {factor} * a".format(factor="2.0"),
+                                              "return 2.0 * a + undefined_name")
+    mod, path = _module(tmp_path, "tb_src_bad", bad)
+    with pytest.raises(ti.TaichiCompilationError) as err:
+        mod.five_uses(np.array([1.0]))
+    msg = str(err.value)
+    line = bad.splitlines().index("    return 2.0 * a + undefined_name") + 1
+    assert f'File "{path}", line {line}' in msg and "undefined_name" in msg, msg
