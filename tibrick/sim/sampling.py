@@ -47,10 +47,43 @@ class DeviceSampler:
         self.serial = runtime.arch() == "cpu"
         self.abuf = (ti.Vector.field(3, ft, shape=(max(self.n_samples, 1), max(self.n_rows, 1)))
                      if self.with_accel else None)
-        self.indptr.from_numpy(w.indptr.astype(np.int32))
-        if w.nnz:
-            self.col.from_numpy(w.indices.astype(np.int32))
-            self.w.from_numpy(w.data.astype(runtime.np_float()))
+        self._npf = runtime.np_float()
+        self._fetched = None                      # (count, u, a): the last fetch of the record
+        # one upload and one fetch kernel per sampler, not Taichi's from_numpy / to_numpy,
+        # which instantiate a kernel per field (each about 30 ms of transform and cache
+        # load in every process: 9 of them for a run's two samplers)
+        col, val = (w.indices, w.data) if w.nnz else (np.zeros(1), np.zeros(1))     # (fields of 1: unread)
+        self._k_upload(w.indptr.astype(np.int32), col.astype(np.int32), val.astype(self._npf))
+
+    @ti.kernel
+    def _k_upload(self, indptr: ti.types.ndarray(), col: ti.types.ndarray(), w: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
+        for r in range(indptr.shape[0]):
+            self.indptr[r] = indptr[r]
+        ti.loop_config(serialize=True)
+        for e in range(col.shape[0]):
+            self.col[e] = col[e]
+            self.w[e] = w[e]
+
+    @ti.kernel
+    def _k_fetch(self, u: ti.types.ndarray(), a: ti.types.ndarray()):
+        for k, r in ti.ndrange(u.shape[0], u.shape[1]):
+            for d in ti.static(range(3)):
+                u[k, r, d] = self.buf[k, r][d]
+                if ti.static(self.with_accel):
+                    a[k, r, d] = self.abuf[k, r][d]
+
+    def _fetch(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """(u, a) of the record so far, (count, n_rows, 3) in its own precision (a None
+        without accelerations): one launch, kept until the next sample."""
+        if self._fetched is None or self._fetched[0] != self.count:
+            u = np.zeros((self.count, self.n_rows, 3), self._npf)
+            a = np.zeros((self.count if self.with_accel else 1, self.n_rows if self.with_accel else 1, 3),
+                         self._npf)
+            if self.count and self.n_rows:
+                self._k_fetch(u, a)
+            self._fetched = (self.count, u, a if self.with_accel else None)
+        return self._fetched[1], self._fetched[2]
 
     @ti.kernel
     def _gather(self, k: ti.i32, U: ti.template(), p: ti.i32):
@@ -80,9 +113,10 @@ class DeviceSampler:
     def records(self) -> dict:
         """The samples so far in the record's own precision (a checkpoint: :meth:`restore`):
         ``u`` (count, n_rows, 3) and, with accelerations, ``a``."""
-        out = {"u": self.buf.to_numpy()[: self.count]}
+        u, a = self._fetch()
+        out = {"u": u.copy()}
         if self.with_accel:
-            out["a"] = self.abuf.to_numpy()[: self.count]
+            out["a"] = a.copy()
         return out
 
     def restore(self, rec: dict) -> None:
@@ -98,12 +132,13 @@ class DeviceSampler:
             full[: have.shape[0]] = have
             fld.from_numpy(full)
             self.count = int(have.shape[0])
+        self._fetched = None
 
     def to_numpy(self) -> np.ndarray:
         """(count, n_rows, 3) float64: the record so far."""
         if not self.n_rows:
             return np.zeros((self.count, 0, 3))
-        return self.buf.to_numpy()[: self.count].astype(np.float64)
+        return self._fetch()[0].astype(np.float64)
 
     def accelerations(self) -> np.ndarray:
         """(count, n_rows, 3) float64: the W @ a_n record so far (``accelerations=True``)."""
@@ -111,4 +146,4 @@ class DeviceSampler:
             raise ValueError("this sampler records no accelerations (accelerations=False)")
         if not self.n_rows:
             return np.zeros((self.count, 0, 3))
-        return self.abuf.to_numpy()[: self.count].astype(np.float64)
+        return self._fetch()[1].astype(np.float64)
