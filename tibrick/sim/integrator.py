@@ -58,6 +58,7 @@ from .. import runtime
 from ..errors import InputError, NumericalError
 from .classes import FAST, FIXED, PRESCRIBED, body_classes, dominant
 from .excite import GroundTable, PulseTable
+from .lanes import LanesPath, fast_groups
 from .state import State
 from .terms import Context
 
@@ -97,7 +98,7 @@ def energy_block(n: int, arch: str, lanes: int = 1) -> int:
 
 
 @ti.data_oriented
-class Integrator:
+class Integrator(LanesPath):
     """One simulation of a system: its state, and velocity Verlet over its terms.
 
     Args:
@@ -229,14 +230,11 @@ class Integrator:
         self._half0 = np.zeros(len(self.dissipative))                       # its value at set_state
         mass = model.mass_diag()[tab["rep"]]
         invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
-        L = self.state.lanes
         self.lanes_path = bool(layout == "lanes" and lanes_ok and not self.pre)
         self.n_groups = self.state.groups if layout == "lanes" else 0
         gfast = np.zeros(1, np.int32)
         if self.lanes_path:
-            fast_body = np.zeros(self.n_groups * L, bool)
-            fast_body[:n] = tab["flags"][tab["cls"]] == FAST
-            gfast = fast_body.reshape(self.n_groups, L).all(axis=1).astype(np.int32)
+            gfast = fast_groups(tab["flags"][tab["cls"]] == FAST, self.state.lanes, self.n_groups)
             self.fast_mass = [float(self.npf(v)) for v in model.mass_diag()[fast_rep]]   # as cmass holds it
         self.gfast = ti.field(ti.i32, shape=len(gfast))
         self.fast_groups = int(gfast.sum()) if self.lanes_path else 0
@@ -454,161 +452,6 @@ class Integrator:
         elif commit != 0:                       # one w buffer: it is the state's own
             self.state.set_w(i, q, wq)
         self.state.set_u(i, q, un)
-        return e
-
-    @ti.func
-    def _step_group(self, g, p, t_new, energy: ti.template(), want=0):
-        """One step of group g's L bodies ("lanes" state): all of the dominant class ->
-        :meth:`_kick_drift_lanes`, else body by body by the tables (:meth:`_step_body`);
-        with ``energy`` and ``want`` != 0 the group's share of the energies (the
-        bodies' shares added in body order), zeros otherwise."""
-        L = ti.static(self.state.lanes)
-        e = ti.Vector.zero(ti.f64, self.n_e)
-        if self.gfast[g] != 0:
-            e = self._kick_drift_lanes(g, p, t_new, energy, want)
-        else:
-            for lane in range(L):                   # a run-time loop: one copy of the body code
-                i = g * L + lane
-                if i < self.N:
-                    e += self._step_body(i, p, t_new, energy, want, False)
-        return e
-
-    @ti.func
-    def _kick_drift_lanes(self, g, p, t_new, energy: ti.template(), want):
-        """:meth:`_kick_drift` (``fast``) of the L bodies of group g, each quantity an
-        L-vector per component: the same kick, drift and dissipation records; with
-        ``energy`` and ``want`` != 0 the group's share of step n's energies
-        (:meth:`_energy_body` per body, in a run-time loop over the lanes: one copy of
-        its code, from the forces of the step)."""
-        L = ti.static(self.state.lanes)
-        st = self.state
-        q = 1 - p
-        pw_, qw_ = p * ti.static(int(st.two_w)), q * ti.static(int(st.two_w))   # w's buffers (one: 0)
-        dt = ti.static(self.dt)
-        fk = ti.Matrix.zero(self.ft, 3, L)
-        for t in ti.static(self.stiff):
-            fk += t.force_lanes(g, st.U, p)
-        fdm = [t.force_lanes(g, st.W, p) for t in ti.static(self.damp)]
-        f = fk
-        for m in ti.static(range(len(self.damp))):
-            f += fdm[m]
-        gacc = ti.Vector.zero(self.ft, 3)
-        if ti.static(self.has_ground):
-            gacc = self.ground.at(t_new - dt)
-        # per component k an L-vector over the lanes (one Taichi statement each)
-        wi = [st.Wc[k][g, pw_] for k in ti.static(range(3))]
-        a = [ti.Vector([f[k, lane] for lane in ti.static(range(L))]) * ti.static(self.fast_invm[k])
-             for k in ti.static(range(3))]
-        e = ti.Vector.zero(ti.f64, self.n_e)
-        if ti.static(energy):                   # a of the terms alone, as in _kick_drift
-            if want != 0:
-                e = self._energy_lanes(g, p, t_new - dt, a, fk, fdm, wi)
-        wn = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
-        for k in ti.static(range(3)):
-            ak = a[k]
-            if ti.static(self.has_ground and k < 2):
-                ak = a[k] - gacc[k]
-            if ti.static(self.beta[k] != 0.0):
-                b = ti.static(self.beta[k])
-                wn[k] = (wi[k] * (1.0 - b) + dt * ak) / (1.0 + b)
-            else:
-                wn[k] = wi[k] + dt * ak
-        commit = 1                              # want = 2: the energies only (Integrator.energy)
-        if ti.static(energy):
-            if want == 2:
-                commit = 0
-        if commit != 0:
-            mid = [0.5 * (wi[k] + wn[k]) for k in ti.static(range(3))]
-            for m in ti.static(range(len(self.damp))):
-                pw = ti.Vector([fdm[m][0, lane] for lane in ti.static(range(L))]) * mid[0]
-                for k in ti.static(range(1, 3)):
-                    pw += ti.Vector([fdm[m][k, lane] for lane in ti.static(range(L))]) * mid[k]
-                for lane in ti.static(range(L)):
-                    self.D[m][g * L + lane] += -dt * ti.cast(pw[lane], ti.f64)
-            for m in ti.static(range(len(self.diag))):
-                for k in ti.static(range(3)):
-                    if ti.static(self.diag_beta[m][k] != 0.0):
-                        om = ti.cast(mid[k], ti.f64)
-                        dk = ti.static(2.0 * self.diag_beta[m][k] * self.fast_mass[k]) * om * om
-                        for lane in ti.static(range(L)):
-                            self.D[ti.static(len(self.damp) + m)][g * L + lane] += dk[lane]
-            if ti.static(self.has_ground):
-                wg = ti.static(-self.dt * self.fast_mass[0]) * (
-                    ti.cast(gacc[0], ti.f64) * ti.cast(mid[0], ti.f64) + ti.cast(gacc[1], ti.f64) * ti.cast(mid[1], ti.f64))
-                for lane in ti.static(range(L)):
-                    self.WG[g * L + lane] += wg[lane]
-        for k in ti.static(range(3)):
-            st.Uc[k][g, q] = st.Uc[k][g, p] + dt * wn[k]
-            if ti.static(st.two_w):
-                st.Wc[k][g, qw_] = wn[k]
-            elif commit != 0:                   # one w buffer: it is the state's own
-                st.Wc[k][g, qw_] = wn[k]
-        return e
-
-    @ti.func
-    def _energy_lanes(self, g, p, t, a, fk, fdm: ti.template(), wi: ti.template()):
-        """:meth:`_energy_body` of the L bodies of group g, all of the dominant class (free,
-        never prescribed), summed over the lanes: a, wi (3 L-vectors each) the terms'
-        acceleration and w_n, fk and fdm[m] (3, L) the stiffness and damping forces.
-        Computed per component as L-vectors (f64 for the sums), so that the energy step
-        of a "lanes" state costs about what its plain step does."""
-        L = ti.static(self.state.lanes)
-        st = self.state
-        dt = ti.static(self.dt)
-        m0, m2 = ti.static(self.fast_mass[0], self.fast_mass[2])
-        gacc = ti.Vector.zero(self.ft, 3)
-        if ti.static(self.has_ground):
-            gacc = self.ground.at(t)
-        x = [ti.Vector([ti.cast(self.X[g * L + lane][d], ti.f64) for lane in ti.static(range(L))])
-             for d in ti.static(range(2))]
-        kin_u = ti.Vector.zero(ti.f64, L)
-        kin_t = ti.Vector.zero(ti.f64, L)
-        pot = ti.Vector.zero(ti.f64, L)
-        nrm = ti.Vector.zero(ti.f64, L)
-        ang = ti.Vector.zero(ti.f64, L)
-        mom = [ti.Vector.zero(ti.f64, L) for _ in ti.static(range(2))]
-        half = [ti.Vector.zero(ti.f64, L) for _ in ti.static(range(len(self.damp) + len(self.diag)))]
-        gh = ti.Vector.zero(ti.f64, L)
-        for k in ti.static(range(3)):
-            acc = a[k]
-            if ti.static(self.has_ground and k < 2):
-                acc = a[k] - gacc[k]
-            if ti.static(self.beta[k] != 0.0):
-                acc = acc - ti.static(2.0 * self.beta[k] / self.dt) * wi[k]
-            vk = wi[k] + ti.static(0.5 * self.dt) * acc
-            v64 = ti.cast(vk, ti.f64)
-            uk = st.Uc[k][g, p]
-            fkk = ti.Vector([fk[k, lane] for lane in ti.static(range(L))])
-            if ti.static(k < 2):
-                kin_u += ti.static(0.5 * m0) * v64 * v64
-                mom[k] += m0 * v64
-                ang += (m0 * x[0] * v64) if ti.static(k == 1) else (-m0 * x[1] * v64)
-            else:
-                kin_t += ti.static(0.5 * m2) * v64 * v64
-                ang += m2 * v64
-            pot += -0.5 * ti.cast(uk * fkk, ti.f64)
-            nrm += ti.cast(uk * uk + wi[k] * wi[k], ti.f64)
-            wv = wi[k] + vk
-            for m in ti.static(range(len(self.damp))):
-                fdk = ti.Vector([fdm[m][k, lane] for lane in ti.static(range(L))])
-                half[m] += -0.25 * dt * ti.cast(fdk * wv, ti.f64)
-            for m in ti.static(range(len(self.diag))):
-                if ti.static(self.diag_beta[m][k] != 0.0):
-                    half[ti.static(len(self.damp) + m)] += ti.static(self.diag_beta[m][k] * self.fast_mass[k]) \
-                        * v64 * v64
-            if ti.static(self.has_ground and k < 2):
-                gh += ti.static(-0.25 * self.dt * m0) * ti.cast(gacc[k] * wv, ti.f64)
-        e = ti.Vector.zero(ti.f64, self.n_e)
-        e[0], e[1], e[2] = kin_u.sum(), kin_t.sum(), pot.sum()
-        e[3], e[4], e[5], e[6] = mom[0].sum(), mom[1].sum(), ang.sum(), nrm.sum()
-        for j in ti.static(range(len(self.D))):
-            e[ti.static(7 + j)] = half[j].sum()
-            for lane in ti.static(range(L)):
-                e[ti.static(7 + len(self.D) + j)] += self.D[j][g * L + lane]
-        if ti.static(self.has_ground):
-            e[ti.static(self._ng)] = gh.sum()
-            for lane in ti.static(range(L)):
-                e[ti.static(self._ng + 1)] += self.WG[g * L + lane]
         return e
 
     @ti.func
