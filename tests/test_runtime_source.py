@@ -75,3 +75,32 @@ def test_taichi_errors_still_name_file_line_and_text(tmp_path):
     msg = str(err.value)
     line = bad.splitlines().index("    return 2.0 * a + undefined_name") + 1
     assert f'File "{path}", line {line}' in msg and "undefined_name" in msg, msg
+
+
+def _both(frame):
+    """(fast, real) getframeinfo of ``frame`` (paused at one line: the caller's)."""
+    with runtime.fast_frame_lines():
+        fast = inspect.getframeinfo(frame)
+        wide = inspect.getframeinfo(frame, context=3)        # other sizes: the real answer
+    return fast, inspect.getframeinfo(frame), wide
+
+
+def test_fast_frame_lines_gives_the_same_line_and_puts_inspect_back():
+    real = inspect.getframeinfo
+    fast, want, wide = _both(sys._getframe())
+    assert inspect.getframeinfo is real
+    assert tuple(fast) == tuple(want), (fast, want)
+    assert fast.code_context[0].strip() == "fast, want, wide = _both(sys._getframe())"
+    assert len(wide.code_context) == 3
+
+
+def test_fast_frame_lines_does_not_scan_the_modules(monkeypatch):
+    def scan(*a, **k):
+        raise AssertionError("inspect.getmodule called")
+
+    frame = sys._getframe()
+    with runtime.fast_frame_lines():
+        monkeypatch.setattr(inspect, "getmodule", scan)
+        info = inspect.getframeinfo(frame)
+        monkeypatch.undo()
+    assert info.code_context[0].strip() == "info = inspect.getframeinfo(frame)"   # the frame runs this line
