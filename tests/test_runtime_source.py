@@ -104,3 +104,14 @@ def test_fast_frame_lines_does_not_scan_the_modules(monkeypatch):
         info = inspect.getframeinfo(frame)
         monkeypatch.undo()
     assert info.code_context[0].strip() == "info = inspect.getframeinfo(frame)"   # the frame runs this line
+
+
+def test_fast_frame_lines_on_a_frame_without_source_answers_as_inspect_does():
+    code = compile("import sys\nframe = sys._getframe()\n", "<no such file>", "exec")
+    ns = {}
+    exec(code, ns)
+    want = inspect.getframeinfo(ns["frame"])
+    with runtime.fast_frame_lines():
+        got = inspect.getframeinfo(ns["frame"])
+    assert want.code_context is None and got.code_context is None
+    assert (got.filename, got.lineno, got.function, got.index) == (want.filename, want.lineno, want.function, None)

@@ -89,9 +89,10 @@ def fast_frame_lines():
     (``kernel_impl._inside_class``: ``inspect.getframeinfo``, which first maps the
     frame to its module by a scan of ``sys.modules``, about 0.7 ms a call on this
     project's machine).  ``import taichi`` decorates Taichi's own kernels so:
-    measured 0.39 -> 0.29 s for the import (Zen 3).  The same line comes back (the
-    real function answers whatever this one does not: other context sizes, frames
-    without a readable file)."""
+    measured 0.39 -> 0.25 s for the import (Zen 3).  The same line comes back; a
+    frame without readable source (importlib's, frozen, the enclosing frame of every
+    kernel defined at a module's top level) gets no lines, as the real function
+    answers after its search fails; other context sizes go to the real function."""
     import inspect
     import linecache
 
@@ -102,8 +103,8 @@ def fast_frame_lines():
             return real(frame, context)
         code = frame.f_code
         line = linecache.getline(code.co_filename, frame.f_lineno, frame.f_globals)
-        if not line:
-            return real(frame, context)
+        if not line:                    # no source (frozen: importlib), as the real one answers
+            return inspect.Traceback(code.co_filename, frame.f_lineno, code.co_name, None, None)
         return inspect.Traceback(code.co_filename, frame.f_lineno, code.co_name, [line], 0)
 
     inspect.getframeinfo = getframeinfo
