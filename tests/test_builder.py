@@ -190,3 +190,74 @@ def test_contacts_kept_between_runs_are_the_searched_ones(tmp_path, monkeypatch)
     bld.build_wall("running_bond", 12, 9, edges="jagged", **kw)
     bld.build_wall("stack_bond", 12, 9, **kw)
     assert len(calls) == 3
+
+
+def _sorted_pairs(p):
+    p = np.asarray(p, np.int64).reshape(-1, 2)
+    return p[np.lexsort((p[:, 1], p[:, 0]))]
+
+
+@pytest.mark.parametrize("n, reach, dup", [(0, 1.0, 0), (1, 1.0, 0), (2, 5.0, 0), (60, 0.2, 0), (2000, 0.04, 10),
+                                           (3000, 0.0, 10), (500, 3.0, 0)])
+def test_pairs_within_finds_what_the_kd_tree_finds(n, reach, dup):
+    """The cell list (small packings) and scipy's k-d tree give the same pairs:
+    random points, coincident ones, reach 0 and a reach wider than the cloud."""
+    from scipy.spatial import cKDTree
+
+    from tibrick.geometry.builder import pairs_within
+
+    x = np.random.default_rng(n).random((n, 2)) * 2.0 - 0.5
+    x[:dup] = x[0] if n else x[:dup]
+    want = cKDTree(x).query_pairs(reach, output_type="ndarray") if n else np.zeros((0, 2))
+    got = pairs_within(x, reach)
+    assert got.dtype == np.int64 and np.all(got[:, 0] < got[:, 1])
+    assert np.array_equal(_sorted_pairs(got), _sorted_pairs(want))
+
+
+@pytest.mark.parametrize("pattern, edges", [("running_bond", "straight"), ("running_bond", "jagged"),
+                                            ("stack_bond", "straight")])
+def test_small_wall_contacts_by_cell_list_equal_the_kd_tree_ones(pattern, edges, monkeypatch):
+    """A wall built with the cell list equals the one built with the k-d tree: the same
+    contacts in the same order, types and operators (and spheres likewise)."""
+    import dataclasses
+
+    from tibrick.geometry import builder as bld
+
+    def both(build):
+        monkeypatch.setattr(bld, "KDTREE_MIN", 10**9)
+        a = build()
+        monkeypatch.setattr(bld, "KDTREE_MIN", 0)
+        return a, build()
+
+    for m1, m2 in (both(lambda: bld.build_wall(pattern, 13, 9, edges=edges)),
+                   both(lambda: bld.build_hex_circle(8.0, 0.5))):
+        for f in ("contact_a", "contact_b", "contact_type"):
+            assert np.array_equal(getattr(m1, f), getattr(m2, f)) and getattr(m1, f).dtype == getattr(m2, f).dtype
+        for c1, c2 in zip(m1.type_contacts, m2.type_contacts, strict=True):
+            for fld in dataclasses.fields(c1):
+                assert np.array_equal(np.asarray(getattr(c1, fld.name)), np.asarray(getattr(c2, fld.name)))
+
+
+def test_pairs_within_fuzzed_against_the_kd_tree():
+    """Random clouds (clustered, on a grid, coincident, huge or tiny coordinates)."""
+    hypothesis = pytest.importorskip("hypothesis")
+    from hypothesis import given, settings, strategies as st
+    from scipy.spatial import cKDTree
+
+    from tibrick.geometry.builder import pairs_within
+
+    coords = st.one_of(st.floats(-10, 10), st.sampled_from([0.0, 0.5, 1.0, -1.0]), st.floats(1e6, 1e6 + 1))
+    points = st.lists(st.tuples(coords, coords), max_size=60)
+
+    @settings(max_examples=200, deadline=None, derandomize=True, database=None)
+    @given(points, st.one_of(st.floats(1e-3, 5.0), st.sampled_from([0.0, 0.5, 1.0])))
+    def check(pts, reach):
+        x = np.array(pts, float).reshape(-1, 2)
+        want = cKDTree(x).query_pairs(reach, output_type="ndarray") if len(x) else np.zeros((0, 2))
+        got = {tuple(p) for p in pairs_within(x, reach).tolist()}
+        want = {tuple(p) for p in np.asarray(want, np.int64).reshape(-1, 2).tolist()}
+        for i, j in got ^ want:          # only a pair at the reach itself may fall either side of it
+            assert abs(math.dist(x[i], x[j]) - reach) <= 1e-12 * max(reach, 1.0), (i, j, x[i], x[j])
+
+    check()
+    assert hypothesis

@@ -6,8 +6,8 @@
 * :func:`build_hex_circle`: hexagonally packed spheres inside a circle (ch. 3).
 
 Contacts are found generically (and kept in :mod:`tibrick.diskcache` for the next run of
-the same packing, :func:`find_contacts`): candidate pairs come from a k-d tree (O(N log N)),
-and :func:`tibrick.geometry.lattice.touching` decides each *class* of pair, a class being
+the same packing, :func:`find_contacts`): candidate pairs come from a cell list
+(:func:`pairs_within`, O(N)) or, for large packings, scipy's k-d tree (O(N log N)), and :func:`tibrick.geometry.lattice.touching` decides each *class* of pair, a class being
 the two shapes and the centre offset (rounded to 1e-9 of a body size): a regular
 packing has a handful of classes however many bodies it has, so ``touching``
 and :func:`tibrick.operators.contact.pair_matrix` run a handful of times.  Contacts whose
@@ -102,11 +102,56 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
     return out
 
 
-def _search_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray, rtol: float):
-    """:func:`find_contacts` by the k-d tree, and (T, 2) the pair (a, b) whose offset made
-    each type's representative contact."""
-    from scipy.spatial import cKDTree          # here: a warm run that hits the cache never imports it
+#: below this many bodies candidate pairs come from :func:`pairs_within` (numpy, no
+#: scipy.spatial: its import, 0.12 to 0.19 s on this project's machine, is most of a
+#: small wall's build), from scipy's k-d tree at and above it
+KDTREE_MIN = CONTACTS_CACHE_MIN
 
+
+def pairs_within(x: np.ndarray, reach: float) -> np.ndarray:
+    """(P, 2) int64: every pair (i, j), i < j, of the points x (N, 2) at most ``reach``
+    apart (|x_j - x_i|^2 <= reach^2), in no particular order: what
+    ``scipy.spatial.cKDTree(x).query_pairs(reach)`` finds.
+
+    A cell list: the points binned into square cells of side ``reach`` (so that two
+    points of cells that are not neighbours are farther apart than ``reach``), and each
+    point paired with the later points of its own cell and with the points of its four
+    "forward" neighbour cells (right, and the three above), so that each pair of cells
+    is visited once.  O(N) time and memory for a packing of bounded density."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    if n < 2 or not reach >= 0:
+        return np.zeros((0, 2), np.int64)
+    side = float(reach) or 1.0                                         # reach 0: coincident points
+    cell = np.floor((x - x.min(0)) / side).astype(np.int64) + 1        # >= 1: a free column left
+    width = int(cell[:, 0].max()) + 2                                  # and one right
+    key = cell[:, 1] * width + cell[:, 0]
+    order = np.argsort(key, kind="stable")
+    sorted_keys = key[order]
+    r2 = float(reach) * float(reach)
+    out = []
+    for dk in (0, 1, width - 1, width, width + 1):
+        start = np.searchsorted(sorted_keys, key + dk, "left")
+        count = np.searchsorted(sorted_keys, key + dk, "right") - start
+        total = int(count.sum())
+        if total == 0:
+            continue
+        i = np.repeat(np.arange(n, dtype=np.int64), count)
+        first = np.repeat(start - (np.cumsum(count) - count), count)   # each run's offset
+        j = order[first + np.arange(total, dtype=np.int64)]
+        keep = i < j if dk == 0 else np.ones(total, bool)
+        i, j = i[keep], j[keep]
+        d = x[j] - x[i]
+        close = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= r2
+        i, j = i[close], j[close]
+        out.append(np.column_stack([np.minimum(i, j), np.maximum(i, j)]))
+    return np.concatenate(out) if out else np.zeros((0, 2), np.int64)
+
+
+def _search_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray, rtol: float):
+    """:func:`find_contacts` from candidate pairs (:func:`pairs_within` below
+    :data:`KDTREE_MIN` bodies, else scipy's k-d tree), and (T, 2) the pair (a, b) whose
+    offset made each type's representative contact."""
     n = len(x)
     empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int32), (),
              np.zeros((0, 6, 6)), np.zeros((0, 6, 6))), np.zeros((0, 2), np.int64)
@@ -114,7 +159,12 @@ def _search_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndar
         return empty
     scale = max(max(s.half[:2]) if s.kind == "box" else s.radius for s in shapes)
     reach = 2.0 * max(_circumradius(s) for s in shapes) * (1.0 + 1e-6)
-    pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
+    if n < KDTREE_MIN:
+        pairs = pairs_within(x, reach)
+    else:
+        from scipy.spatial import cKDTree      # here: a warm run that hits the cache never imports it
+
+        pairs = cKDTree(x).query_pairs(reach, output_type="ndarray")
     if len(pairs) == 0:
         return empty
     pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
