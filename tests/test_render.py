@@ -170,6 +170,29 @@ def test_render_fixed_scale_and_nan(tmp_path):
     assert read(a["path"]).shape[1] == 400
 
 
+def test_map_pixels_are_the_colour_map_of_the_bodies_values(tmp_path):
+    """Inside the axes each pixel is exactly the colour map's colour of the value of the
+    body the raster gives it (the background where none, and for NaN): the map is put
+    on the figure's pixels as it is, not resampled."""
+    import matplotlib
+
+    x = wall(30, 24)
+    vals = np.linspace(0.0, 1.0, len(x)) ** 2
+    vals[:7] = np.nan
+    info = R.render_field(tmp_path / "m.png", x, vals, shape_kind="box", half=(A1, A2), width_px=520,
+                          normalise=False, vmax=1.0)
+    img = read(info["path"])
+    left, top, w, h = info["axes_px"]
+    ext = info["extent"]
+    ras = R.raster_index(x, "box", (w, h), half=(A1, A2), extent=ext)
+    cm = matplotlib.colormaps["turbo"].with_extremes(bad="white")
+    v = np.where(ras.index >= 0, vals[np.maximum(ras.index, 0)], np.nan)[::-1]      # rows from the top
+    want = np.asarray(cm(v, bytes=True))[..., :3].astype(int)
+    got = img[top:top + h, left:left + w]
+    inner = (slice(2, -2), slice(2, -2))                                             # the spines lie on the rim
+    assert np.array_equal(got[inner], want[inner])
+
+
 def test_render_snapshot_files(tmp_path):
     x = wall(60, 50)
     run = tmp_path / "run"

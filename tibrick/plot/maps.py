@@ -243,16 +243,32 @@ def _scale(values, normalise, signed, vmax):
 
 
 class _FieldFigure:
-    """A reusable figure: raster image, colour bar, overlays; for stills and frames."""
+    """A reusable figure: raster image, colour bar, overlays; for stills and frames.
+
+    The raster has one pixel per pixel of the map's axes (:func:`_layout`), so the image
+    is coloured here (the colour map's table, NaN and the bodies' gaps in the
+    background colour) and put onto the figure's pixels as it is (``figimage``, under
+    the axes, whose own face is left out): ``imshow`` resampled it, 1 to 1, at every
+    save (0.17 s of a 2.2-megapixel map on this project's machine, a third of the
+    map).  The colour bar reads the same norm and colour map."""
 
     def __init__(self, raster: Raster, *, width_px, height_px, dpi, cmap, lo, hi, cbar_label,
                  background, xlabel="x (m)", ylabel="y (m)"):
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
         self.raster = raster
-        cm = self._frame(raster.extent, width_px, height_px, dpi, cmap, background, lo, hi)
-        empty = np.ma.masked_all(raster.index.shape)
-        self.im = self.ax.imshow(empty, origin="lower", extent=raster.extent, cmap=cm,
-                                 vmin=lo, vmax=hi, interpolation="nearest", aspect="equal")
-        self._finish(self.im, cbar_label, xlabel, ylabel)
+        self.cmap = self._frame(raster.extent, width_px, height_px, dpi, cmap, background, lo, hi)
+        self.norm = Normalize(vmin=lo, vmax=hi)
+        left, top, aw, ah = self.axes_px
+        if raster.index.shape != (ah, aw):
+            raise ValueError(f"raster of {raster.index.shape[::-1]} px for a map of {aw} x {ah} px")
+        self.image = self.fig.figimage(np.zeros((ah, aw, 4), np.uint8), xo=left, yo=self.size[1] - top - ah,
+                                       origin="lower", zorder=-1)
+        self.ax.patch.set_visible(False)      # the image is the map's background
+        self._bad = np.asarray(self.cmap(np.nan, bytes=True), np.uint8)      # no value: the background
+        self.image.set_data(np.broadcast_to(self._bad, (ah, aw, 4)))
+        self._finish(ScalarMappable(norm=self.norm, cmap=self.cmap), cbar_label, xlabel, ylabel)
 
     def _frame(self, extent, width_px, height_px, dpi, cmap, background, lo, hi):
         """Figure, map axes and colour-bar axes of the layout of :func:`_layout`; the
@@ -293,10 +309,13 @@ class _FieldFigure:
         self.title = self.ax.set_title("")
 
     def set_values(self, data):
+        """Colour the map by ``data`` (N,): body index -> colour-map colour (NaN, and the
+        pixels of no body: the background)."""
         idx = self.raster.index
-        d = np.asarray(data, float)
-        img = np.where(idx >= 0, d[np.maximum(idx, 0)], np.nan)
-        self.im.set_data(np.ma.masked_invalid(img))
+        lo, hi = self.norm.vmin, self.norm.vmax
+        d = (np.asarray(data, float) - lo) / (hi - lo) if hi > lo else np.zeros(len(data))   # what Normalize gives
+        img = np.where(idx >= 0, d[np.maximum(idx, 0)], np.nan)       # NaN: the colour map's "bad" colour
+        self.image.set_data(self.cmap(img, bytes=True))
 
     def set_overlays(self, overlays):
         for ln in self.lines:
