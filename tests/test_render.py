@@ -95,6 +95,34 @@ def test_box_raster_is_the_containing_block():
     assert frac == pytest.approx(expect, rel=0.05)
 
 
+@pytest.mark.parametrize("nx, ny, size, straight, noise", [(30, 20, (300, 120), True, 0.0),
+                                                       (30, 20, (601, 203), False, 2e-6),
+                                                       (60, 80, (997, 1201), True, 1e-6),
+                                                       (7, 5, (1, 1), True, 0.0), (7, 5, (3, 2), True, 0.0)])
+def test_box_raster_painted_equals_the_kd_tree_one(nx, ny, size, straight, noise):
+    """The painted box raster (the default for maps) gives every pixel the box the k-d
+    tree gives it; where the tree finds none (its search stops short of borders
+    shifted by f32-sized noise) the painted box still holds the pixel centre within the
+    tolerance."""
+    from tibrick.plot import maps as M
+
+    x = wall(nx, ny, straight)
+    x = x + noise * np.random.default_rng(nx).standard_normal(x.shape)
+    tree = M.raster_index(x, "box", size, half=(A1, A2), kdtree=True)
+    paint = M.raster_index(x, "box", size, half=(A1, A2), kdtree=False)
+    found = tree.index >= 0
+    assert np.array_equal(paint.index[found], tree.index[found])
+    extra = (paint.index >= 0) & ~found
+    assert extra.mean() < 1e-3
+    xmin, xmax, ymin, ymax = paint.extent
+    gx, gy = np.meshgrid(xmin + (np.arange(size[0]) + 0.5) * (xmax - xmin) / size[0],
+                         ymin + (np.arange(size[1]) + 0.5) * (ymax - ymin) / size[1])
+    b = paint.index[extra]
+    hb = F.box_half_sizes(x, (A1, A2))
+    assert (np.abs(gx[extra] - x[b, 0]) <= hb[b, 0] * (1 + M.BOX_EPS)).all()
+    assert (np.abs(gy[extra] - x[b, 1]) <= hb[b, 1] * (1 + M.BOX_EPS)).all()
+
+
 def test_sphere_raster_discs_and_cells():
     x = hexes(2.0)
     discs = R.raster_index(x, "sphere", (400, 400), radius=0.1, fill=False)
