@@ -300,6 +300,34 @@ def _scale(values, normalise, signed, vmax):
     return data, lo, hi, signed, vmax
 
 
+def _pixel_image_class():
+    """:class:`_PixelImage`, made on first use (matplotlib is imported only to draw)."""
+    global _PixelImage
+    if _PixelImage is None:
+        from matplotlib.image import FigureImage
+
+        class PixelImage(FigureImage):
+            """A figure image of RGBA bytes drawn pixel for pixel: at the figure's own
+            dpi (a PNG of the map) it hands its array to the renderer as it is, which
+            is what matplotlib's resampling gives at scale 1 (the same bytes, measured),
+            without its 0.1 to 0.5 s a map of float conversion and resampling; at
+            any other dpi matplotlib resamples it as usual."""
+
+            def make_image(self, renderer, magnification=1.0, unsampled=False):
+                fig = self.get_figure(root=True)
+                a = self._A
+                if (magnification != 1.0 or renderer.dpi != fig.dpi or a.dtype != np.uint8 or a.ndim != 3
+                        or a.shape[2] != 4 or self.origin != "lower"):
+                    return super().make_image(renderer, magnification, unsampled)
+                return a, float(self.ox), float(self.oy), None
+
+        _PixelImage = PixelImage
+    return _PixelImage
+
+
+_PixelImage = None
+
+
 class _FieldFigure:
     """A reusable figure: raster image, colour bar, overlays; for stills and frames.
 
@@ -323,6 +351,7 @@ class _FieldFigure:
             raise ValueError(f"raster of {raster.index.shape[::-1]} px for a map of {aw} x {ah} px")
         self.image = self.fig.figimage(np.zeros((ah, aw, 4), np.uint8), xo=left, yo=self.size[1] - top - ah,
                                        origin="lower", zorder=-1)
+        self.image.__class__ = _pixel_image_class()   # made by figimage (its bookkeeping), drawn as it is
         self.ax.patch.set_visible(False)      # the image is the map's background
         self._bad = np.asarray(self.cmap(np.nan, bytes=True), np.uint8)      # no value: the background
         self.image.set_data(np.broadcast_to(self._bad, (ah, aw, 4)))
