@@ -221,6 +221,24 @@ def test_map_pixels_are_the_colour_map_of_the_bodies_values(tmp_path):
     assert np.array_equal(got[inner], want[inner])
 
 
+def test_map_image_drawn_as_is_equals_matplotlibs_resampled_one(tmp_path, monkeypatch):
+    """The map's pixels handed to the renderer as they are (maps._PixelImage) give the
+    image matplotlib's own figure image gives (its resampling at scale 1), fronts,
+    legend and colour bar included."""
+    from matplotlib.image import FigureImage
+
+    from tibrick.plot import maps as M
+
+    x = wall(40, 30)
+    vals = ring(x, 0.5, 0.1) * np.sign(x[:, 0] + 1e-9)
+    ovl = R.default_overlays(LatticeModel.bricks(), 2e-4, (0.0, 0.0))
+    kw = dict(shape_kind="box", half=(A1, A2), overlays=ovl, source=(0.0, 0.0), width_px=700, title="u1", t=2e-4)
+    fast = R.render_field(tmp_path / "fast.png", x, vals, **kw)
+    monkeypatch.setattr(M, "_pixel_image_class", lambda: FigureImage)
+    slow = R.render_field(tmp_path / "slow.png", x, vals, **kw)
+    assert np.array_equal(read(fast["path"]), read(slow["path"]))
+
+
 def test_render_snapshot_files(tmp_path):
     x = wall(60, 50)
     run = tmp_path / "run"
