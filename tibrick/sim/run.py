@@ -571,7 +571,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                               ctx.stop.signum)
     if bar is not None:
         bar.close()
-    sim.check_finite()
+    if wd.good_step != sim.state.step:          # the watchdog checked the last step already (u and w finite)
+        sim.check_finite()
 
     # ---- energy bookkeeping
     E = np.array(energy_rows)
