@@ -107,3 +107,19 @@ def test_lanes_fall_back_to_the_per_body_path_without_static_offsets():
         s.set_state(u)
         s.advance(9)
     np.testing.assert_allclose(sim.displacements(), ref.displacements(), rtol=0, atol=1e-13 * np.abs(u).max())
+
+
+def test_default_layout_takes_lanes_only_for_long_runs():
+    """``work`` (bodies x steps) picks the layout when none is given: "lanes" from
+    LANES_MIN_WORK on (and when the work is not known), "aos" below it, and never
+    where the group path cannot run (the serial path)."""
+    from tibrick.sim.integrator import LANES_MIN_WORK, default_layout
+
+    runtime.init("cpu", "f64")
+    model = _model("springs")
+    system = _system("springs", model)
+    for work, want in ((None, "lanes"), (LANES_MIN_WORK, "lanes"), (LANES_MIN_WORK / 2, "aos")):
+        sim = Integrator(system, 2e-7, serial=False, work=work)
+        assert sim.state.layout == want and sim.lanes_path == (want == "lanes"), (work, sim.state.layout)
+    assert Integrator(system, 2e-7, serial=True, work=10 * LANES_MIN_WORK).state.layout == "aos"
+    assert default_layout("cuda", True, None) == "aos" and default_layout("cpu", False, None) == "aos"

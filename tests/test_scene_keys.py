@@ -58,6 +58,8 @@ CASES = [
     ("scene.name", "wall", {"scene.name": "other"}, E, None),
     ("scene.method", "wall", {"scene.method": "pds"}, E, None),
     ("scene.method", "wall", {"scene.method": "pds", "wall.pattern": "stack_bond"}, R, "scene.method"),
+    ("scene.layout", "wall", {"scene.layout": "lanes"}, E, None),          # summary.json's layout
+    ("scene.layout", "wall", {"scene.layout": "lanes4"}, R, "scene.layout"),
     ("damping.mortar_d", "wall", {"scene.method": "pds", "damping.mortar_d": 1e3}, R, "damping.mortar_d"),
     ("wall.pattern", "wall", {"wall.pattern": "stack_bond"}, E, None),
     ("wall.nx", "wall", {"wall.nx": 7}, E, None),

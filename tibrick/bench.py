@@ -22,7 +22,9 @@ bricks, 146,570 bodies) unless told otherwise:
   process, on the same wall with the scene's default outputs (energy, probes and
   strips every 10 steps, energy.png and probes.png; no snapshots), RBSM and PDS:
   the rate from the difference of a long and a short run (so that the fixed costs
-  cancel), beside the kernel rate and scipy.sparse; and the fixed costs of a
+  cancel: both on the layout the long run takes by itself, ``scene.layout = "lanes"``,
+  where the short one alone would take "aos", :data:`~tibrick.sim.integrator.LANES_MIN_WORK`),
+  beside the kernel rate and scipy.sparse; and the fixed costs of a
   first run (empty Taichi and tibrick caches) and a warm one (the same scene
   again): build, dt_crit, compilation, output writing and the rest (imports,
   process start), from each run's ``summary.json``.
@@ -207,6 +209,8 @@ def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
 
 
 E2E_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml"
+# both runs of a pair on one layout, the long run's own ("auto" would give the short run "aos")
+E2E_LAYOUT = "lanes"
 
 
 def _run_child(scene: Path, out: Path, sets: list, env: dict) -> tuple[float, dict]:
@@ -247,7 +251,7 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
         env.setdefault("PYTHONPATH", str(Path(__file__).resolve().parent.parent))
         for method in methods:
             base = [f"wall.nx={nx}", f"wall.ny={ny}", f"time.dt={dt!r}", "output.snapshots=[]",
-                    f"scene.method={method}"]
+                    f"scene.method={method}", f"scene.layout={E2E_LAYOUT}"]
 
             def child(label, n):
                 return _run_child(scene, tmp / f"{method}-{label}", base + [f"time.t_end={n * dt!r}"], env)

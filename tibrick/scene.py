@@ -42,7 +42,7 @@ __all__ = [
 from .vocab import (ABSORBERS, ANIMATIONS, BOUNDARY_KINDS, BRICK_PATTERNS, DOFS, DOMAIN_SHAPES, EDGE_STYLES,  # noqa: F401
                     EDGES, EXCITATION_KINDS, FIELDS, METHODS, OMEGA0_RATIO_MAX, PATTERNS, PERIODIC_AXES, PRECISIONS,
                     STRIPS)
-from .vocab import FRAMES, GROUND_DOFS  # [[excitation]] kind = "ground", output.frame
+from .vocab import FRAMES, GROUND_DOFS, LAYOUT_CHOICES  # [[excitation]] kind = "ground", output.frame
 
 
 #: bodies per course / courses of a brick wall when neither nx/width nor ny/height is given
@@ -59,7 +59,7 @@ SECTIONS = ("scene", "wall", "brick", "particle", "mortar", "boundary", "excitat
             "damping", "analysis", "time", "output")
 
 _KEYS = {
-    "scene": ("name", "method", "precision"),
+    "scene": ("name", "method", "precision", "layout"),
     "wall": ("pattern", "nx", "ny", "width", "height", "edges", "shape", "radius", "opening"),
     "brick": ("length", "height", "thickness", "density"),
     "particle": ("radius", "density"),
@@ -152,6 +152,7 @@ class SceneInfo:
     name: str = "scene"
     method: str = "rbsm"
     precision: str = "f64"
+    layout: str = "auto"         # the state's device storage (tibrick.sim.integrator.default_layout)
 
 
 @dataclass(frozen=True)
@@ -890,6 +891,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
                       "a name of letters, digits and _ . + - (it names the run directory)"),
         method=c.choice(t, "scene", "method", METHODS, "rbsm"),
         precision=c.choice(t, "scene", "precision", PRECISIONS, "f64"),
+        layout=c.choice(t, "scene", "layout", LAYOUT_CHOICES, "auto"),
     )
 
     # [wall]: the pattern first, everything else depends on it

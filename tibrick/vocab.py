@@ -35,4 +35,5 @@ WAVES = ("p", "s")                              # wave types of speeds and front
 ENERGY_COLUMNS = ("t", "kinetic_u", "kinetic_theta", "potential", "dissipated", "total")   # energy.csv
 ENERGY_EXTRA = ("work_base",)                   # energy.csv columns written only when they apply (ground motion)
 LAYOUTS = ("aos", "soa", "vec", "lanes")                 # device storage of the per-body state
+LAYOUT_CHOICES = ("auto",) + LAYOUTS                     # scene.layout: "auto" lets the run choose
 OMEGA0_RATIO_MAX = 0.98      # damping.omega0_ratio at most this: G(omega0) is singular at omega_spin (Ch. 6)

@@ -68,11 +68,21 @@ from .terms import Context
 DEFAULT_LAYOUT = "aos"
 
 
-def default_layout(arch: str, lanes_ok: bool) -> str:
+# "lanes" is chosen for runs of at least this many body-steps: its kernels take longer to
+# transform (0.3 s more in every process on the Zen 3, 0.12 s on the Zen 5) and to compile
+# (the README main job's first run 16.1 s against 11.2 s on "aos"), which 1.2 to 1.3 x faster
+# steps repay after about 1.5 s of stepping on "aos" (7e7 to 2.5e8 body-steps/s)
+LANES_MIN_WORK = 1.5e8
+
+
+def default_layout(arch: str, lanes_ok: bool, work: float | None = None) -> str:
     """The layout an integrator takes when none is given (DEFAULT_LAYOUT): "lanes" on
     the CPU when its group path can run (``lanes_ok``: the parallel path, one dominant
-    class with static offsets, every force term with ``force_lanes``)."""
-    return "lanes" if arch == "cpu" and lanes_ok else DEFAULT_LAYOUT
+    class with static offsets, every force term with ``force_lanes``) and the run is
+    long enough to repay its compilation (``work``, bodies x steps, at least
+    :data:`LANES_MIN_WORK`; None: unknown, taken as long)."""
+    long_enough = work is None or work >= LANES_MIN_WORK
+    return "lanes" if arch == "cpu" and lanes_ok and long_enough else DEFAULT_LAYOUT
 # steps per launch of the parallel kernel: each costs its AST transform in every process
 # (0.14 s a step); measured against 4 (50 interleaved repetitions, ch. 4 wall): plain
 # stepping 0.994 x, the default outputs' 10-step chunks 0.977 x (an energy step and three
@@ -109,7 +119,9 @@ class Integrator(LanesPath):
       dt_crit: the critical step if known; a dt above it raises NumericalError
         unless ``allow_unstable``.
       layout: "aos" | "soa" | "vec" | "lanes" storage of the per-body state (None:
-        :func:`default_layout`).
+        :func:`default_layout`, which ``work`` informs).
+      work: the body-steps the caller means to run (bodies x steps; None: unknown):
+        only for the default layout.
       block: steps per launch of the parallel kernel (>= 1).
       serial: run the steps in one serial kernel (default: below SERIAL_BELOW bodies).
       fast: compile the dominant class's blocks in as constants.
@@ -124,7 +136,7 @@ class Integrator(LanesPath):
                  dt_crit: float | None = None, allow_unstable: bool = False, layout: str | None = None,
                  block: int = DEFAULT_BLOCK, serial: bool | None = None, threads: int | None = None,
                  fast: bool = True, block_dim: int = 0, t_max: float | None = None,
-                 fuse_energy: bool | None = None):
+                 fuse_energy: bool | None = None, work: float | None = None):
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be a positive number, got {dt!r}")
         if not isinstance(block, (int, np.integer)) or block < 1:
@@ -182,7 +194,7 @@ class Integrator(LanesPath):
         lanes_ok = bool(self.has_fast and static_off and not self.serial
                         and all(hasattr(t, "force_lanes") for t in self.stiff + self.damp))
         if layout is None:
-            layout = default_layout(self.settings["arch"], lanes_ok)
+            layout = default_layout(self.settings["arch"], lanes_ok, work)
         self.state = State(n, self.dt, self.ft, self.npf, two_w=bool(self.damp), layout=layout)
         self.pulses = PulseTable(system.pulses, self.dt, self.ft)
         ground = getattr(system, "ground", None)

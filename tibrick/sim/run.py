@@ -328,8 +328,10 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         n_steps, dt = time_steps(scene.time.t_end, dt_req)     # ends exactly at t_end, dt <= dt_req
     dt_adjusted = abs(dt - dt_req) > 1e-12 * dt_req
     ground = setup.system.ground
+    layout = scene.scene.layout
     sim = Integrator(setup.system, dt, dt_crit=dtc, t_max=scene.time.t_end,
-                     allow_unstable=ctx.force or dt > dtc)
+                     allow_unstable=ctx.force or dt > dtc, layout=None if layout == "auto" else layout,
+                     work=float(model.n_bodies) * n_steps)
     sim.set_state(setup.u0)
     warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
@@ -617,7 +619,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     summary = {
         "status": "complete",
         "scene": scene.name, "method": scene.method, "precision": settings["precision"],
-        "arch": settings["arch"], "n_bodies": model.n_bodies, "n_contacts": model.n_contacts,
+        "arch": settings["arch"], "layout": sim.state.layout, "lanes_path": bool(sim.lanes_path),
+        "n_bodies": model.n_bodies, "n_contacts": model.n_contacts,
         "n_steps": n_steps, "dt": dt, "dt_crit": dtc, "t_end": float(scene.time.t_end),
         "dt_requested": dt_req, "dt_adjusted": bool(dt_adjusted),
         "dt_note": (f"dt lowered from {dt_req:.6g} s ({'time.dt' if scene.time.dt != 'auto' else 'dt_safety x dt_crit'}"
