@@ -105,8 +105,9 @@ BOX_EPS = 1e-4
 
 def _paint_boxes(x, hb, px, py, dx: float, dy: float) -> np.ndarray:
     """(H W,) int64: the box (-1: none) that holds each pixel centre (px[c], py[r]) of a
-    grid of spacing (dx, dy), row-major from the bottom row: each box's pixel rectangle enumerated (a pixel more on
-    each side, then the exact test ``|p - x_b| <= hb_b (1 + BOX_EPS)``), and where
+    grid of spacing (dx, dy), row-major from the bottom row: each box's pixel rectangle
+    enumerated (a pixel more on each side, then the exact test
+    ``|p - x_b| <= hb_b (1 + BOX_EPS)``), and where
     several boxes hold a pixel (within the tolerance of a shared border) the one whose
     centre is nearest in the norm max_k |p_k - x_k| / max_b hb_bk, lowest index on a tie:
     what the k-d tree of the other path finds.  O(N + pixels)."""
@@ -158,8 +159,8 @@ def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius
       extent: (xmin, xmax, ymin, ymax); default :func:`body_extent`.
       fill: spheres: fill the hexagonal cells (see module docstring); None = auto.
       kdtree: boxes: find each pixel's box with a k-d tree of the centres (True) or paint
-        each box's pixels (False, :func:`_paint_boxes`: 0.05 s against 0.3 to 0.8 s for
-        the README's 2.2-megapixel maps); None: the tree only when there are more than a
+        each box's pixels (False, :func:`_paint_boxes`: 0.2 to 0.3 s against 0.6 to 1.6 s
+        for the README main job's 2.2-megapixel maps on this project's machine); None: the tree only when there are more than a
         quarter as many boxes as pixels.  Both give each pixel a box that holds its centre
         (within :data:`BOX_EPS`), the nearest one where several do.
     """
