@@ -160,9 +160,10 @@ def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius
       fill: spheres: fill the hexagonal cells (see module docstring); None = auto.
       kdtree: boxes: find each pixel's box with a k-d tree of the centres (True) or paint
         each box's pixels (False, :func:`_paint_boxes`: 0.2 to 0.3 s against 0.6 to 1.6 s
-        for the README main job's 2.2-megapixel maps on this project's machine); None: the tree only when there are more than a
-        quarter as many boxes as pixels.  Both give each pixel a box that holds its centre
-        (within :data:`BOX_EPS`), the nearest one where several do.
+        for the README main job's 2.2-megapixel maps on this project's machine); None:
+        the tree only when there are more than a quarter as many boxes as pixels.  Both
+        give each pixel a box that holds its centre (within :data:`BOX_EPS`), the nearest
+        one where several do.
     """
     x = np.asarray(x, float)
     wpx, hpx = int(size[0]), int(size[1])
@@ -171,14 +172,18 @@ def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius
     xmin, xmax, ymin, ymax = extent
     px = xmin + (np.arange(wpx) + 0.5) * (xmax - xmin) / wpx
     py = ymin + (np.arange(hpx) + 0.5) * (ymax - ymin) / hpx
-    gx, gy = np.meshgrid(px, py)
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
     n = len(x)
+
+    def centres():                          # (H W, 2) pixel centres, for the k-d tree queries
+        gx, gy = np.meshgrid(px, py)
+        return np.column_stack([gx.ravel(), gy.ravel()])
+
     if shape_kind == "box" and kdtree is None:
         kdtree = n * 4 > wpx * hpx            # many bodies a pixel: the tree finds each pixel's fast
     if shape_kind == "box" and not kdtree:
         out = _paint_boxes(x, _fields.box_half_sizes(x, half), px, py, (xmax - xmin) / wpx, (ymax - ymin) / hpx)
     elif shape_kind == "box":
+        pts = centres()
         hb = _fields.box_half_sizes(x, half)
         scale = hb.max(0)
         tree = cKDTree(x / scale)
@@ -209,7 +214,7 @@ def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius
         if fill is None:
             fill = (xmax - xmin) / wpx > 0.5 * r
         reach = r * (2.0 / math.sqrt(3.0) if fill else 1.0) * (1 + 1e-9)
-        _, idx = cKDTree(x).query(pts, k=1, distance_upper_bound=reach, workers=workers)
+        _, idx = cKDTree(x).query(centres(), k=1, distance_upper_bound=reach, workers=workers)
         out = np.where(idx < n, idx, -1).astype(np.int64)
     else:
         raise ValueError(f"shape_kind {shape_kind!r}; allowed: box, sphere")
