@@ -1,5 +1,7 @@
-"""The "lanes" state layout (issue 14): groups of L = 4 bodies whose
-components are L-vectors, stepped L-wide when the whole group is of the dominant class.
+"""The "lanes" state layout (issue 14): groups of L bodies (4 in f64, 8 in f32) whose
+components are L consecutive scalars, stepped L-wide when the whole group is of the
+dominant class, by kernels compiled with Taichi's vectors kept as LLVM vectors
+(``runtime.vector_codegen``).
 
 "Fast path equals reference path": the lanes layout's trajectory, energies, dissipated
 energies and base work equal those of the AoS layout (the per-body path), in f64 and
@@ -23,7 +25,7 @@ from tibrick.theory.continuum import LatticeModel
 CH4 = dict(a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
 DAMPING = {"rotational_zeta": 0.05, "mortar_d": 2e4, "mortar_dbar": 1e4}
 TOL = {"f64": 1e-12, "f32": 2e-5}
-NX, NY = 22, 15                                   # 337 bodies: no multiple of 2 or 4
+NX, NY = 22, 15                                   # 337 bodies: no multiple of 2, 4 or 8
 
 
 def _model(kind):
@@ -77,7 +79,8 @@ def test_lanes_equal_the_per_body_path(kind, precision):
     sim, u1, v1, e1 = _run(kind, precision, "lanes")
     runtime.init("cpu", "f64")
     assert not ref.lanes_path and sim.lanes_path
-    assert sim.state.lanes == LANES
+    assert sim.state.lanes == LANES[precision]
+    assert runtime.taichi().lang.impl.current_cfg().real_matrix_scalarize   # restored after the steps
     assert 0 < sim.fast_groups < sim.n_groups - 1    # some groups L-wide, some body by body
     tol = TOL[precision]
     np.testing.assert_allclose(u1, u0, rtol=0, atol=tol * np.abs(u0).max())
@@ -123,3 +126,52 @@ def test_default_layout_takes_lanes_only_for_long_runs():
         assert sim.state.layout == want and sim.lanes_path == (want == "lanes"), (work, sim.state.layout)
     assert Integrator(system, 2e-7, serial=True, work=10 * LANES_MIN_WORK).state.layout == "aos"
     assert default_layout("cuda", True, None) == "aos" and default_layout("cpu", False, None) == "aos"
+
+
+@pytest.mark.parametrize("precision", ["f64", "f32"])
+def test_vector_codegen_reads_scalar_fields_right_and_restores_the_setting(precision):
+    """``runtime.vector_codegen`` (the lanes path's step kernels): a kernel compiled
+    inside it gives what the scalarised one gives on the reads the lanes path makes
+    (scalar fields, L-vector arithmetic, casts lane by lane), and the setting is back
+    afterwards.  It also records the Taichi 1.7.4 behaviour that the scalar tables work
+    around: a component read of a ti.Vector field is wrong under it (if a later Taichi
+    fixes that, this test says so, and the tables may go back to vector fields)."""
+    runtime.init("cpu", precision)
+    ti = runtime.taichi()
+    ft = runtime.float_type()
+    from tibrick.sim.lanes import F64
+    n = 16
+    s = ti.field(ft, shape=(n, 3))
+    v = ti.Vector.field(3, ft, shape=n)
+    out = ti.field(ti.f64, shape=(2, n, 3))
+
+    def make():
+        @ti.kernel
+        def k(slot: ti.i32):
+            for i in range(n // 4):
+                a = ti.Vector([s[4 * i + lane, 1] for lane in ti.static(range(4))])
+                b = ti.Vector([v[4 * i + lane][1] for lane in ti.static(range(4))])
+                ra = F64[a * 2.0 - a * a, 4]
+                rb = F64[b * 2.0, 4]
+                for lane in ti.static(range(4)):
+                    out[slot, 4 * i + lane, 0] = ra[lane]
+                    out[slot, 4 * i + lane, 1] = rb[lane]
+        return k
+
+    rng = np.random.default_rng(2)
+    vals = rng.standard_normal((n, 3)).astype(runtime.np_float())
+    s.from_numpy(vals)
+    v.from_numpy(vals)
+    cfg = ti.lang.impl.current_cfg()
+    make()(0)
+    with runtime.vector_codegen():
+        assert not cfg.real_matrix_scalarize
+        make()(1)
+    assert cfg.real_matrix_scalarize
+    o = out.to_numpy()
+    x = vals[:, 1].astype(np.float64)
+    np.testing.assert_allclose(o[0, :, 0], (vals[:, 1] * 2.0 - vals[:, 1] ** 2).astype(np.float64), rtol=1e-6)
+    np.testing.assert_array_equal(o[1, :, 0], o[0, :, 0])            # scalar fields: the same bits
+    np.testing.assert_allclose(o[0, :, 1], 2.0 * x, rtol=1e-6)
+    assert not np.allclose(o[1, :, 1], 2.0 * x), "Taichi reads vector-field components right now"
+    runtime.init("cpu", "f64")

@@ -311,6 +311,29 @@ def ensure(arch: str | None = None, precision: str | None = None, threads: int |
                 offline_cache=cur.get("offline_cache", True), debug=cur.get("debug", False))
 
 
+@contextlib.contextmanager
+def vector_codegen():
+    """Kernels first launched inside compile with Taichi's matrix and vector values
+    kept as LLVM vectors (``real_matrix_scalarize`` off), not scalarised.
+
+    Taichi 1.7.4 JIT-compiles its CPU kernels for the host (AVX2 here), but by default
+    it scalarises every ``ti.Vector`` and leaves LLVM's vectoriser to pack them again,
+    which packs the "lanes" step mostly 2 wide; kept as vectors, an L-vector statement
+    is one 256-bit instruction (docs/performance.md, "Lanes").  The setting is read
+    when a kernel compiles (and is part of the offline cache's key), so kernels
+    compiled before or elsewhere keep theirs.  The code compiled this way must not
+    load or store a whole vector element of a field, nor use a vector ``+=``: Taichi
+    1.7.4 aborts on those (component loads and ``x = x + y`` are fine), which is why
+    the "lanes" state keeps scalar fields (:mod:`tibrick.sim.state`)."""
+    cfg = _ti().lang.impl.current_cfg()
+    old = cfg.real_matrix_scalarize
+    cfg.real_matrix_scalarize = False
+    try:
+        yield
+    finally:
+        cfg.real_matrix_scalarize = old
+
+
 def is_initialized() -> bool:
     return _settings is not None
 

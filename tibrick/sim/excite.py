@@ -235,7 +235,7 @@ class GroundTable:
         acc = ground.acceleration(np.arange(self.n) * self.dt)
         tab = np.zeros((self.n, 3))
         tab[:, :2] = acc
-        self.ag = ti.Vector.field(3, ft, shape=self.n)
+        self.ag = ti.field(ft, shape=(self.n, 3))          # scalar: read under runtime.vector_codegen
         self.ag.from_numpy(tab.astype(np.float64 if ft == ti.f64 else np.float32))
 
     @ti.func
@@ -243,4 +243,4 @@ class GroundTable:
         """a_g at the step nearest t (zero before 0, the last entry's beyond the table)."""
         k = ti.cast(ti.floor(t * ti.static(1.0 / self.dt) + 0.5), ti.i32)
         k = ti.min(ti.max(k, 0), ti.static(self.n - 1))
-        return self.ag[k]
+        return ti.Vector([self.ag[k, d] for d in ti.static(range(3))])

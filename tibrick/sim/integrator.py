@@ -47,6 +47,7 @@ mid velocity).  :meth:`Integrator.energy` reports the energies in the total fram
 E(t) - E(0) + dissipated = work_base (docs/ground.md derives it).
 """
 
+import contextlib
 import copy
 import math
 import time
@@ -215,10 +216,13 @@ class Integrator(LanesPath):
             t.setup(ctx)
         self.pre = [t for t in self.stiff if getattr(t, "n_pre", 0) > 0]
         self.Q = None                                    # forces(u) input, made on first use
-        self.X = ti.Vector.field(2, self.ft, shape=n)
+        # scalar fields, not ti.Vector fields: the lanes path's step kernels compile under
+        # runtime.vector_codegen, where Taichi 1.7.4 miscompiles a component read of a
+        # vector field (tests/test_lanes.py's probe of it)
+        self.X = ti.field(self.ft, shape=(n, 2))
         self.cflag = ti.field(ti.i32, shape=self.n_classes)
-        self.cinvm = ti.Vector.field(3, self.ft, shape=self.n_classes)
-        self.cmass = ti.Vector.field(3, self.ft, shape=self.n_classes)
+        self.cinvm = ti.field(self.ft, shape=(self.n_classes, 3))
+        self.cmass = ti.field(self.ft, shape=(self.n_classes, 3))
         self.norm = ti.field(ti.f64, shape=())              # |u|^2 + |w|^2 (check_finite)
         # energies and momenta: per-block partial sums (blocks of a fixed size, each summed
         # in body order by one thread, the blocks summed in order on the host): no
@@ -243,6 +247,9 @@ class Integrator(LanesPath):
         mass = model.mass_diag()[tab["rep"]]
         invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
         self.lanes_path = bool(layout == "lanes" and lanes_ok and not self.pre)
+        # the step kernels of the group path compile with Taichi's vectors kept as LLVM
+        # vectors (one AVX2 instruction per L-vector statement); everything else scalarised
+        self._codegen = runtime.vector_codegen if self.lanes_path else contextlib.nullcontext
         self.n_groups = self.state.groups if layout == "lanes" else 0
         gfast = np.zeros(1, np.int32)
         if self.lanes_path:
@@ -261,12 +268,13 @@ class Integrator(LanesPath):
                   cf: ti.types.ndarray(), gfast: ti.types.ndarray()):
         for i in range(self.N):
             self.state.tag[i] = cls[i]
-            self.X[i] = ti.Vector([x[i, 0], x[i, 1]])
+            self.X[i, 0] = x[i, 0]
+            self.X[i, 1] = x[i, 1]
         for c in range(self.n_classes):
             self.cflag[c] = flags[c]
             for k in ti.static(range(3)):
-                self.cinvm[c][k] = cf[c, k]
-                self.cmass[c][k] = cf[c, 3 + k]
+                self.cinvm[c, k] = cf[c, k]
+                self.cmass[c, k] = cf[c, 3 + k]
         for g in range(gfast.shape[0]):
             self.gfast[g] = gfast[g]
         self._zero_diss()
@@ -302,7 +310,7 @@ class Integrator(LanesPath):
         if ti.static(len(forces) > 0):
             f = forces[0]
             for k in ti.static(range(1, len(forces))):
-                f += forces[k]
+                f = f + forces[k]
         return f
 
     @ti.func
@@ -379,18 +387,18 @@ class Integrator(LanesPath):
                     if ti.static(self.diag_beta[j][k] != 0.0):
                         vk = ti.cast(v[k], ti.f64)
                         e[ti.static(7 + len(self.damp) + j)] += ti.static(self.diag_beta[j][k]) \
-                            * ti.cast(self.cmass[c][k], ti.f64) * vk * vk
+                            * ti.cast(self.cmass[c, k], ti.f64) * vk * vk
         for j in ti.static(range(len(self.D))):
             e[ti.static(7 + len(self.D) + j)] = self.D[j][i]
         if ti.static(self.has_ground):
             if self.cflag[c] & FIXED == 0:           # the inertial load's first half kick, as for D
                 g = self.ground.at(t)
                 wv = w + v
-                e[ti.static(self._ng)] = -0.25 * ti.static(self.dt) * ti.cast(self.cmass[c][0], ti.f64) * (
+                e[ti.static(self._ng)] = -0.25 * ti.static(self.dt) * ti.cast(self.cmass[c, 0], ti.f64) * (
                     ti.cast(g[0] * wv[0], ti.f64) + ti.cast(g[1] * wv[1], ti.f64))
             e[ti.static(self._ng + 1)] = self.WG[i]
-        m = self.cmass[c]
-        x = self.X[i]
+        m = ti.Vector([self.cmass[c, k] for k in ti.static(range(3))])
+        x = ti.Vector([self.X[i, d] for d in ti.static(range(2))])
         m0 = ti.cast(m[0], ti.f64)
         v0, v1, v2 = ti.cast(v[0], ti.f64), ti.cast(v[1], ti.f64), ti.cast(v[2], ti.f64)
         e[0] = 0.5 * m0 * (v0 * v0 + v1 * v1)
@@ -418,7 +426,7 @@ class Integrator(LanesPath):
             for k in ti.static(range(3)):
                 a[k] = f[k] * ti.static(self.fast_invm[k])
         else:
-            a = f * self.cinvm[c]
+            a = f * ti.Vector([self.cinvm[c, k] for k in ti.static(range(3))])
         dt = ti.static(self.dt)
         wi = self.state.w(i, p)
         e = ti.Vector.zero(ti.f64, self.n_e)
@@ -426,7 +434,7 @@ class Integrator(LanesPath):
             if want != 0:
                 e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi, fast)
         if ti.static(self.has_ground):
-            a -= self.ground.at(t_new - dt)
+            a = a - self.ground.at(t_new - dt)
         wn = wi + dt * a
         for k in ti.static(range(3)):
             if ti.static(self.beta[k] != 0.0):
@@ -450,10 +458,10 @@ class Integrator(LanesPath):
                     if ti.static(self.diag_beta[m][k] != 0.0):
                         om = ti.cast(0.5 * (wi[k] + wq[k]), ti.f64)
                         self.D[ti.static(len(self.damp) + m)][i] += 2.0 * ti.static(self.diag_beta[m][k]) \
-                            * ti.cast(self.cmass[c][k], ti.f64) * om * om
+                            * ti.cast(self.cmass[c, k], ti.f64) * om * om
             if ti.static(self.has_ground):          # the work of the inertial load -m a_g over the kick
                 g = self.ground.at(t_new - dt)
-                m0 = ti.cast(self.cmass[c][0], ti.f64)
+                m0 = ti.cast(self.cmass[c, 0], ti.f64)
                 self.WG[i] += -dt * m0 * (ti.cast(g[0], ti.f64) * ti.cast(0.5 * (wi[0] + wn[0]), ti.f64)
                                           + ti.cast(g[1], ti.f64) * ti.cast(0.5 * (wi[1] + wn[1]), ti.f64))
         un = self.state.U[i, p] + dt * wn
@@ -471,7 +479,7 @@ class Integrator(LanesPath):
         """a_n from every explicit term by the tables, and the stiffness force alone."""
         fk = self._sum([t.force(i, c, self.state.U, p) for t in ti.static(self.stiff)])
         f = fk + self._sum([t.force(i, c, self.state.W, p) for t in ti.static(self.damp)])
-        return f * self.cinvm[c], fk
+        return f * ti.Vector([self.cinvm[c, k] for k in ti.static(range(3))]), fk
 
     @ti.func
     def _accel_body(self, i, p, t):
@@ -818,18 +826,19 @@ class Integrator(LanesPath):
         else:
             b = self.block
             done = 0
-            if fused:
-                self._k_step1(st.t0 + st.step * self.dt, st.parity, 1, self._eout)
-                done = 1
-            while n_steps - done >= b:
-                self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b)
-                done += b
-            while done < n_steps:                  # (on a GPU the block loop is the slower one)
-                if self.fuse_energy:
-                    self._k_step1(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self._eout)
-                else:
-                    self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1)
-                done += 1
+            with self._codegen():
+                if fused:
+                    self._k_step1(st.t0 + st.step * self.dt, st.parity, 1, self._eout)
+                    done = 1
+                while n_steps - done >= b:
+                    self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b)
+                    done += b
+                while done < n_steps:              # (on a GPU the block loop is the slower one)
+                    if self.fuse_energy:
+                        self._k_step1(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self._eout)
+                    else:
+                        self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1)
+                    done += 1
         if fused:
             self._fused = self._energy_dict(self._energy_sums(), t_start)
         st.advanced(n_steps)
@@ -987,7 +996,8 @@ class Integrator(LanesPath):
         # the dissipation records stay): the same sums as the fused sample, and a run
         # compiles no energy kernel of its own
         st = self.state
-        self._k_step1(st.t0 + st.step * self.dt, st.parity, 2, self._eout)
+        with self._codegen():
+            self._k_step1(st.t0 + st.step * self.dt, st.parity, 2, self._eout)
         return self._energy_dict(self._energy_sums(), self.t)
 
     def energy_by_kernel(self) -> dict:

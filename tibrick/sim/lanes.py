@@ -28,6 +28,21 @@ lane.
 
 import numpy as np
 import taichi as ti
+from taichi.lang import impl as _ti_impl
+
+
+class _CastF64:
+    """``F64[v, L]``: the f64 L-vector of the L-vector v, cast lane by lane while Taichi
+    compiles the caller (a whole-vector ``ti.cast`` does not compile under
+    :func:`tibrick.runtime.vector_codegen` when it changes the type; a subscript, not a
+    call, so that Taichi takes it for no foreign function)."""
+
+    def __getitem__(self, idx):
+        v, L = idx
+        return ti.Vector([ti.cast(_ti_impl.subscript(None, v, lane), ti.f64) for lane in range(L)])
+
+
+F64 = _CastF64()
 
 
 def fast_groups(is_fast: np.ndarray, lanes: int, groups: int) -> np.ndarray:
@@ -56,7 +71,7 @@ class LanesPath:
             for lane in range(L):                   # a run-time loop: one copy of the body code
                 i = g * L + lane
                 if i < self.N:
-                    e += self._step_body(i, p, t_new, energy, want, False)
+                    e = e + self._step_body(i, p, t_new, energy, want, False)
         return e
 
     @ti.func
@@ -73,16 +88,16 @@ class LanesPath:
         dt = ti.static(self.dt)
         fk = ti.Matrix.zero(self.ft, 3, L)
         for t in ti.static(self.stiff):
-            fk += t.force_lanes(g, st.U, p)
+            fk = fk + t.force_lanes(g, st.U, p)
         fdm = [t.force_lanes(g, st.W, p) for t in ti.static(self.damp)]
         f = fk
         for m in ti.static(range(len(self.damp))):
-            f += fdm[m]
+            f = f + fdm[m]
         gacc = ti.Vector.zero(self.ft, 3)
         if ti.static(self.has_ground):
             gacc = self.ground.at(t_new - dt)
         # per component k an L-vector over the lanes (one Taichi statement each)
-        wi = [st.Wc[k][g, pw_] for k in ti.static(range(3))]
+        wi = [st.Wr[k][g, pw_] for k in ti.static(range(3))]
         a = [ti.Vector([f[k, lane] for lane in ti.static(range(L))]) * ti.static(self.fast_invm[k])
              for k in ti.static(range(3))]
         e = ti.Vector.zero(ti.f64, self.n_e)
@@ -108,27 +123,31 @@ class LanesPath:
             for m in ti.static(range(len(self.damp))):
                 pw = ti.Vector([fdm[m][0, lane] for lane in ti.static(range(L))]) * mid[0]
                 for k in ti.static(range(1, 3)):
-                    pw += ti.Vector([fdm[m][k, lane] for lane in ti.static(range(L))]) * mid[k]
+                    pw = pw + ti.Vector([fdm[m][k, lane] for lane in ti.static(range(L))]) * mid[k]
                 for lane in ti.static(range(L)):
                     self.D[m][g * L + lane] += -dt * ti.cast(pw[lane], ti.f64)
             for m in ti.static(range(len(self.diag))):
                 for k in ti.static(range(3)):
                     if ti.static(self.diag_beta[m][k] != 0.0):
-                        om = ti.cast(mid[k], ti.f64)
+                        om = F64[mid[k], L]
                         dk = ti.static(2.0 * self.diag_beta[m][k] * self.fast_mass[k]) * om * om
                         for lane in ti.static(range(L)):
                             self.D[ti.static(len(self.damp) + m)][g * L + lane] += dk[lane]
             if ti.static(self.has_ground):
                 wg = ti.static(-self.dt * self.fast_mass[0]) * (
-                    ti.cast(gacc[0], ti.f64) * ti.cast(mid[0], ti.f64) + ti.cast(gacc[1], ti.f64) * ti.cast(mid[1], ti.f64))
+                    ti.cast(gacc[0], ti.f64) * F64[mid[0], L] + ti.cast(gacc[1], ti.f64) * F64[mid[1], L])
                 for lane in ti.static(range(L)):
                     self.WG[g * L + lane] += wg[lane]
         for k in ti.static(range(3)):
-            st.Uc[k][g, q] = st.Uc[k][g, p] + dt * wn[k]
+            un = st.Ur[k][g, p] + dt * wn[k]
+            for lane in ti.static(range(L)):
+                st.Uc[k][g, q, lane] = un[lane]
             if ti.static(st.two_w):
-                st.Wc[k][g, qw_] = wn[k]
+                for lane in ti.static(range(L)):
+                    st.Wc[k][g, qw_, lane] = wn[k][lane]
             elif commit != 0:                   # one w buffer: it is the state's own
-                st.Wc[k][g, qw_] = wn[k]
+                for lane in ti.static(range(L)):
+                    st.Wc[k][g, qw_, lane] = wn[k][lane]
         return e
 
     @ti.func
@@ -145,7 +164,7 @@ class LanesPath:
         gacc = ti.Vector.zero(self.ft, 3)
         if ti.static(self.has_ground):
             gacc = self.ground.at(t)
-        x = [ti.Vector([ti.cast(self.X[g * L + lane][d], ti.f64) for lane in ti.static(range(L))])
+        x = [ti.Vector([ti.cast(self.X[g * L + lane, d], ti.f64) for lane in ti.static(range(L))])
              for d in ti.static(range(2))]
         kin_u = ti.Vector.zero(ti.f64, L)
         kin_t = ti.Vector.zero(ti.f64, L)
@@ -162,28 +181,28 @@ class LanesPath:
             if ti.static(self.beta[k] != 0.0):
                 acc = acc - ti.static(2.0 * self.beta[k] / self.dt) * wi[k]
             vk = wi[k] + ti.static(0.5 * self.dt) * acc
-            v64 = ti.cast(vk, ti.f64)
-            uk = st.Uc[k][g, p]
+            v64 = F64[vk, L]
+            uk = st.Ur[k][g, p]
             fkk = ti.Vector([fk[k, lane] for lane in ti.static(range(L))])
             if ti.static(k < 2):
-                kin_u += ti.static(0.5 * m0) * v64 * v64
-                mom[k] += m0 * v64
-                ang += (m0 * x[0] * v64) if ti.static(k == 1) else (-m0 * x[1] * v64)
+                kin_u = kin_u + ti.static(0.5 * m0) * v64 * v64
+                mom[k] = mom[k] + m0 * v64
+                ang = ang + ((m0 * x[0] * v64) if ti.static(k == 1) else (-m0 * x[1] * v64))
             else:
-                kin_t += ti.static(0.5 * m2) * v64 * v64
-                ang += m2 * v64
-            pot += -0.5 * ti.cast(uk * fkk, ti.f64)
-            nrm += ti.cast(uk * uk + wi[k] * wi[k], ti.f64)
+                kin_t = kin_t + ti.static(0.5 * m2) * v64 * v64
+                ang = ang + m2 * v64
+            pot = pot - 0.5 * F64[uk * fkk, L]
+            nrm = nrm + F64[uk * uk + wi[k] * wi[k], L]
             wv = wi[k] + vk
             for m in ti.static(range(len(self.damp))):
                 fdk = ti.Vector([fdm[m][k, lane] for lane in ti.static(range(L))])
-                half[m] += -0.25 * dt * ti.cast(fdk * wv, ti.f64)
+                half[m] = half[m] - 0.25 * dt * F64[fdk * wv, L]
             for m in ti.static(range(len(self.diag))):
                 if ti.static(self.diag_beta[m][k] != 0.0):
-                    half[ti.static(len(self.damp) + m)] += ti.static(self.diag_beta[m][k] * self.fast_mass[k]) \
-                        * v64 * v64
+                    j = ti.static(len(self.damp) + m)
+                    half[j] = half[j] + ti.static(self.diag_beta[m][k] * self.fast_mass[k]) * v64 * v64
             if ti.static(self.has_ground and k < 2):
-                gh += ti.static(-0.25 * self.dt * m0) * ti.cast(gacc[k] * wv, ti.f64)
+                gh = gh + ti.static(-0.25 * self.dt * m0) * F64[gacc[k] * wv, L]
         e = ti.Vector.zero(ti.f64, self.n_e)
         e[0], e[1], e[2] = kin_u.sum(), kin_t.sum(), pot.sum()
         e[3], e[4], e[5], e[6] = mom[0].sum(), mom[1].sum(), ang.sum(), nrm.sum()

@@ -13,11 +13,15 @@ state is u_n and w_n = v_{n - 1/2}:
 
 Layouts: "aos" (per body: u, w, tag together), "vec" (one array of vec3 per
 buffer), "soa" (one array per component) and "lanes": groups of L consecutive
-bodies, each component of a group's u (per buffer) and w a vector of L lanes,
-``Uc[k][g, p][l]`` = u_k of body g L + l (L = :data:`LANES`).  On "lanes" the integrator steps the groups whose bodies are
-all of the dominant class with L-wide arithmetic (:mod:`tibrick.sim.integrator`);
-``U`` and ``W`` are then :class:`LaneView` s, read per body as the other layouts'
-fields are.
+bodies, each component of a group's u (per buffer) and w L consecutive scalars,
+``Uc[k][g, p, l]`` = u_k of body g L + l (L = :func:`lanes_for`: 4 in f64, 8 in f32,
+one 256-bit vector either way).  On "lanes" the integrator steps the groups whose
+bodies are all of the dominant class with L-wide arithmetic
+(:mod:`tibrick.sim.lanes`); ``U`` and ``W`` are then :class:`LaneView` s, read per
+body as the other layouts' fields are.  The lanes are scalar fields, not
+``ti.Vector.field`` s, because the step kernels of that path are compiled with
+Taichi's matrix types kept as LLVM vectors (:func:`tibrick.runtime.vector_codegen`),
+and Taichi 1.7.4 cannot load or store a whole vector field element then.
 
 Readers (samplers, energy, checkpoints) use :meth:`State.u_field` and
 :attr:`State.parity` on the device, and :meth:`to_numpy` / :meth:`from_numpy`
@@ -31,21 +35,28 @@ from taichi.lang import impl as _ti_impl
 from ..errors import InputError
 from ..vocab import LAYOUTS
 
-# bodies per group of the "lanes" layout.  Taichi 1.7.4 compiles CPU kernels for baseline
-# x86-64 on every host ("target-cpu"="x86-64", SSE2: 128-bit vectors, no FMA, seen in the IR on
-# an AVX-512 Zen 5 and an AVX2 Zen 3); measured on the ch. 4 wall's step against "aos"
-# (interleaved): Zen 5 f64 2 lanes 1.23-1.26 x, 4 lanes 1.31-1.34 x, f32 4 lanes 1.24-1.25 x,
-# 8 lanes 1.28-1.30 x (and 0.16 s more compilation per process); Zen 3 f64 1.25 / 1.23 /
-# 1.23 x with 2 / 4 / 8 lanes, f32 1.13 / 1.13 / 1.18 x (medians, wide quartiles)
-LANES = 4
+# bodies per group of the "lanes" layout, by precision: one 256-bit AVX2 vector of either
+# float type.  Taichi 1.7.4 JIT-compiles for the host (AVX2 on the Zen 3: VEX-encoded code),
+# but with its matrices scalarised LLVM's vectoriser packs the lanes of f64 and f32 alike,
+# mostly 2-wide (docs/performance.md, "Lanes"); with them kept as vectors
+# (runtime.vector_codegen) an L-vector statement is one AVX2 instruction.  Measured on the
+# ch. 4 wall's group step, vector codegen against scalarised, interleaved in one process
+# (Zen 3): f64 4 lanes 1.25 x, 8 lanes 1.21 x (and 8 lanes 0.8 x of 4); f32 4 lanes
+# 1.47 x, 8 lanes 1.74 x (8 lanes 1.27 x of 4).
+LANES = {"f64": 4, "f32": 8}
+
+
+def lanes_for(npf) -> int:
+    """Bodies per group of a "lanes" state of numpy float type ``npf``."""
+    return LANES["f32" if np.dtype(npf) == np.float32 else "f64"]
 
 
 @ti.data_oriented
 class LaneView:
     """Per-body view of a "lanes" quantity: ``view[i, p]`` (two buffers) or ``view[i]``
-    (one) is body i's vec3, from ``comps[k][i // L, p][i % L]``.
+    (one) is body i's vec3, from ``comps[k][i // L, p, i % L]``.
 
-    comps: 3 fields of L-lane vectors, shape (G, 2) (``two``) or (G, 1); ft: their
+    comps: 3 scalar fields of shape (G, 2, L) (``two``) or (G, 1, L); ft: their
     float type.  The group code (``force_lanes``, ``Integrator._kick_drift_lanes``) reads and
     writes ``comps`` directly.
     """
@@ -62,14 +73,29 @@ class LaneView:
         i, p = idx if isinstance(idx, tuple) else (idx, 0)
         g, lane = i >> self.shift, i & (self.L - 1)
         sub = _ti_impl.subscript
-        return ti.Vector([sub(None, sub(None, c, g, p if self.two else 0), lane) for c in self.comps])
+        return ti.Vector([sub(None, c, g, p if self.two else 0, lane) for c in self.comps])
 
     @ti.func
     def set(self, i, p, value):
         g = i >> ti.static(self.shift)
         l = i & ti.static(self.L - 1)
         for k in ti.static(range(3)):
-            self.comps[k][g, p * ti.static(int(self.two))][l] = value[k]
+            self.comps[k][g, p * ti.static(int(self.two)), l] = value[k]
+
+
+class LaneRow:
+    """One component of a "lanes" quantity by group: ``row[g, p]`` is the L-vector
+    ``comp[g, p, 0 .. L - 1]`` (one buffer), built while Taichi compiles the read: L
+    scalar loads in a row, which LLVM makes one vector load.  Not a whole-vector field
+    load: Taichi 1.7.4 cannot compile those under :func:`tibrick.runtime.vector_codegen`."""
+
+    def __init__(self, comp, lanes: int):
+        self.comp, self.L = comp, int(lanes)
+
+    def __getitem__(self, idx):
+        g, p = idx
+        sub = _ti_impl.subscript
+        return ti.Vector([sub(None, self.comp, g, p, lane) for lane in range(self.L)])
 
 
 @ti.data_oriented
@@ -90,18 +116,22 @@ class State:
         self.n, self.dt, self.ft, self.npf = int(n), float(dt), ft, npf
         self.two_w, self.layout = bool(two_w), layout
         self.tag = ti.field(ti.i32)
-        self.lanes = LANES if layout == "lanes" else 1
+        self.lanes = lanes_for(npf) if layout == "lanes" else 1
         if layout == "lanes":
             L = self.lanes
             self.groups = -(-n // L) + 1         # one more: a group's neighbour groups stay in bounds
-            self.Uc = [ti.Vector.field(L, ft) for _ in range(3)]
-            self.Wc = [ti.Vector.field(L, ft) for _ in range(3)]
+            self.Uc = [ti.field(ft) for _ in range(3)]
+            self.Wc = [ti.field(ft) for _ in range(3)]
             group = ti.root.dense(ti.i, self.groups)
-            group.dense(ti.j, 2).place(*self.Uc)     # a group's three components side by side
-            group.dense(ti.j, 2 if two_w else 1).place(*self.Wc)
+            for comps, nbuf in ((self.Uc, 2), (self.Wc, 2 if two_w else 1)):
+                cell = group.dense(ti.j, nbuf)   # per buffer, a group's three components side by side,
+                for c in comps:                  # each its L lanes in a row
+                    cell.dense(ti.k, L).place(c)
             ti.root.dense(ti.i, n).place(self.tag)
             self.U = LaneView(self.Uc, L, True, ft)
             self.W = LaneView(self.Wc, L, two_w, ft)
+            self.Ur = [LaneRow(c, L) for c in self.Uc]
+            self.Wr = [LaneRow(c, L) for c in self.Wc]
         else:
             self.U = ti.Vector.field(3, ft)
             self.W = ti.Vector.field(3, ft)

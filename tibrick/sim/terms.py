@@ -114,8 +114,9 @@ class BlockSparseTerm:
         off = np.where(col >= 0, col - rep[:, None], 0).astype(np.int32)
         self.coff = ti.field(ti.i32, shape=(ncl, self.ns))
         self.cop = ti.field(ti.i32, shape=(ncl, self.ns))
-        self.Ssum = ti.Matrix.field(3, 3, ctx.ft, shape=ncl)
-        self.Cop = ti.Matrix.field(3, 3, ctx.ft, shape=max(len(op.cross), 1))
+        # scalar fields (not Matrix fields): read under runtime.vector_codegen (lanes path)
+        self.Ssum = ti.field(ctx.ft, shape=(ncl, 3, 3))
+        self.Cop = ti.field(ctx.ft, shape=(max(len(op.cross), 1), 3, 3))
         cross = np.zeros((max(len(op.cross), 1), 3, 3), ctx.npf)
         cross[:len(op.cross)] = op.cross
         self._k_upload(np.ascontiguousarray(off), np.ascontiguousarray(cid, dtype=np.int32),
@@ -139,28 +140,27 @@ class BlockSparseTerm:
                 self.coff[c, s] = off[c, s]
                 self.cop[c, s] = cid[c, s]
             for k, l in ti.static(ti.ndrange(3, 3)):
-                self.Ssum[c][k, l] = diag[c, k, l]
+                self.Ssum[c, k, l] = diag[c, k, l]
         for o in range(cross.shape[0]):
             for k, l in ti.static(ti.ndrange(3, 3)):
-                self.Cop[o][k, l] = cross[o, k, l]
+                self.Cop[o, k, l] = cross[o, k, l]
 
     # ---------------------------------------------------------------- Taichi side
     @ti.func
     def force(self, i, c, src: ti.template(), p):
         # the 3x3 products written out: Taichi's ``@`` transforms a helper function per
         # use, 10 ms each, and this function is inlined in every kernel that steps
+        # whole-vector statements (under runtime.vector_codegen: the lanes path's edge groups)
         f = ti.Vector.zero(self.ft, 3)
-        S = self.Ssum[c]
         qi = src[i, p]
-        for r, k in ti.static(ti.ndrange(3, 3)):
-            f[r] -= S[r, k] * qi[k]
+        for k in ti.static(range(3)):
+            f = f - ti.Vector([self.Ssum[c, r, k] for r in ti.static(range(3))]) * qi[k]
         for s in ti.static(range(self.ns)):
             o = self.cop[c, s]
             if o >= 0:
-                C = self.Cop[o]
                 qj = src[i + self.coff[c, s], p]
-                for r, k in ti.static(ti.ndrange(3, 3)):
-                    f[r] -= C[r, k] * qj[k]
+                for k in ti.static(range(3)):
+                    f = f - ti.Vector([self.Cop[o, r, k] for r in ti.static(range(3))]) * qj[k]
         return f
 
     @ti.func
@@ -199,21 +199,21 @@ class BlockSparseTerm:
         """``force_fast`` on the L bodies g L + l of a "lanes" state at once (src a
         :class:`~tibrick.sim.state.LaneView`): a (3, L) matrix, column l body g L + l.
         Only with static offsets (the integrator checks :attr:`static_off`).  A
-        neighbour at offset q L + r is read from groups g + q and g + q + 1, lane l + r
-        (compile-time; LLVM drops the second read when r = 0), and each entry is one
-        L-vector statement: Taichi transforms a kernel's Python AST in every process,
-        so the code is written for few statements and no helper ti.func (about 3 ms a
-        use)."""
+        neighbour at offset q L + r is bodies g L + q L + r + l: L consecutive scalars
+        from group g + q (lane l + r < L) and g + q + 1, one unaligned vector load
+        (compile-time indices).  Each entry is one L-vector statement, one vector
+        instruction under :func:`tibrick.runtime.vector_codegen`; written as ``x = x -
+        ...`` (a vector ``-=`` does not compile there).  Taichi transforms a kernel's
+        Python AST in every process, so the code is written for few statements and no
+        helper ti.func (about 3 ms a use)."""
         L = ti.static(src.L)
         pp = p * ti.static(int(src.two))
         f = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
         for q, r, entries in ti.static(self.lane_plan(src.L)):
-            lo = [src.comps[k][g + q, pp] for k in ti.static(range(3))]
-            hi = [src.comps[k][g + q + 1, pp] for k in ti.static(range(3))]
-            u = [ti.Vector([(lo, hi)[ti.static(int(lane + r >= L))][k][ti.static((lane + r) % L)]
+            u = [ti.Vector([src.comps[k][g + q + ti.static(int(lane + r >= L)), pp, ti.static((lane + r) % L)]
                             for lane in ti.static(range(L))]) for k in ti.static(range(3))]
             for row, k, val in ti.static(entries):
-                f[row] -= val * u[k]
+                f[row] = f[row] - val * u[k]
         return ti.Matrix.rows([f[0], f[1], f[2]])
 
 

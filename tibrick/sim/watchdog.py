@@ -78,7 +78,8 @@ class Watchdog:
     @ti.func
     def _kinetic(self, i, p):
         st = self.sim.state
-        m = self.sim.cmass[st.tag[i]]
+        c = st.tag[i]
+        m = ti.Vector([self.sim.cmass[c, k] for k in ti.static(range(3))])
         w = st.w(i, p)
         w0, w1, w2 = ti.cast(w[0], ti.f64), ti.cast(w[1], ti.f64), ti.cast(w[2], ti.f64)
         return 0.5 * (ti.cast(m[0], ti.f64) * (w0 * w0 + w1 * w1) + ti.cast(m[2], ti.f64) * w2 * w2)
