@@ -64,8 +64,8 @@ from .state import State
 from .terms import Context
 
 # the state's layout: "lanes" on the CPU's parallel path (groups of the dominant class
-# stepped 4 bodies wide, tibrick.sim.state.LANES: the ch. 4 wall's steps 1.31 to 1.34 x
-# faster in f64, 1.28 to 1.30 x in f32, measured interleaved against "aos"), this elsewhere
+# stepped 4 (f64) or 8 (f32) bodies wide, tibrick.sim.state.LANES: docs/performance.md,
+# "Vector codegen"), this elsewhere
 DEFAULT_LAYOUT = "aos"
 
 
