@@ -66,4 +66,8 @@ def test_bench_end_to_end_rows():
         named = sum(warm[k] for k in parts[:4])          # from the child's summary.json
         assert 0 < named < warm["wall_s"]                # parts of the run's own wall time
         assert warm["other_s"] == pytest.approx(warm["fixed_s"] - named, nan_ok=True)
+        auto = res["fixed_costs"][method]["warm_auto"]           # the short run as a user runs it
+        assert auto["steps_per_launch"] == 1 and auto["layout"] == "aos"
+        assert 0 < auto["fixed_s"] < auto["wall_s"]
+        assert auto["other_s"] == pytest.approx(auto["fixed_s"] - sum(auto[k] for k in parts[:4]))
     assert res["f32_over_f64"] > 0 and res["bandwidth_probe_f32"]["bytes_per_body_step"] == 48

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from tibrick import runtime
+from tibrick.errors import InputError
 from tibrick.geometry.builder import build_wall
 from tibrick.sim import Integrator
 from tibrick.sim.excite import GroundMotion, Pulse
@@ -110,6 +111,21 @@ def test_lanes_fall_back_to_the_per_body_path_without_static_offsets():
         s.set_state(u)
         s.advance(9)
     np.testing.assert_allclose(sim.displacements(), ref.displacements(), rtol=0, atol=1e-13 * np.abs(u).max())
+
+
+def test_default_block_is_one_step_a_launch_for_short_runs():
+    """``work`` also picks the steps per launch: DEFAULT_BLOCK from BLOCK_MIN_WORK on
+    (and when the work is not known), 1 below; a given block is kept."""
+    from tibrick.sim.integrator import BLOCK_MIN_WORK, DEFAULT_BLOCK, default_block
+    assert default_block(None) == default_block(BLOCK_MIN_WORK) == DEFAULT_BLOCK
+    assert default_block(BLOCK_MIN_WORK / 2) == 1
+    runtime.init("cpu", "f64")
+    system = rbsm_system(_model("springs"))
+    assert Integrator(system, 2e-7, serial=False, work=10.0).block == 1
+    assert Integrator(system, 2e-7, serial=False, work=10.0, block=4).block == 4
+    assert Integrator(system, 2e-7, serial=False).block == DEFAULT_BLOCK
+    with pytest.raises(InputError):
+        Integrator(system, 2e-7, block=0)
 
 
 def test_default_layout_takes_lanes_only_for_long_runs():

@@ -60,6 +60,10 @@ CASES = [
     ("scene.method", "wall", {"scene.method": "pds", "wall.pattern": "stack_bond"}, R, "scene.method"),
     ("scene.layout", "wall", {"scene.layout": "lanes"}, E, None),          # summary.json's layout
     ("scene.layout", "wall", {"scene.layout": "lanes4"}, R, "scene.layout"),
+    ("scene.steps_per_launch", "wall", {"scene.steps_per_launch": 2}, E, None),   # summary.json's
+    ("scene.steps_per_launch", "wall", {"scene.steps_per_launch": 0}, R, "scene.steps_per_launch"),
+    ("scene.steps_per_launch", "wall", {"scene.steps_per_launch": 17}, R, "scene.steps_per_launch"),
+    ("scene.steps_per_launch", "wall", {"scene.steps_per_launch": "fast"}, R, "scene.steps_per_launch"),
     ("damping.mortar_d", "wall", {"scene.method": "pds", "damping.mortar_d": 1e3}, R, "damping.mortar_d"),
     ("wall.pattern", "wall", {"wall.pattern": "stack_bond"}, E, None),
     ("wall.nx", "wall", {"wall.nx": 7}, E, None),

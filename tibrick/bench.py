@@ -22,12 +22,15 @@ bricks, 146,570 bodies) unless told otherwise:
   process, on the same wall with the scene's default outputs (energy, probes and
   strips every 10 steps, energy.png and probes.png; no snapshots), RBSM and PDS:
   the rate from the difference of a long and a short run (so that the fixed costs
-  cancel: both on the layout the long run takes by itself, ``scene.layout = "lanes"``,
-  where the short one alone would take "aos", :data:`~tibrick.sim.integrator.LANES_MIN_WORK`),
-  beside the kernel rate and scipy.sparse; and the fixed costs of a
-  first run (empty Taichi and tibrick caches) and a warm one (the same scene
-  again): build, dt_crit, compilation, output writing and the rest (imports,
-  process start), from each run's ``summary.json``.
+  cancel: both on the layout and steps per launch the long run takes by itself,
+  ``scene.layout = "lanes"``, ``scene.steps_per_launch = 3``, where the short one alone
+  would take "aos" and 1, :data:`~tibrick.sim.integrator.LANES_MIN_WORK`), beside the
+  kernel rate and scipy.sparse; and the fixed costs of a first run (empty Taichi and
+  tibrick caches) and a warm one (the same scene again): build, dt_crit, compilation,
+  output writing and the rest (imports, process start), from each run's
+  ``summary.json``; and ``warm_auto``, the warm short run as a user runs it (the
+  scene's own "auto" layout and steps per launch), its fixed cost its wall time less
+  its own stepping (``step_wall_s``).
 
 Figures are ratios taken in one run (the machine's absolute speed varies);
 the first call of each kernel (compilation) is not timed.
@@ -209,7 +212,9 @@ def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
 
 
 E2E_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml"
-# both runs of a pair on one layout, the long run's own ("auto" would give the short run "aos")
+# both runs of a pair on one layout and one number of steps per launch (the long run's own,
+# integrator.DEFAULT_BLOCK): "auto" would give the short run "aos" and 1, and their fixed
+# costs would not cancel
 E2E_LAYOUT = "lanes"
 
 
@@ -239,6 +244,8 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
     a run's wall time less its steps at that rate, split into build, dt_crit, compile
     (warm-up), write and other (process start, imports, sampling set-up, exit) from
     summary.json; "warm" holds the medians over the pairs' short runs."""
+    from .sim.integrator import DEFAULT_BLOCK
+
     scene = Path(scene or E2E_SCENE)
     out = {}
     keys = ("build", "dt_crit", "warmup", "write")
@@ -251,15 +258,18 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
         env.setdefault("PYTHONPATH", str(Path(__file__).resolve().parent.parent))
         for method in methods:
             base = [f"wall.nx={nx}", f"wall.ny={ny}", f"time.dt={dt!r}", "output.snapshots=[]",
-                    f"scene.method={method}", f"scene.layout={E2E_LAYOUT}"]
+                    f"scene.method={method}", f"scene.layout={E2E_LAYOUT}",
+                    f"scene.steps_per_launch={DEFAULT_BLOCK}"]
 
-            def child(label, n):
-                return _run_child(scene, tmp / f"{method}-{label}", base + [f"time.t_end={n * dt!r}"], env)
+            def child(label, n, pinned=True):
+                sets = base if pinned else base[:-2]
+                return _run_child(scene, tmp / f"{method}-{label}", sets + [f"time.t_end={n * dt!r}"], env)
 
             first_run = child("first", short) if first else None
-            pairs = []
+            pairs, autos = [], []
             for k in range(max(1, int(repeats))):
                 pairs.append((child(f"warm{k}", short), child(f"long{k}", long)))
+                autos.append(child(f"auto{k}", short, pinned=False))
             nb = int(pairs[0][1][1]["n_bodies"])
             rates = [(long - short) * nb / (w1 - w0) if w1 > w0 else float("nan")
                      for (w0, _), (w1, _) in pairs]
@@ -271,7 +281,15 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
                 return {"fixed_s": fixed, "wall_s": wall, **parts, "other_s": fixed - sum(parts.values())}
 
             warm = [costs(w0, s0, short) for (w0, s0), _ in pairs]
-            fixed_costs = {"warm": {kk: float(np.median([c[kk] for c in warm])) for kk in warm[0]}}
+            auto = []
+            for w, summ in autos:
+                parts = {f"{kk}_s": float(summ.get(f"{kk}_s") or 0.0) for kk in keys}
+                fixed = w - float(summ["step_wall_s"])
+                auto.append({"fixed_s": fixed, "wall_s": w, **parts, "other_s": fixed - sum(parts.values()),
+                             "layout": summ.get("layout"), "steps_per_launch": summ.get("steps_per_launch")})
+            fixed_costs = {"warm": {kk: float(np.median([c[kk] for c in warm])) for kk in warm[0]},
+                           "warm_auto": {kk: (float(np.median([c[kk] for c in auto])) if kk.endswith("_s")
+                                              else auto[0][kk]) for kk in auto[0]}}
             if first_run is not None:
                 fixed_costs = {"first": costs(first_run[0], first_run[1], short), **fixed_costs}
             out[method] = {"n_bodies": nb, "body_steps_per_s": rate, "steps": [short, long],

@@ -59,7 +59,7 @@ SECTIONS = ("scene", "wall", "brick", "particle", "mortar", "boundary", "excitat
             "damping", "analysis", "time", "output")
 
 _KEYS = {
-    "scene": ("name", "method", "precision", "layout"),
+    "scene": ("name", "method", "precision", "layout", "steps_per_launch"),
     "wall": ("pattern", "nx", "ny", "width", "height", "edges", "shape", "radius", "opening"),
     "brick": ("length", "height", "thickness", "density"),
     "particle": ("radius", "density"),
@@ -153,6 +153,7 @@ class SceneInfo:
     method: str = "rbsm"
     precision: str = "f64"
     layout: str = "auto"         # the state's device storage (tibrick.sim.integrator.default_layout)
+    steps_per_launch: int | str = "auto"   # steps per kernel launch (tibrick.sim.integrator.default_block)
 
 
 @dataclass(frozen=True)
@@ -848,6 +849,19 @@ class _Checker:
         raise self.err(key, v, f"must be {what}")
 
 
+MAX_STEPS_PER_LAUNCH = 16      # scene.steps_per_launch: each step is one more copy of the step code to compile
+
+
+def _steps_per_launch(c, t) -> int | str:
+    """``scene.steps_per_launch``: "auto" or an integer in [1, MAX_STEPS_PER_LAUNCH]."""
+    v = t.get("steps_per_launch", "auto")
+    if v == "auto":
+        return v
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_STEPS_PER_LAUNCH:
+        raise c.err("scene.steps_per_launch", v, f'must be "auto" or an integer in [1, {MAX_STEPS_PER_LAUNCH}]')
+    return v
+
+
 def _default_name(source: str) -> str:
     if source.startswith("<"):
         return "scene"
@@ -892,6 +906,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         method=c.choice(t, "scene", "method", METHODS, "rbsm"),
         precision=c.choice(t, "scene", "precision", PRECISIONS, "f64"),
         layout=c.choice(t, "scene", "layout", LAYOUT_CHOICES, "auto"),
+        steps_per_launch=_steps_per_launch(c, t),
     )
 
     # [wall]: the pattern first, everything else depends on it

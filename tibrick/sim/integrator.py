@@ -76,6 +76,13 @@ DEFAULT_LAYOUT = "aos"
 LANES_MIN_WORK = 1.5e8
 
 
+def default_block(work: float | None = None) -> int:
+    """Steps per launch of the parallel kernel for a run of ``work`` body-steps
+    (bodies x steps; None: unknown, taken as long): :data:`DEFAULT_BLOCK` from
+    :data:`BLOCK_MIN_WORK` on, 1 below."""
+    return DEFAULT_BLOCK if work is None or work >= BLOCK_MIN_WORK else 1
+
+
 def default_layout(arch: str, lanes_ok: bool, work: float | None = None) -> str:
     """The layout an integrator takes when none is given (DEFAULT_LAYOUT): "lanes" on
     the CPU when its group path can run (``lanes_ok``: the parallel path, one dominant
@@ -89,6 +96,13 @@ def default_layout(arch: str, lanes_ok: bool, work: float | None = None) -> str:
 # stepping 0.994 x, the default outputs' 10-step chunks 0.977 x (an energy step and three
 # launches of 3, no odd step), the warm-up 0.46 s against 0.66 s; 2 cost 7 % more stepping
 DEFAULT_BLOCK = 3
+# ... but a short run is better off with one step a launch: its step kernels are then two
+# copies of the step (the launch of one step and the energy step) instead of four, 0.3 to
+# 0.6 s less transform and cache load in every warm process (Zen 3, ch. 4 wall, 200-step
+# runs), for 1 % slower stepping on "aos" (0.99 x, quartiles 0.91 to 1.06: the default
+# outputs' 10-step chunks, interleaved in one process) and 7 to 10 % on "lanes"; it pays
+# up to about the work where "lanes" starts to
+BLOCK_MIN_WORK = 1.5e8
 SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
 ENERGY_BLOCK = {"cpu": 1024, "cuda": 64}   # the most bodies per partial sum of the energy reduction
 # Taichi 1.7's CPU backend runs a top-level loop of a few hundred iterations on one thread
@@ -122,8 +136,8 @@ class Integrator(LanesPath):
       layout: "aos" | "soa" | "vec" | "lanes" storage of the per-body state (None:
         :func:`default_layout`, which ``work`` informs).
       work: the body-steps the caller means to run (bodies x steps; None: unknown):
-        only for the default layout.
-      block: steps per launch of the parallel kernel (>= 1).
+        only for the default layout and block.
+      block: steps per launch of the parallel kernel (>= 1; None: :func:`default_block`).
       serial: run the steps in one serial kernel (default: below SERIAL_BELOW bodies).
       fast: compile the dominant class's blocks in as constants.
       block_dim: Taichi block_dim of the step loop (0: Taichi's default).
@@ -135,13 +149,13 @@ class Integrator(LanesPath):
 
     def __init__(self, system, dt: float, precision: str | None = None, arch: str | None = None,
                  dt_crit: float | None = None, allow_unstable: bool = False, layout: str | None = None,
-                 block: int = DEFAULT_BLOCK, serial: bool | None = None, threads: int | None = None,
+                 block: int | None = None, serial: bool | None = None, threads: int | None = None,
                  fast: bool = True, block_dim: int = 0, t_max: float | None = None,
                  fuse_energy: bool | None = None, work: float | None = None):
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be a positive number, got {dt!r}")
-        if not isinstance(block, (int, np.integer)) or block < 1:
-            raise InputError(f"block must be an integer >= 1, got {block!r}")
+        if block is not None and (not isinstance(block, (int, np.integer)) or block < 1):
+            raise InputError(f"block must be an integer >= 1 or None, got {block!r}")
         self.settings = runtime.ensure(arch, precision, threads)
         self._gen = runtime.generation()
         self.system = system
@@ -151,7 +165,7 @@ class Integrator(LanesPath):
         if self.dt_crit is not None and self.dt > self.dt_crit and not allow_unstable:
             raise NumericalError(f"dt = {self.dt:.6g} s is above dt_crit = {self.dt_crit:.6g} s: "
                                  "velocity Verlet would be unstable")
-        self.block = int(block)
+        self.block = default_block(work) if block is None else int(block)
         self.block_dim = int(block_dim)
         self.N = n = model.n_bodies
         on_cpu = self.settings["arch"] == "cpu"

@@ -328,10 +328,10 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         n_steps, dt = time_steps(scene.time.t_end, dt_req)     # ends exactly at t_end, dt <= dt_req
     dt_adjusted = abs(dt - dt_req) > 1e-12 * dt_req
     ground = setup.system.ground
-    layout = scene.scene.layout
+    layout, spl = scene.scene.layout, scene.scene.steps_per_launch
     sim = Integrator(setup.system, dt, dt_crit=dtc, t_max=scene.time.t_end,
                      allow_unstable=ctx.force or dt > dtc, layout=None if layout == "auto" else layout,
-                     work=float(model.n_bodies) * n_steps)
+                     block=None if spl == "auto" else spl, work=float(model.n_bodies) * n_steps)
     sim.set_state(setup.u0)
     warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
@@ -620,6 +620,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         "status": "complete",
         "scene": scene.name, "method": scene.method, "precision": settings["precision"],
         "arch": settings["arch"], "layout": sim.state.layout, "lanes_path": bool(sim.lanes_path),
+        "steps_per_launch": sim.block,
         "n_bodies": model.n_bodies, "n_contacts": model.n_contacts,
         "n_steps": n_steps, "dt": dt, "dt_crit": dtc, "t_end": float(scene.time.t_end),
         "dt_requested": dt_req, "dt_adjusted": bool(dt_adjusted),
