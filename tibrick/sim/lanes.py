@@ -1,8 +1,11 @@
 """The "lanes" group path of :class:`~tibrick.sim.integrator.Integrator` (CPU).
 
 A "lanes" :class:`~tibrick.sim.state.State` stores each displacement and velocity
-component of L = :data:`~tibrick.sim.state.LANES` consecutive bodies side by side,
-group g holding bodies g L .. g L + L - 1.  A group whose L bodies are all of the
+component of L = :func:`~tibrick.sim.state.lanes_for` consecutive bodies side by side
+(4 in f64, 8 in f32), group g holding bodies g L .. g L + L - 1.  The step kernels of
+this path compile under :func:`tibrick.runtime.vector_codegen` (an L-vector statement is
+one AVX2 instruction), so what they read are scalar fields and their vector sums are
+written ``x = x + y``.  A group whose L bodies are all of the
 dominant class (the integrator's ``gfast[g]``; static neighbour offsets) steps with
 L-wide arithmetic: each force term's ``force_lanes`` gives the (3, L) force of the
 group (the dominant class's blocks as compile-time constants), and the kick, drift,
