@@ -258,12 +258,12 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
         env.setdefault("PYTHONPATH", str(Path(__file__).resolve().parent.parent))
         for method in methods:
             base = [f"wall.nx={nx}", f"wall.ny={ny}", f"time.dt={dt!r}", "output.snapshots=[]",
-                    f"scene.method={method}", f"scene.layout={E2E_LAYOUT}",
-                    f"scene.steps_per_launch={DEFAULT_BLOCK}"]
+                    f"scene.method={method}"]
+            pins = [f"scene.layout={E2E_LAYOUT}", f"scene.steps_per_launch={DEFAULT_BLOCK}"]
 
             def child(label, n, pinned=True):
-                sets = base if pinned else base[:-2]
-                return _run_child(scene, tmp / f"{method}-{label}", sets + [f"time.t_end={n * dt!r}"], env)
+                sets = base + (pins if pinned else []) + [f"time.t_end={n * dt!r}"]
+                return _run_child(scene, tmp / f"{method}-{label}", sets, env)
 
             first_run = child("first", short) if first else None
             pairs, autos = [], []
@@ -275,23 +275,19 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
                      for (w0, _), (w1, _) in pairs]
             rate = float(np.nanmedian(rates))
 
-            def costs(wall, summ, n):
+            def costs(wall, summ, stepping_s):
                 parts = {f"{kk}_s": float(summ.get(f"{kk}_s") or 0.0) for kk in keys}
-                fixed = wall - n * nb / rate
+                fixed = wall - stepping_s
                 return {"fixed_s": fixed, "wall_s": wall, **parts, "other_s": fixed - sum(parts.values())}
 
-            warm = [costs(w0, s0, short) for (w0, s0), _ in pairs]
-            auto = []
-            for w, summ in autos:
-                parts = {f"{kk}_s": float(summ.get(f"{kk}_s") or 0.0) for kk in keys}
-                fixed = w - float(summ["step_wall_s"])
-                auto.append({"fixed_s": fixed, "wall_s": w, **parts, "other_s": fixed - sum(parts.values()),
-                             "layout": summ.get("layout"), "steps_per_launch": summ.get("steps_per_launch")})
+            warm = [costs(w0, s0, short * nb / rate) for (w0, s0), _ in pairs]
+            auto = [{**costs(w, summ, float(summ["step_wall_s"])), "layout": summ.get("layout"),
+                     "steps_per_launch": summ.get("steps_per_launch")} for w, summ in autos]
             fixed_costs = {"warm": {kk: float(np.median([c[kk] for c in warm])) for kk in warm[0]},
                            "warm_auto": {kk: (float(np.median([c[kk] for c in auto])) if kk.endswith("_s")
                                               else auto[0][kk]) for kk in auto[0]}}
             if first_run is not None:
-                fixed_costs = {"first": costs(first_run[0], first_run[1], short), **fixed_costs}
+                fixed_costs = {"first": costs(first_run[0], first_run[1], short * nb / rate), **fixed_costs}
             out[method] = {"n_bodies": nb, "body_steps_per_s": rate, "steps": [short, long],
                            "kernel_body_steps_per_s": float(np.median([s1["body_steps_per_s"]
                                                                        for _, (_, s1) in pairs])),

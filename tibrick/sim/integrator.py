@@ -76,13 +76,6 @@ DEFAULT_LAYOUT = "aos"
 LANES_MIN_WORK = 1.5e8
 
 
-def default_block(work: float | None = None) -> int:
-    """Steps per launch of the parallel kernel for a run of ``work`` body-steps
-    (bodies x steps; None: unknown, taken as long): :data:`DEFAULT_BLOCK` from
-    :data:`BLOCK_MIN_WORK` on, 1 below."""
-    return DEFAULT_BLOCK if work is None or work >= BLOCK_MIN_WORK else 1
-
-
 def default_layout(arch: str, lanes_ok: bool, work: float | None = None) -> str:
     """The layout an integrator takes when none is given (DEFAULT_LAYOUT): "lanes" on
     the CPU when its group path can run (``lanes_ok``: the parallel path, one dominant
@@ -91,6 +84,8 @@ def default_layout(arch: str, lanes_ok: bool, work: float | None = None) -> str:
     :data:`LANES_MIN_WORK`; None: unknown, taken as long)."""
     long_enough = work is None or work >= LANES_MIN_WORK
     return "lanes" if arch == "cpu" and lanes_ok and long_enough else DEFAULT_LAYOUT
+
+
 # steps per launch of the parallel kernel: each costs its AST transform in every process
 # (0.14 s a step); measured against 4 (50 interleaved repetitions, ch. 4 wall): plain
 # stepping 0.994 x, the default outputs' 10-step chunks 0.977 x (an energy step and three
@@ -100,9 +95,18 @@ DEFAULT_BLOCK = 3
 # copies of the step (the launch of one step and the energy step) instead of four, 0.3 to
 # 0.6 s less transform and cache load in every warm process (Zen 3, ch. 4 wall, 200-step
 # runs), for 1 % slower stepping on "aos" (0.99 x, quartiles 0.91 to 1.06: the default
-# outputs' 10-step chunks, interleaved in one process) and 7 to 10 % on "lanes"; it pays
-# up to about the work where "lanes" starts to
-BLOCK_MIN_WORK = 1.5e8
+# outputs' 10-step chunks, interleaved in one process) and 7 to 10 % on "lanes"; measured,
+# it pays up to about the work where "lanes" starts to (one threshold for both)
+BLOCK_MIN_WORK = LANES_MIN_WORK
+
+
+def default_block(work: float | None = None) -> int:
+    """Steps per launch of the parallel kernel for a run of ``work`` body-steps
+    (bodies x steps; None: unknown, taken as long): :data:`DEFAULT_BLOCK` from
+    :data:`BLOCK_MIN_WORK` on, 1 below."""
+    return DEFAULT_BLOCK if work is None or work >= BLOCK_MIN_WORK else 1
+
+
 SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
 ENERGY_BLOCK = {"cpu": 1024, "cuda": 64}   # the most bodies per partial sum of the energy reduction
 # Taichi 1.7's CPU backend runs a top-level loop of a few hundred iterations on one thread

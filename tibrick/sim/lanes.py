@@ -141,14 +141,14 @@ class LanesPath:
                     ti.cast(gacc[0], ti.f64) * F64[mid[0], L] + ti.cast(gacc[1], ti.f64) * F64[mid[1], L])
                 for lane in ti.static(range(L)):
                     self.WG[g * L + lane] += wg[lane]
+        store_w = commit                        # one w buffer: it is the state's own
+        if ti.static(st.two_w):
+            store_w = 1
         for k in ti.static(range(3)):
             un = st.Ur[k][g, p] + dt * wn[k]
             for lane in ti.static(range(L)):
                 st.Uc[k][g, q, lane] = un[lane]
-            if ti.static(st.two_w):
-                for lane in ti.static(range(L)):
-                    st.Wc[k][g, qw_, lane] = wn[k][lane]
-            elif commit != 0:                   # one w buffer: it is the state's own
+            if store_w != 0:
                 for lane in ti.static(range(L)):
                     st.Wc[k][g, qw_, lane] = wn[k][lane]
         return e
