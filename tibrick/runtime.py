@@ -75,6 +75,9 @@ def taichi():
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
     with stdout_to_stderr(), fast_frame_lines():
         import taichi as ti
+        # imported by Taichi at the first kernel transformed (the matrix built-ins): its
+        # ti.func decorations read their frames' lines too (0.035 s outside this block)
+        import taichi.lang.matrix_ops  # noqa: F401
     _short_source_info()
     return ti
 

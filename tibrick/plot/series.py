@@ -52,6 +52,10 @@ def _marker(t) -> str | None:
 
 def _save(fig, path, record: bool = True) -> str:
     fig.tight_layout()
+    # tight_layout leaves a placeholder layout engine, for which savefig draws the whole
+    # figure once more before the draw it encodes (a third of the save, measured); the
+    # layout is done, so there is no engine to run: the same pixels, one draw fewer
+    fig.set_layout_engine(None)
     return str(rundir.write_figure(path, lambda f: fig.savefig(f, format="png"), record=record))
 
 

@@ -479,10 +479,9 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             e0 = energy_rows[0][ENERGY_COLUMNS.index("total")] if energy_rows else 0.0
             if e["finite"]:
                 wd.set_input(max(e0, e["balance"], e.get("work_base", 0.0)))
-        bad = wd.check()
+        bad = wd.check(save=True)                    # a good state is kept in the same launch
         if bad is not None:
             blow_up(bad)
-        wd.save()
 
     if write and ck_meta is None:
         rundir.write_scene(out, scene)              # first: what --resume reads

@@ -25,9 +25,9 @@ yet).  An unstable mode grows by a factor |lambda| per step (1.09 at dt = 1.001
 dt_crit), from round-off: the bound catches it hundreds of steps before the values
 overflow.
 
-Each check that passes copies u_n and w_n into a device buffer (:meth:`save`), so that
-on a blow-up the run can put the last good state back (:meth:`restore`) and write it
-as a snapshot.
+Each check that passes copies u_n and w_n into a device buffer (:meth:`save`, or in
+the check's own launch: ``check(save=True)``), so that on a blow-up the run can put the
+last good state back (:meth:`restore`) and write it as a snapshot.
 """
 
 import math
@@ -90,10 +90,14 @@ class Watchdog:
         return s == s and s < 1e300
 
     @ti.kernel
-    def _k_check(self, p: ti.i32, res: ti.types.ndarray()):
+    def _k_check(self, p: ti.i32, bound: ti.f64, save: ti.i32, res: ti.types.ndarray()):
         """out[0] = K_w over the finite bodies, out[2] = how many are not finite: two plain
         sums (thread-local, then one add per thread); both copied into ``res`` (a host
-        array written in place: no second launch to fetch them)."""
+        array written in place: no second launch to fetch them).  Then u_n and w_n are
+        copied into the saved state when ``save`` = 2, or when ``save`` = 1 and the state
+        is good (every body finite, K_w <= ``bound``): the check and the save of a run's
+        guard are one kernel (each kernel costs 20 to 40 ms to load in every process)."""
+        st = self.sim.state
         self.out[0] = 0.0
         self.out[2] = 0.0
         for i in range(ti.static(self.sim.N)):
@@ -103,6 +107,10 @@ class Watchdog:
             self.out[2] += ti.select(ok, 0.0, 1.0)
         res[0] = self.out[0]
         res[1] = self.out[2]
+        for i in range(ti.static(self.sim.N)):
+            if save == 2 or (save == 1 and self.out[2] == 0.0 and self.out[0] <= bound):
+                self.Ug[i] = st.U[i, p]
+                self.Wg[i] = st.w(i, p)
 
     @ti.kernel
     def _k_where(self, p: ti.i32):
@@ -124,13 +132,6 @@ class Watchdog:
                 ti.atomic_min(self.out[3], ti.cast(i, ti.f64))
 
     @ti.kernel
-    def _k_save(self, p: ti.i32):
-        st = self.sim.state
-        for i in range(ti.static(self.sim.N)):
-            self.Ug[i] = st.U[i, p]
-            self.Wg[i] = st.w(i, p)
-
-    @ti.kernel
     def _k_restore(self):
         st = self.sim.state
         for i in range(ti.static(self.sim.N)):
@@ -140,14 +141,18 @@ class Watchdog:
             if ti.static(st.two_w):
                 st.set_w(i, 1, ti.Vector.zero(self.sim.ft, 3))
 
-    def check(self) -> dict | None:
+    def check(self, save: bool = False) -> dict | None:
         """Check the current state; None when it is good, else a dict: ``reason``, ``body``,
-        ``kinetic`` (K_w, J), ``bound`` (J or None)."""
+        ``kinetic`` (K_w, J), ``bound`` (J or None).  ``save``: a good state is also kept
+        (:meth:`save`), in the same launch."""
         self.checks += 1
-        self._k_check(self.sim.state.parity, self._res)
-        k, n_bad = float(self._res[0]), float(self._res[1])
         b = self.bound()
+        st = self.sim.state
+        self._k_check(st.parity, math.inf if b is None else b, 1 if save else 0, self._res)
+        k, n_bad = float(self._res[0]), float(self._res[1])
         if n_bad == 0 and (b is None or k <= b):
+            if save:
+                self.good_step = st.step
             return None
         self._k_where(self.sim.state.parity)
         _, _, bad, top = (float(v) for v in self.out.to_numpy())
@@ -161,8 +166,8 @@ class Watchdog:
                 "body": int(top) if top < n else 0, "kinetic": k, "bound": b}
 
     def save(self) -> None:
-        """Keep the current (good) state on the device."""
-        self._k_save(self.sim.state.parity)
+        """Keep the current (good) state on the device (the check's kernel, its sums unread)."""
+        self._k_check(self.sim.state.parity, math.inf, 2, self._res)
         self.good_step = self.sim.state.step
 
     def restore(self) -> bool:
