@@ -15,7 +15,7 @@ import pytest
 from tibrick import runtime
 from tibrick.geometry.builder import build_wall
 from tibrick.sim import Integrator
-from tibrick.sim import integrator as integ
+from tibrick.sim import energy as sim_energy
 from tibrick.sim.excite import Pulse
 from tibrick.sim.system import rbsm_system
 
@@ -28,7 +28,7 @@ DAMPING = {"rotational_zeta": 0.05, "mortar_d": 2e4, "mortar_dbar": 1e4}
 
 @pytest.fixture(autouse=True)
 def small_blocks(monkeypatch):
-    monkeypatch.setitem(integ.ENERGY_BLOCK, "cpu", 64)          # several blocks on a small wall
+    monkeypatch.setitem(sim_energy.ENERGY_BLOCK, "cpu", 64)          # several blocks on a small wall
 
 
 def _sim(damping, threads=None, fuse=True, layout="aos"):

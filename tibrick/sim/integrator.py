@@ -28,7 +28,9 @@ rotational damping of App. E) enter the kick by the trapezoidal rule,
 unconditionally stable for that term.  The dissipated energy of each
 dissipative term is the work of its force over each kick, accumulated per body
 in f64 (a per-step reduction into one scalar would be an atomic per
-body-step).
+body-step).  The energies, momenta and those records are
+:mod:`tibrick.sim.energy`'s (:class:`~tibrick.sim.energy.EnergyAccounting`, a mixin of
+the integrator, like the "lanes" group path of :mod:`tibrick.sim.lanes`).
 
 Bodies are compressed into classes (:mod:`tibrick.sim.classes`); the dominant
 class's blocks are compiled in as constants.  Prescribed DOFs
@@ -58,6 +60,7 @@ import taichi as ti
 from .. import runtime
 from ..errors import InputError, NumericalError
 from .classes import FAST, FIXED, PRESCRIBED, body_classes, dominant
+from .energy import EnergyAccounting
 from .excite import GroundTable, PulseTable
 from .lanes import LanesPath, fast_groups
 from .state import State
@@ -108,26 +111,8 @@ def default_block(work: float | None = None) -> int:
 
 
 SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
-ENERGY_BLOCK = {"cpu": 1024, "cuda": 64}   # the most bodies per partial sum of the energy reduction
-# Taichi 1.7's CPU backend runs a top-level loop of a few hundred iterations on one thread
-# (measured: 144 to 576 iterations of equal work took the 1-thread time with 2 threads,
-# 1024 and more split evenly), so the energy's block loop has at least this many blocks
-ENERGY_MIN_BLOCKS = {"cpu": 2048, "cuda": 1}
-ENERGY_MIN_BLOCK = 16
-
-
-def energy_block(n: int, arch: str, lanes: int = 1) -> int:
-    """Bodies per partial sum of the energy reduction for n bodies: ENERGY_BLOCK, made
-    smaller (down to ENERGY_MIN_BLOCK) so that there are ENERGY_MIN_BLOCKS blocks, then
-    rounded up to a multiple of ``lanes`` (the "lanes" state's groups: powers of 2 that
-    divide ENERGY_MIN_BLOCK and ENERGY_BLOCK)."""
-    key = "cpu" if arch == "cpu" else "cuda"
-    b = max(ENERGY_MIN_BLOCK, min(ENERGY_BLOCK[key], -(-n // ENERGY_MIN_BLOCKS[key])))
-    return -(-b // lanes) * lanes
-
-
 @ti.data_oriented
-class Integrator(LanesPath):
+class Integrator(LanesPath, EnergyAccounting):
     """One simulation of a system: its state, and velocity Verlet over its terms.
 
     Args:
@@ -225,9 +210,6 @@ class Integrator(LanesPath):
                                  "would be prescribed relative to the moving base")
             self.base = ground.base_bodies(model)
             self.m_total = float(model.mass_diag()[:, 0].sum())
-        self.WG = ti.field(ti.f64, shape=n if self.has_ground else 1)   # per body: work of -m a_g
-        self._gw0 = 0.0                                      # the half kick's value at set_state
-        self._gref = 0.0                                     # v_g . P_rel + m_tot |v_g|^2 / 2 at set_state
         ctx = Context(n=n, ft=self.ft, npf=self.npf, cls=tab["cls"], rep=tab["rep"], fast_rep=fast_rep,
                       static_off=static_off)
         for t in terms:
@@ -242,26 +224,12 @@ class Integrator(LanesPath):
         self.cinvm = ti.field(self.ft, shape=(self.n_classes, 3))
         self.cmass = ti.field(self.ft, shape=(self.n_classes, 3))
         self.norm = ti.field(ti.f64, shape=())              # |u|^2 + |w|^2 (check_finite)
-        # energies and momenta: per-block partial sums (blocks of a fixed size, each summed
-        # in body order by one thread, the blocks summed in order on the host): no
-        # contended atomics, and the same bits for any thread count.  Columns: kinetic_u,
-        # kinetic_theta, potential, P1, P2, L3, |u|^2 + |w|^2, the current half kick of
-        # each dissipative term, then each term's dissipated energy D (kicks 0 .. n-1); with
-        # ground motion two more (from column _ng): the current half kick of the inertial
-        # load -m a_g, and its work WG over kicks 0 .. n-1.
-        self._ng = 7 + 2 * len(self.dissipative)
-        self.n_e = self._ng + (2 if self.has_ground else 0)
-        self.eblock = energy_block(n, self.settings["arch"], self.state.lanes)
-        self.n_eblk = (n + self.eblock - 1) // self.eblock
-        self.eparts = ti.field(ti.f64, shape=(self.n_eblk, self.n_e))
-        self._eout = np.zeros(self.n_e, np.float64)       # their sum, written by the kernels in place
+        self._init_energy(n)
         # on the CPU the energy of step n is summed in the launch that steps n -> n + 1
         # (advance(..., energy=True)): the forces are computed once for both
         self.fuse_energy = (on_cpu and not self.serial) if fuse_energy is None else \
             (bool(fuse_energy) and not self.serial)
         self._fused = None
-        self.D = [ti.field(ti.f64, shape=n) for _ in self.dissipative]
-        self._half0 = np.zeros(len(self.dissipative))                       # its value at set_state
         mass = model.mass_diag()[tab["rep"]]
         invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
         self.lanes_path = bool(layout == "lanes" and lanes_ok and not self.pre)
@@ -384,48 +352,6 @@ class Integrator(LanesPath):
                     e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
             else:
                 e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
-        return e
-
-    @ti.func
-    def _energy_body(self, i, c, p, t, a, fk, fd: ti.template(), w, fast: ti.template() = False):
-        """Body i's share of the energies and momenta of step n (time t, buffer p),
-        given its acceleration a_n (all explicit terms, as the kick uses it), its
-        stiffness force fk, the explicit damping forces fd and w_n: the columns of
-        :attr:`eparts` (see ``__init__``), in f64."""
-        e = ti.Vector.zero(ti.f64, self.n_e)
-        u = self.state.U[i, p]
-        v = self._velocity(i, c, p, t, a, fast)
-        if self.cflag[c] & FIXED == 0:
-            # the first half of kick n (t_n - dt/2 .. t_n in velocity Verlet's half kicks) has
-            # dissipated dt/2 P_n already; D (kicks 0 .. n-1) leaves it out: O(dt) otherwise
-            for j in ti.static(range(len(self.damp))):
-                e[7 + j] = -0.25 * ti.static(self.dt) * ti.cast(fd[j].dot(w + v), ti.f64)
-            for j in ti.static(range(len(self.diag))):
-                for k in ti.static(range(3)):
-                    if ti.static(self.diag_beta[j][k] != 0.0):
-                        vk = ti.cast(v[k], ti.f64)
-                        e[ti.static(7 + len(self.damp) + j)] += ti.static(self.diag_beta[j][k]) \
-                            * ti.cast(self.cmass[c, k], ti.f64) * vk * vk
-        for j in ti.static(range(len(self.D))):
-            e[ti.static(7 + len(self.D) + j)] = self.D[j][i]
-        if ti.static(self.has_ground):
-            if self.cflag[c] & FIXED == 0:           # the inertial load's first half kick, as for D
-                g = self.ground.at(t)
-                wv = w + v
-                e[ti.static(self._ng)] = -0.25 * ti.static(self.dt) * ti.cast(self.cmass[c, 0], ti.f64) * (
-                    ti.cast(g[0] * wv[0], ti.f64) + ti.cast(g[1] * wv[1], ti.f64))
-            e[ti.static(self._ng + 1)] = self.WG[i]
-        m = ti.Vector([self.cmass[c, k] for k in ti.static(range(3))])
-        x = ti.Vector([self.X[i, d] for d in ti.static(range(2))])
-        m0 = ti.cast(m[0], ti.f64)
-        v0, v1, v2 = ti.cast(v[0], ti.f64), ti.cast(v[1], ti.f64), ti.cast(v[2], ti.f64)
-        e[0] = 0.5 * m0 * (v0 * v0 + v1 * v1)
-        e[1] = 0.5 * ti.cast(m[2], ti.f64) * v2 * v2
-        e[2] = -0.5 * ti.cast(u.dot(fk), ti.f64)
-        e[3] = m0 * v0
-        e[4] = m0 * v1
-        e[5] = m0 * (ti.cast(x[0], ti.f64) * v1 - ti.cast(x[1], ti.f64) * v0) + ti.cast(m[2], ti.f64) * v2
-        e[6] = ti.cast(u.norm_sqr() + w.norm_sqr(), ti.f64)
         return e
 
     @ti.func
@@ -571,8 +497,10 @@ class Integrator(LanesPath):
         writes the energies of its starting step into :attr:`eparts` (each block summed
         in body order by one thread, from the forces the step computes anyway:
         :attr:`fuse_energy`), and their sum into ``eout`` (:meth:`_sum_blocks`); ``want``
-        = 2: the energies only (:meth:`_kick_drift`).  With ``want`` = 0 it costs what a
-        step of :meth:`_k_par` does (measured), so it is also the odd step of a chunk."""
+        = 2: the energies only (:meth:`_kick_drift`).  With ``want`` = 0 it is also the
+        odd step of a chunk, one less kernel to compile than a one-step :meth:`_k_par`,
+        though slower: 0.70x a :meth:`_k_par` step's rate on ``aos``, 0.80x on ``lanes``
+        (ch. 4 wall, measured); a default 2000-step run has 55 odd steps."""
         self._prepass(self.state.U, p0)
         for b in range(self.n_eblk):
             acc = ti.Vector.zero(ti.f64, self.n_e)
@@ -600,51 +528,6 @@ class Integrator(LanesPath):
                 t.prepass(self.state.U, p)
             for i in range(self.N):
                 self._step_body(i, p, t1, False)
-
-    @ti.kernel
-    def _k_energy(self, t: ti.f64, p: ti.i32, eout: ti.types.ndarray()):
-        """The energies of step n (time t, buffer p) into :attr:`eparts` (per-block
-        partial sums, as the fused step writes them; the tables' forces), summed into
-        ``eout``."""
-        self._prepass(self.state.U, p)
-        for b in range(self.n_eblk):
-            acc = ti.Vector.zero(ti.f64, self.n_e)
-            for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
-                c = self.state.tag[i]
-                a, fk = self._accel_tables(i, c, p)
-                fd = [term.force(i, c, self.state.W, p) for term in ti.static(self.damp)]
-                acc += self._energy_body(i, c, p, t, a, fk, fd, self.state.w(i, p))
-            for k in ti.static(range(self.n_e)):
-                self.eparts[b, k] = acc[k]
-        self._sum_blocks(eout)
-
-    @ti.func
-    def _sum_blocks(self, eout: ti.template()):
-        """eout[k] = the blocks of :attr:`eparts` summed in block order, by one thread
-        (Taichi's parallel dispatch costs about 85 us a loop on this CPU, measured; the
-        7 to 13 x 2048 sums cost a few)."""
-        s = ti.Vector.zero(ti.f64, self.n_e)
-        ti.loop_config(serialize=True)
-        for b in range(self.n_eblk):
-            for k in ti.static(range(self.n_e)):
-                s[k] += self.eparts[b, k]
-        for k in ti.static(range(self.n_e)):
-            eout[k] = s[k]
-
-    @ti.func
-    def _zero_diss(self):
-        for i in range(self.N):
-            for m in ti.static(range(len(self.D))):
-                self.D[m][i] = 0.0
-
-    @ti.kernel
-    def _k_zero_diss(self):
-        self._zero_diss()
-
-    @ti.kernel
-    def _k_zero_ground(self):
-        for i in range(self.WG.shape[0]):
-            self.WG[i] = 0.0
 
     @ti.kernel
     def _k_norm(self, p: ti.i32):
@@ -933,27 +816,6 @@ class Integrator(LanesPath):
         self._k_forces(out)
         return out.astype(np.float64)
 
-    def _energy_sums(self) -> np.ndarray:
-        """The columns of :attr:`eparts` summed over the blocks, in block order: what the
-        last :meth:`_k_energy` or energy step wrote into :attr:`_eout` (a copy)."""
-        return self._eout.copy()
-
-    def _energy_dict(self, acc: np.ndarray, t: float) -> dict:
-        nd = len(self.D)
-        diss = acc[7 + nd:7 + 2 * nd] + acc[7:7 + nd] - self._half0
-        ku, kth, pot = float(acc[0]), float(acc[1]), float(acc[2])
-        total = ku + kth + pot
-        dis = float(diss.sum())
-        out = dict(t=t, kinetic_u=ku, kinetic_theta=kth, potential=pot, total=total,
-                   dissipated=dis, balance=total + dis,
-                   momentum=(float(acc[3]), float(acc[4])), angular_momentum=float(acc[5]),
-                   finite=bool(math.isfinite(acc[6])))
-        for term, d in zip(self.dissipative, diss):
-            out[f"dissipated_{term.name}"] = float(d)
-        if self.has_ground:
-            self._ground_energy(out, acc, t)
-        return out
-
     # ------------------------------------------------------------------ ground motion
     def base_motion(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(u_g, v_g, a_g) of the base at time t (default now), each (3,) (u1, u2, theta3
@@ -970,66 +832,6 @@ class Integrator(LanesPath):
         ug, vg, _ = self.base_motion(t)
         return (None if u is None else np.asarray(u, float) + ug,
                 None if v is None else np.asarray(v, float) + vg)
-
-    def _ground_cross(self, t: float, p_rel: np.ndarray) -> float:
-        """v_g . P_rel + m_tot |v_g|^2 / 2: total minus relative kinetic energy."""
-        vg = self.system.ground.velocity(t)
-        return float(vg @ p_rel + 0.5 * self.m_total * (vg @ vg))
-
-    def _ground_energy(self, out: dict, acc: np.ndarray, t: float) -> None:
-        """Turn energy()'s relative-frame numbers into the total frame and add work_base.
-
-        With v = y' + r v_g and K r = 0 (a rigid translation strains nothing, C r = 0
-        likewise): T = T_rel + v_g . P_rel + m_tot |v_g|^2 / 2, V unchanged, and
-        E - E0 + D = W_rel + [v_g . P_rel + m_tot |v_g|^2 / 2] from t0, W_rel the work of
-        the inertial loads -m a_g on y' (accounted per kick like the dissipations)."""
-        p_rel = np.array([acc[3], acc[4]], float)
-        cross = self._ground_cross(t, p_rel)
-        w_rel = float(acc[self._ng + 1]) + float(acc[self._ng]) - self._gw0
-        vg = self.system.ground.velocity(t)
-        mx = self.model.mass_diag()[:, 0] @ self.model.x
-        out["kinetic_u"] += cross
-        out["total"] += cross
-        out["balance"] = out["total"] + out["dissipated"]
-        out["momentum"] = tuple(float(v) for v in p_rel + self.m_total * vg)
-        out["angular_momentum"] += float(mx[0] * vg[1] - mx[1] * vg[0])
-        out["work_base"] = w_rel + cross - self._gref
-        out["work_inertial_relative"] = w_rel
-
-    def energy(self) -> dict:
-        """Energies (J) and momenta at the current step.
-
-        Keys: kinetic_u, kinetic_theta, potential (of every stiffness term), total
-        (the three summed), dissipated (all dissipative terms), dissipated_<name>
-        per dissipative term, balance (total + dissipated), momentum (P1, P2),
-        angular_momentum (L3 about the origin, incl. spins), finite, t.
-
-        Reduced without atomics: per-block partial sums in a fixed order, so the
-        same state gives the same bits with any number of threads.
-        """
-        if not self.fuse_energy:
-            return self.energy_by_kernel()
-        self._check_live()
-        # a step that commits nothing (its u, w go to the buffer the state does not read,
-        # the dissipation records stay): the same sums as the fused sample, and a run
-        # compiles no energy kernel of its own
-        st = self.state
-        with self._codegen():
-            self._k_step1(st.t0 + st.step * self.dt, st.parity, 2, self._eout)
-        return self._energy_dict(self._energy_sums(), self.t)
-
-    def energy_by_kernel(self) -> dict:
-        """:meth:`energy` from the energy kernel (the tables' forces, no step): the
-        reference the fused sums are tested against."""
-        self._check_live()
-        self._k_energy(self.t, self.state.parity, self._eout)
-        return self._energy_dict(self._energy_sums(), self.t)
-
-    def energy_before(self) -> dict:
-        """:meth:`energy` of the step the last ``advance(..., energy=True)`` started from."""
-        if self._fused is None:
-            raise RuntimeError("no energy was taken: call advance(n, energy=True) first")
-        return self._fused
 
     @property
     def body_steps_per_s(self) -> float:
