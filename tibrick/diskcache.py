@@ -17,9 +17,9 @@ import hashlib
 import json
 import os
 from pathlib import Path
+import sys
 
 import numpy as np
-from scipy import sparse
 
 VERSION = 1
 
@@ -36,8 +36,9 @@ def key(*parts) -> str:
     """A hex digest of ``parts``: numpy arrays (dtype, shape and bytes), scipy.sparse
     matrices (as CSR), numbers and strings."""
     h = hashlib.blake2b(digest_size=20)
+    sparse = sys.modules.get("scipy.sparse")     # not imported: no part is a scipy.sparse matrix
     for p in parts:
-        if sparse.issparse(p):
+        if sparse is not None and sparse.issparse(p):
             m = sparse.csr_matrix(p)
             m.sort_indices()
             parts_ = ("csr", m.shape, m.indptr, m.indices, m.data)
@@ -50,10 +51,17 @@ def key(*parts) -> str:
 
 def source_digest(module) -> str:
     """A digest of a module's source file (part of a key, so that a changed
-    algorithm misses the entries of the old one)."""
+    algorithm misses the entries of the old one).  ``module``: the module, or its
+    dotted name (its file is then found without importing it)."""
     try:
-        return hashlib.blake2b(Path(module.__file__).read_bytes(), digest_size=16).hexdigest()
-    except (OSError, TypeError, AttributeError):
+        if isinstance(module, str):
+            import importlib.util
+
+            path = importlib.util.find_spec(module).origin
+        else:
+            path = module.__file__
+        return hashlib.blake2b(Path(path).read_bytes(), digest_size=16).hexdigest()
+    except (OSError, TypeError, AttributeError, ImportError, ValueError):
         return "unknown"
 
 

@@ -24,11 +24,14 @@ to row a's slot for b, and symmetrically for b.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..geometry.model import pair_slots, unique_rows
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,6 +74,8 @@ class BlockSparse:
     def to_scipy(self) -> sp.csr_matrix:
         """A as a (3N, 3N) CSR matrix (the reference path); slots to the same body add."""
         if "csr" not in self._cache:
+            import scipy.sparse as sp           # here: a run that never asks never imports it (0.15 s)
+
             n, ns = self.n, self.ns
             on = self.cross_id >= 0
             rows = np.concatenate([np.arange(n), np.repeat(np.arange(n), ns)[on.reshape(-1)]])
@@ -126,6 +131,8 @@ def from_matrix(k, rtol: float = 1e-13) -> BlockSparse:
 
     Used for operators assembled elsewhere (PDS-FEM's triangles, Ch. 5), so that
     they run through the same gather as the RBSM springs."""
+    import scipy.sparse as sp
+
     bsr = sp.bsr_matrix(k, blocksize=(3, 3))
     bsr.sort_indices()
     n = bsr.shape[0] // 3

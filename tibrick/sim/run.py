@@ -26,7 +26,6 @@ import threading
 import time
 
 import numpy as np
-from scipy import sparse
 
 from .. import plausible, rundir, runtime
 from ..errors import InputError, Interrupted, NumericalError
@@ -36,7 +35,7 @@ from ..theory.continuum import LatticeModel
 from ..vocab import ENERGY_COLUMNS, ENERGY_EXTRA, STRAIN_FIELDS
 from . import watchdog
 from .integrator import Integrator
-from .sampling import DeviceSampler
+from .sampling import DeviceSampler, Rows
 from .system import from_scene
 
 MECHANISMS = ("rotational", "dashpot", "chat", "absorbing")     # summary.json's "dissipated" always names these
@@ -71,8 +70,9 @@ class RunResult:
 
 # ---------------------------------------------------------------------------- strips
 def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: str,
-                  width: int) -> tuple[np.ndarray, sparse.csr_matrix]:
-    """Sample positions along a strip through ``source`` and the (n_x, N) averaging matrix.
+                  width: int) -> tuple[np.ndarray, Rows]:
+    """Sample positions along a strip through ``source`` and the (n_x, N) averaging matrix
+    (:class:`~tibrick.sim.sampling.Rows`: CSR arrays; ``.to_scipy()`` for scipy.sparse).
 
     Bodies lie in horizontal rows (courses, or sphere rows) at spacing ``dy``
     and at spacing ``dx`` along a row.  A sample point takes the bodies of its
@@ -124,7 +124,7 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
                 ri.extend([len(keep) - 1] * len(idx))
                 ci.extend(idx.tolist())
                 vals.extend((wgt / len(offs)).tolist())
-    mat = sparse.csr_matrix((vals, (ri, ci)), shape=(len(keep), model.n_bodies))
+    mat = Rows.from_coo(vals, ri, ci, (len(keep), model.n_bodies))
     return pos[keep].astype(float), mat
 
 
@@ -377,8 +377,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     probe_ids = list(probe_body.values())
     probe_sampler = None
     if probe_ids:
-        w_p = sparse.csr_matrix((np.ones(len(probe_ids)), (np.arange(len(probe_ids)), probe_ids)),
-                                shape=(len(probe_ids), model.n_bodies))
+        w_p = Rows.from_coo(np.ones(len(probe_ids)), np.arange(len(probe_ids)), probe_ids,
+                            (len(probe_ids), model.n_bodies))
         probe_sampler = DeviceSampler(w_p, sum(1 for ev in events if ev % e_every == 0), accelerations=True)
     strip_sampler, strip_rows = None, {}
     if strips:
@@ -387,7 +387,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             strip_rows[name] = (r0, r0 + mat.shape[0])
             r0 += mat.shape[0]
             mats.append(mat)
-        strip_sampler = DeviceSampler(sparse.vstack(mats).tocsr(), sum(1 for ev in events if ev % s_every == 0))
+        strip_sampler = DeviceSampler(Rows.vstack(mats), sum(1 for ev in events if ev % s_every == 0))
 
     e_cols = ENERGY_COLUMNS + (ENERGY_EXTRA if ground is not None else ())
     total_frame = ground is not None and scene.output.frame == "total"

@@ -1,7 +1,9 @@
 """Sampling on the device: weighted sums of body states into a device buffer.
 
 Strips (averages across the strip width at each position along it) and probes
-(one body each) are rows of one sparse matrix W (n_rows, N).  At a sample step
+(one body each) are rows of one sparse matrix W (n_rows, N): a scipy.sparse matrix,
+or :class:`Rows`, the same CSR arrays built with numpy alone (a run builds its
+weights so and never imports scipy.sparse).  At a sample step
 :meth:`DeviceSampler.sample` runs one gather kernel, ``buf[k, r] = sum_e
 w[e] u[col[e]]`` over the row's few entries, reading the state's current
 displacement field in place, so the step loop never copies the state to the
@@ -13,11 +15,76 @@ sample_accelerations`: one kernel for u and a_n, pass 1 of the terms that have o
 then only the sampled bodies), fetched by :meth:`DeviceSampler.accelerations`.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 import taichi as ti
-from scipy import sparse
 
 from .. import runtime
+
+
+class Rows(NamedTuple):
+    """A CSR matrix (n_rows, n_cols) as scipy.sparse keeps it after ``tocsr()``: the
+    entries of each row by increasing column, duplicates summed, explicit zeros kept."""
+
+    indptr: np.ndarray              # (n_rows + 1,) int64
+    indices: np.ndarray             # (nnz,) int64 columns
+    data: np.ndarray                # (nnz,) float64
+    shape: tuple[int, int]
+
+    @property
+    def nnz(self) -> int:
+        return int(len(self.data))
+
+    @classmethod
+    def from_coo(cls, data, rows, cols, shape) -> "Rows":
+        """``scipy.sparse.csr_matrix((data, (rows, cols)), shape)``'s arrays."""
+        data = np.asarray(data, np.float64).reshape(-1)
+        rows, cols = np.asarray(rows, np.int64).reshape(-1), np.asarray(cols, np.int64).reshape(-1)
+        n_rows, n_cols = int(shape[0]), int(shape[1])
+        if len(rows) and (rows.min() < 0 or rows.max() >= n_rows or cols.min() < 0 or cols.max() >= n_cols):
+            raise ValueError(f"an entry lies outside the shape {(n_rows, n_cols)}")
+        key = rows * max(n_cols, 1) + cols
+        order = np.argsort(key, kind="stable")
+        key, data = key[order], data[order]
+        first = np.ones(len(key), bool)
+        first[1:] = key[1:] != key[:-1]
+        starts = np.flatnonzero(first)
+        summed = np.add.reduceat(data, starts) if len(data) else data     # duplicates, in input order
+        key = key[starts]
+        r = key // max(n_cols, 1)
+        indptr = np.zeros(n_rows + 1, np.int64)
+        np.cumsum(np.bincount(r, minlength=n_rows), out=indptr[1:])
+        return cls(indptr, key % max(n_cols, 1), summed, (n_rows, n_cols))
+
+    @classmethod
+    def vstack(cls, blocks) -> "Rows":
+        """The rows of ``blocks`` (each :class:`Rows`, the same n_cols) one after another."""
+        blocks = list(blocks)
+        n_cols = blocks[0].shape[1]
+        if any(b.shape[1] != n_cols for b in blocks):
+            raise ValueError("vstack: the blocks have different numbers of columns")
+        ptr, off = [np.zeros(1, np.int64)], 0
+        for b in blocks:
+            ptr.append(np.asarray(b.indptr[1:], np.int64) + off)
+            off += b.nnz
+        return cls(np.concatenate(ptr), np.concatenate([np.asarray(b.indices, np.int64) for b in blocks]),
+                   np.concatenate([np.asarray(b.data, np.float64) for b in blocks]),
+                   (sum(b.shape[0] for b in blocks), n_cols))
+
+    def to_scipy(self):
+        """The same matrix as a scipy.sparse CSR matrix."""
+        from scipy import sparse
+
+        return sparse.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
+
+    def __matmul__(self, x):
+        """W @ x for x (n_cols, ...) (numpy)."""
+        x = np.asarray(x)
+        prod = self.data.reshape((-1,) + (1,) * (x.ndim - 1)) * x[self.indices]
+        out = np.zeros((self.shape[0],) + x.shape[1:], np.result_type(self.data, x))
+        np.add.at(out, np.repeat(np.arange(self.shape[0]), np.diff(self.indptr)), prod)
+        return out
 
 
 @ti.data_oriented
@@ -25,13 +92,18 @@ class DeviceSampler:
     """Samples ``W @ u`` of a :class:`~tibrick.sim.state.State` at up to ``n_samples`` times.
 
     Args:
-      weights: (n_rows, N) scipy.sparse matrix (CSR after conversion).
+      weights: (n_rows, N): :class:`Rows` or a scipy.sparse matrix (CSR after conversion).
       n_samples: capacity of the record.
       accelerations: also record ``W @ a_n`` (then :meth:`sample` needs the integrator).
     """
 
     def __init__(self, weights, n_samples: int, accelerations: bool = False):
-        w = sparse.csr_matrix(weights)
+        if isinstance(weights, Rows):
+            w = weights
+        else:
+            from scipy import sparse
+
+            w = sparse.csr_matrix(weights)
         self.n_rows = int(w.shape[0])
         self.n_samples = int(n_samples)
         self.count = 0

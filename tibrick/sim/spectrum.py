@@ -29,7 +29,6 @@ import taichi as ti
 
 from ..errors import InputError
 from ..geometry.model import Model
-from ..operators import assemble
 from ..operators.blocksparse import BlockSparse
 
 #: bodies above which System.dt_crit runs Lanczos matrix-free (below: the CSR path,
@@ -91,6 +90,7 @@ def omega_max(model: Model, op: BlockSparse, tol: float = 1e-8, maxiter: int = 5
     blocks) with the model's masses: :func:`tibrick.operators.assemble.omega_max_of`
     without a matrix (see the module docstring)."""
     from .. import runtime
+    from ..operators import assemble          # here: importing this module stays scipy-free
 
     runtime.ensure(None, None)                 # Taichi initialised (keeps the current settings)
     free = model.free_dofs()

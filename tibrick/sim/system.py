@@ -16,18 +16,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import InputError
 from ..geometry import builder
 from ..geometry.model import Model
-from ..operators import assemble, pds, rbsm
+from ..operators import rbsm
 from ..theory.continuum import LatticeModel
 from ..vocab import EDGES
 from .excite import GroundMotion, Pulse, random_state, release_state
 from .terms import BlockSparseTerm, PDSAssembled, PDSTerm, spin_damping
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +80,8 @@ class System:
         """K (3N, 3N): the sum of the stiffness terms' matrices (each term's ``matrix()``)."""
         mats = [t.matrix() for t in self.terms if t.kind == "stiffness"]
         if not mats:
+            import scipy.sparse as sp
+
             return sp.csr_matrix((self.model.n_dof, self.model.n_dof))
         return sum(mats[1:], mats[0]).tocsr()
 
@@ -84,6 +89,8 @@ class System:
         """C (3N, 3N): the sum of the explicit ("damping") terms' matrices."""
         mats = [t.matrix() for t in self.terms if t.kind == "damping"]
         if not mats:
+            import scipy.sparse as sp
+
             return sp.csr_matrix((self.model.n_dof, self.model.n_dof))
         return sum(mats[1:], mats[0]).tocsr()
 
@@ -114,7 +121,7 @@ class System:
             m = self.model
             pairs = ("pairs", m.n_bodies, m.contact_a, m.contact_b, m.contact_type,
                      rbsm.pair_operators(m, m.k, m.h))
-            return _cached_dt_crit(m, tol, pairs, lambda: assemble.dt_crit(m, tol), ("omega_max", tol))
+            return _cached_dt_crit(m, tol, pairs, lambda: _assemble().dt_crit(m, tol), ("omega_max", tol))
         # terms on block-sparse operators are keyed by their tables (the assembled PDS of the
         # ch. 4 wall: 11 MB, no assembly; the CSR took 0.3 s to build and hash), others by K
         if all(type(t).matrix is BlockSparseTerm.matrix for t in stiff + damp):
@@ -128,11 +135,20 @@ class System:
         return _cached_dt_crit(self.model, tol, mats, lambda: self._dt_crit(stiff, damp, tol))
 
     def _dt_crit(self, stiff, damp, tol):
+        assemble = _assemble()
         w = assemble.omega_max_of(self.stiffness_matrix(), self.model, tol)
         c = assemble.omega_max_of(self.damping_matrix(), self.model, tol) ** 2 if damp else 0.0
         if w == 0.0:
             return math.inf if c == 0.0 else 2.0 / c
         return (math.sqrt(c * c + 4.0 * w * w) - c) / (w * w)
+
+
+def _assemble():
+    """:mod:`tibrick.operators.assemble` (scipy.sparse's CSR and Lanczos), imported where a
+    cache miss needs it: a warm run never imports scipy.sparse (0.15 s)."""
+    from ..operators import assemble
+
+    return assemble
 
 
 def _cached_dt_crit(model: Model, tol: float, mats: tuple, compute, model_key=None) -> float:
@@ -145,7 +161,7 @@ def _cached_dt_crit(model: Model, tol: float, mats: tuple, compute, model_key=No
     if model_key is not None and model_key in model._cache:
         return float(compute())
     # the key holds the code that computes it (assemble.py's source): a changed algorithm misses
-    k = diskcache.key("dt_crit", tol, diskcache.source_digest(assemble), model.mass_vector(),
+    k = diskcache.key("dt_crit", tol, diskcache.source_digest("tibrick.operators.assemble"), model.mass_vector(),
                       model.free_dofs(), *mats)
     hit = diskcache.get("dt_crit", k)
     if hit is not None and "dt_crit" in hit:
@@ -215,6 +231,8 @@ def pds_terms(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0,
         raise InputError(f"PDS kernel {kernel!r}; allowed: {', '.join(PDS_KERNELS)}")
     if omega0_ratio and omega0_ratio > 0:
         return _chat_terms(model, lattice, float(omega0_ratio), kernel)
+    from ..operators import pds            # (scipy.sparse: imported by PDS runs only)
+
     disc = pds.build(model, lattice.tensors, lattice.cell.thickness)
     if kernel == "triangles":
         terms = [PDSTerm(disc, "pds")]
@@ -341,6 +359,8 @@ def from_scene(scene) -> SceneSetup:
                 if dmp.omega0_ratio > 0:         # no theta in the C-hat model: hold it in the static solve
                     theta = np.zeros(model.n_dof)
                     theta[2::3] = abs(stiff).max()
+                    import scipy.sparse as sp
+
                     stiff = (stiff + sp.diags(theta)).tocsr()
             u = release_state(model, ex.edge, ex.force, stiffness=stiff)
         u0 = u if u0 is None else u0 + u

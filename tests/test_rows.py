@@ -1,0 +1,95 @@
+"""The run's sampling weights without scipy.sparse (tibrick.sim.sampling.Rows).
+
+A warm run imports no scipy.sparse (0.15 s of a warm run's fixed cost on this
+project's machine, docs/performance.md): its strip and probe weights are
+:class:`Rows`, which must hold exactly the arrays of scipy's CSR matrix built from
+the same entries (the device gather sums a row's entries in that order).
+"""
+import subprocess
+import sys
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from tibrick import diskcache
+from tibrick.sim.sampling import Rows
+
+
+def _coo(n_rows, n_cols, nnz, seed, dups):
+    rng = np.random.default_rng(seed)
+    r = rng.integers(0, n_rows, nnz)
+    c = rng.integers(0, n_cols, nnz)
+    if not dups:                                  # distinct (row, col) pairs
+        key = np.unique(r * n_cols + c)
+        r, c = key // n_cols, key % n_cols
+        perm = rng.permutation(len(r))
+        r, c = r[perm], c[perm]
+    v = rng.standard_normal(len(r))
+    v[rng.random(len(r)) < 0.1] = 0.0            # explicit zeros are kept, as scipy keeps them
+    return v, r, c
+
+
+def _same_csr(rows: Rows, ref) -> None:
+    ref = ref.tocsr()
+    assert rows.shape == ref.shape
+    np.testing.assert_array_equal(rows.indptr, ref.indptr)
+    np.testing.assert_array_equal(rows.indices, ref.indices)
+    np.testing.assert_array_equal(rows.data, ref.data)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n_rows=st.integers(1, 30), n_cols=st.integers(1, 40), nnz=st.integers(0, 200),
+       seed=st.integers(0, 2 ** 32 - 1))
+def test_rows_from_coo_are_scipys_csr_arrays(n_rows, n_cols, nnz, seed):
+    """Distinct entries in any order, empty rows, explicit zeros: the same indptr,
+    indices and data, bit for bit, as scipy.sparse.csr_matrix((v, (r, c)))."""
+    v, r, c = _coo(n_rows, n_cols, nnz, seed, dups=False)
+    _same_csr(Rows.from_coo(v, r, c, (n_rows, n_cols)), sp.csr_matrix((v, (r, c)), shape=(n_rows, n_cols)))
+
+
+def test_rows_sum_duplicates_as_scipy_does():
+    v = np.array([1.0, 2.0, 0.5, -1.0, 3.0])
+    r = np.array([2, 0, 2, 0, 1])
+    c = np.array([4, 1, 4, 3, 0])
+    _same_csr(Rows.from_coo(v, r, c, (4, 5)), sp.csr_matrix((v, (r, c)), shape=(4, 5)))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_rows_vstack_and_product_equal_scipys(seed):
+    rng = np.random.default_rng(seed)
+    blocks, refs = [], []
+    for n_rows in (3, 1, 5):
+        v, r, c = _coo(n_rows, 12, 20, int(rng.integers(1 << 30)), dups=False)
+        blocks.append(Rows.from_coo(v, r, c, (n_rows, 12)))
+        refs.append(sp.csr_matrix((v, (r, c)), shape=(n_rows, 12)))
+    got, ref = Rows.vstack(blocks), sp.vstack(refs).tocsr()
+    _same_csr(got, ref)
+    _same_csr(got, got.to_scipy())
+    x = rng.standard_normal((12, 3))
+    np.testing.assert_allclose(got @ x, ref @ x, rtol=1e-14, atol=1e-15)
+
+
+def test_rows_refuse_entries_outside_the_shape():
+    with pytest.raises(ValueError, match="outside the shape"):
+        Rows.from_coo([1.0], [3], [0], (3, 4))
+    with pytest.raises(ValueError, match="different numbers of columns"):
+        Rows.vstack([Rows.from_coo([1.0], [0], [0], (1, 2)), Rows.from_coo([1.0], [0], [0], (1, 3))])
+
+
+def test_the_run_loop_imports_no_scipy_sparse():
+    """Importing the command and the run loop (and the system, sampling and operator
+    modules a warm run uses) leaves scipy.sparse unimported."""
+    code = ("import sys; import tibrick.cli, tibrick.sim.run, tibrick.sim.system, tibrick.sim.sampling, "
+            "tibrick.sim.spectrum, tibrick.operators.blocksparse, tibrick.diskcache; "
+            "print(sorted(m for m in sys.modules if m.startswith('scipy')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "scipy.sparse" not in out, out
+
+
+def test_source_digest_by_name_is_the_modules_own():
+    from tibrick.operators import blocksparse
+
+    assert diskcache.source_digest("tibrick.operators.blocksparse") == diskcache.source_digest(blocksparse)
+    assert diskcache.source_digest("tibrick.no_such_module") == "unknown"
