@@ -93,3 +93,78 @@ def test_source_digest_by_name_is_the_modules_own():
 
     assert diskcache.source_digest("tibrick.operators.blocksparse") == diskcache.source_digest(blocksparse)
     assert diskcache.source_digest("tibrick.no_such_module") == "unknown"
+
+
+def _strip_weights_loop(model, lattice, source, direction, width):
+    """The strip weights one sample point at a time, with scipy.sparse: the form the run
+    used before its vectorised one (the reference it must equal bit for bit)."""
+    import math
+
+    if lattice.cell.shape.kind == "sphere":
+        a = lattice.cell.shape.radius
+        dx, dy = 2 * a, math.sqrt(3.0) * a
+    else:
+        a1, a2 = lattice.lengths
+        dx, dy = 2 * a1, 2 * a2
+    x = model.x
+    x0, y0 = x[source]
+    row = np.rint((x[:, 1] - y0) / dy).astype(np.int64)
+    offs = np.arange(width) - (width - 1) // 2
+    lo, hi = x.min(0), x.max(0)
+    if direction == "horizontal":
+        along = np.arange(int(math.ceil((lo[0] - x0) / dx)), int(math.floor((hi[0] - x0) / dx)) + 1)
+        pos = along * dx
+    else:
+        along = np.arange(int(math.ceil((lo[1] - y0) / dy)), int(math.floor((hi[1] - y0) / dy)) + 1)
+        pos = along * dy
+    order = np.lexsort((x[:, 0], row))
+    rows_u, starts = np.unique(row[order], return_index=True)
+    ends = np.append(starts[1:], len(order))
+    rix = {int(r): (s, e) for r, s, e in zip(rows_u, starts, ends)}
+    ri, ci, vals, keep = [], [], [], []
+    for k, n in enumerate(along):
+        acc = []
+        for m in offs:
+            xs, r = (x0 + n * dx, int(m)) if direction == "horizontal" else (x0 + m * dx, int(n))
+            if r not in rix:
+                continue
+            s, e = rix[r]
+            idx = order[s:e]
+            wgt = np.clip(1.0 - np.abs(x[idx, 0] - xs) / dx, 0.0, None)
+            if wgt.sum() <= 0.25:
+                continue
+            acc.append((idx[wgt > 0], wgt[wgt > 0] / wgt.sum()))
+        if len(acc) == len(offs):
+            keep.append(k)
+            for idx, wgt in acc:
+                ri.extend([len(keep) - 1] * len(idx))
+                ci.extend(idx.tolist())
+                vals.extend((wgt / len(offs)).tolist())
+    return pos[keep].astype(float), sp.csr_matrix((vals, (ri, ci)), shape=(len(keep), model.n_bodies))
+
+
+@pytest.mark.parametrize("scene, sets", [
+    ("thesis_ch4_wall.toml", ["wall.nx=41", "wall.ny=37"]),
+    ("thesis_ch3_spheres.toml", ["wall.radius=0.4"]),
+    ("wall_with_window.toml", []),
+])
+def test_strip_weights_equal_the_one_point_at_a_time_form(scene, sets):
+    """The vectorised strip weights (tibrick.sim.run.strip_weights) are the loop form's
+    CSR arrays bit for bit: both directions, widths 1 to 5, the source and a body near
+    an edge."""
+    from pathlib import Path
+
+    from tibrick.scene import load
+    from tibrick.sim.run import strip_weights
+    from tibrick.sim.system import from_scene
+
+    setup = from_scene(load(Path(__file__).resolve().parent.parent / "scenes" / scene, sets))
+    model, lattice = setup.model, setup.lattice
+    edge = int(np.argmin(model.x[:, 0] + model.x[:, 1]))
+    for source in (model.center_body(), edge):
+        for direction in ("horizontal", "vertical"):
+            for width in (1, 2, 3, 5):
+                pos, got = strip_weights(model, lattice, source, direction, width)
+                pos_ref, ref = _strip_weights_loop(model, lattice, source, direction, width)
+                np.testing.assert_array_equal(pos, pos_ref)
+                _same_csr(got, ref)

@@ -104,27 +104,43 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
     rows_u, starts = np.unique(rows_sorted, return_index=True)
     ends = np.append(starts[1:], len(order))
     rix = {int(r): (s, e) for r, s, e in zip(rows_u, starts, ends)}
+    # the queries: along position k and offset m -> a body row r and a point xs on it
+    kk, mm = np.meshgrid(np.arange(len(along)), np.arange(len(offs)), indexing="ij")
+    kk, mm = kk.reshape(-1), mm.reshape(-1)
+    if direction == "horizontal":
+        q_x, q_r = x0 + along[kk] * dx, offs[mm]
+    else:
+        q_x, q_r = x0 + offs[mm] * dx, along[kk]
+    ok = np.zeros(len(kk), bool)
+    q_idx, q_w = [None] * len(kk), [None] * len(kk)
+    for r in np.unique(q_r):                    # each row's queries at once
+        if int(r) not in rix:
+            continue
+        s, e = rix[int(r)]
+        idx = order[s:e]
+        xr = x[idx, 0]
+        for qs in np.array_split(np.flatnonzero(q_r == r), max(1, (len(idx) * np.count_nonzero(q_r == r)) // 2_000_000)):
+            # hat weights over the whole row and their sums along it: np.sum of each row's
+            # weights as the one-query-at-a-time form took them (the same bits)
+            wgt = np.clip(1.0 - np.abs(xr[None, :] - q_x[qs, None]) / dx, 0.0, None)
+            tot = wgt.sum(axis=1)
+            for j, q in enumerate(qs):
+                if tot[j] <= 0.25:              # off the end of the row
+                    continue
+                on = wgt[j] > 0
+                ok[q] = True
+                q_idx[q], q_w[q] = idx[on], wgt[j, on] / tot[j]
+    full = ok.reshape(len(along), len(offs)).all(axis=1)
+    keep = np.flatnonzero(full)
     ri, ci, vals = [], [], []
-    keep = []
-    for k, n in enumerate(along):
-        acc = []
-        for m in offs:
-            xs, r = (x0 + n * dx, int(m)) if direction == "horizontal" else (x0 + m * dx, int(n))
-            if r not in rix:
-                continue
-            s, e = rix[r]
-            idx = order[s:e]
-            wgt = np.clip(1.0 - np.abs(x[idx, 0] - xs) / dx, 0.0, None)
-            if wgt.sum() <= 0.25:                      # off the end of the row
-                continue
-            acc.append((idx[wgt > 0], wgt[wgt > 0] / wgt.sum()))
-        if len(acc) == len(offs):
-            keep.append(k)
-            for idx, wgt in acc:
-                ri.extend([len(keep) - 1] * len(idx))
-                ci.extend(idx.tolist())
-                vals.extend((wgt / len(offs)).tolist())
-    mat = Rows.from_coo(vals, ri, ci, (len(keep), model.n_bodies))
+    for out_row, k in enumerate(keep):
+        for m in range(len(offs)):
+            q = k * len(offs) + m
+            ri.append(np.full(len(q_idx[q]), out_row))
+            ci.append(q_idx[q])
+            vals.append(q_w[q] / len(offs))
+    cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))   # noqa: E731
+    mat = Rows.from_coo(cat(vals, np.float64), cat(ri, np.int64), cat(ci, np.int64), (len(keep), model.n_bodies))
     return pos[keep].astype(float), mat
 
 
