@@ -111,36 +111,36 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
         q_x, q_r = x0 + along[kk] * dx, offs[mm]
     else:
         q_x, q_r = x0 + offs[mm] * dx, along[kk]
-    ok = np.zeros(len(kk), bool)
-    q_idx, q_w = [None] * len(kk), [None] * len(kk)
-    for r in np.unique(q_r):                    # each row's queries at once
+    nq, no = len(kk), len(offs)
+    ok = np.zeros(nq, bool)
+    e_q, e_b, e_w = [], [], []                  # the entries: query, body, normalised weight
+    by_row = np.argsort(q_r, kind="stable")
+    rows_q, first = np.unique(q_r[by_row], return_index=True)
+    for r, qs in zip(rows_q, np.split(by_row, first[1:])):      # each body row's queries at once
         if int(r) not in rix:
             continue
         s, e = rix[int(r)]
         idx = order[s:e]
         xr = x[idx, 0]
-        for qs in np.array_split(np.flatnonzero(q_r == r), max(1, (len(idx) * np.count_nonzero(q_r == r)) // 2_000_000)):
-            # hat weights over the whole row and their sums along it: np.sum of each row's
-            # weights as the one-query-at-a-time form took them (the same bits)
-            wgt = np.clip(1.0 - np.abs(xr[None, :] - q_x[qs, None]) / dx, 0.0, None)
+        for part in np.array_split(qs, max(1, len(idx) * len(qs) // 2_000_000)):
+            # hat weights over the whole row and their sums along it: np.sum of each row of
+            # weights, as the one-point-at-a-time form took them (the same bits)
+            wgt = np.clip(1.0 - np.abs(xr[None, :] - q_x[part, None]) / dx, 0.0, None)
             tot = wgt.sum(axis=1)
-            for j, q in enumerate(qs):
-                if tot[j] <= 0.25:              # off the end of the row
-                    continue
-                on = wgt[j] > 0
-                ok[q] = True
-                q_idx[q], q_w[q] = idx[on], wgt[j, on] / tot[j]
-    full = ok.reshape(len(along), len(offs)).all(axis=1)
-    keep = np.flatnonzero(full)
-    ri, ci, vals = [], [], []
-    for out_row, k in enumerate(keep):
-        for m in range(len(offs)):
-            q = k * len(offs) + m
-            ri.append(np.full(len(q_idx[q]), out_row))
-            ci.append(q_idx[q])
-            vals.append(q_w[q] / len(offs))
+            good = tot > 0.25                   # else off the end of the row
+            ok[part[good]] = True
+            j, c = np.nonzero(wgt[good] > 0)    # by query, then along the row
+            e_q.append(part[good][j])
+            e_b.append(idx[c])
+            e_w.append(wgt[good][j, c] / tot[good][j])
+    keep = np.flatnonzero(ok.reshape(len(along), no).all(axis=1))
     cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))   # noqa: E731
-    mat = Rows.from_coo(cat(vals, np.float64), cat(ri, np.int64), cat(ci, np.int64), (len(keep), model.n_bodies))
+    e_q, e_b, e_w = cat(e_q, np.int64), cat(e_b, np.int64), cat(e_w, np.float64)
+    out_row = np.full(len(along), -1, np.int64)
+    out_row[keep] = np.arange(len(keep))
+    sel = np.flatnonzero(out_row[e_q // no] >= 0)
+    sel = sel[np.argsort(e_q[sel], kind="stable")]          # by position, offset, then along the row
+    mat = Rows.from_coo(e_w[sel] / no, out_row[e_q[sel] // no], e_b[sel], (len(keep), model.n_bodies))
     return pos[keep].astype(float), mat
 
 
