@@ -98,10 +98,11 @@ def _snapshots(run, times=(0.0005, 0.001, 0.0015)):
     return run
 
 
-@pytest.mark.parametrize("kill", [None, 0])
-def test_snapshot_maps_in_the_workers_are_those_drawn_here(tmp_path, monkeypatch, kill):
+@pytest.mark.parametrize("kill, maps", [(None, True), (0, True), (None, False)])
+def test_snapshot_maps_in_the_workers_are_those_drawn_here(tmp_path, monkeypatch, kill, maps):
     """Half of the snapshots to each worker (and, with one killed, its half drawn here):
-    the same files, bytes, order and details as :func:`render_snapshot` in this process."""
+    the same files, bytes, order and details as :func:`render_snapshot` in this process;
+    also from workers started for a run without maps (scipy.spatial imported at need)."""
     from tibrick.plot import render_snapshot
     from tibrick.theory.continuum import LatticeModel
 
@@ -111,7 +112,7 @@ def test_snapshot_maps_in_the_workers_are_those_drawn_here(tmp_path, monkeypatch
     fields = ["umag", "u2", "hydrostatic"]
     want_d, got_d = [], []
     want = render_snapshot(here, fields, lm, source_xy="center", details=want_d, width_px=400)
-    with worker.start() as w:
+    with worker.start(maps=maps) as w:
         if kill is not None:
             w.procs[kill].kill()
             w.procs[kill].wait()
@@ -138,6 +139,16 @@ def test_a_failed_map_write_in_the_worker_is_the_same_oserror(tmp_path, monkeypa
         with pytest.raises(OSError) as got:
             w.render_snapshots(run, ["umag"], LatticeModel.bricks(), out_dir=tmp_path / "f" / "x", width_px=300)
     assert got.value.errno == errno.ENOTDIR
+
+
+@pytest.mark.parametrize("maps", [False, True])
+def test_the_warm_up_imports_scipy_spatial_only_for_maps(maps):
+    """A run without snapshots starts its workers without scipy.spatial (and scipy.sparse):
+    0.45 s less for them to import beside a short run, which waits for them at its end."""
+    code = ("import sys; from tibrick.plot import worker; worker._warm_up(%r); "
+            "print('scipy.spatial' in sys.modules, 'scipy.sparse' in sys.modules)" % maps)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.split() == [str(maps), str(maps)]
 
 
 def test_split_keeps_the_order():

@@ -302,7 +302,7 @@ def cmd_run(args) -> int:
     from . import rundir, runtime
 
     out = rundir.check_out_dir(scene.output.dir, args.overwrite)
-    with _plot_worker() as plots:              # matplotlib loads in a second process meanwhile
+    with _plot_worker(maps=bool(scene.output.snapshots)) as plots:    # matplotlib loads in two processes meanwhile
         sim = _import("tibrick.sim.run", "the simulator", "run")
         extra = {"force": True} if args.force else {}
         with runtime.stdout_to_stderr():           # stdout: the JSON or the run directory, nothing else
@@ -312,11 +312,12 @@ def cmd_run(args) -> int:
 
 
 @contextlib.contextmanager
-def _plot_worker():
-    """:mod:`tibrick.plot.worker`'s drawing processes for the run (None: draw in-process)."""
+def _plot_worker(maps: bool = True):
+    """:mod:`tibrick.plot.worker`'s drawing processes for the run (None: draw in-process);
+    ``maps``: the run draws field maps (:func:`tibrick.plot.worker.start`)."""
     from .plot import worker
 
-    w = worker.start()
+    w = worker.start(maps=maps)
     try:
         yield w
     finally:

@@ -51,9 +51,19 @@ Figs 5.3 and 5.4.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..vocab import DOFS, FIELDS as FIELD_NAMES, SIGNED_FIELDS, STRAIN_FIELDS
+
+
+def kdtree():
+    """scipy.spatial's cKDTree, imported where it is used (here and in
+    :mod:`tibrick.plot.maps`): importing either module (the drawing workers' warm-up
+    before a run without field maps) stays without scipy.spatial and scipy.sparse
+    (0.45 s of import)."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree
+
 
 MIN_SLOTS = 6
 
@@ -68,7 +78,7 @@ def infer_spacing(x: np.ndarray) -> tuple[float, float]:
     x = np.asarray(x, float)
     if len(x) < 2:
         raise ValueError("need at least two bodies to infer a spacing")
-    d, _ = cKDTree(x).query(x, k=2)
+    d, _ = kdtree()(x).query(x, k=2)
     dmin = float(np.median(d[:, 1]))
     tol = 1e-3 * dmin
     rows = np.round(x[:, 1] / tol).astype(np.int64)
@@ -134,7 +144,7 @@ def box_half_sizes(x: np.ndarray, half=None) -> np.ndarray:
 
 def infer_radius(x: np.ndarray) -> float:
     """Sphere radius from the centres: half the median nearest-neighbour distance."""
-    d, _ = cKDTree(np.asarray(x, float)).query(x, k=2)
+    d, _ = kdtree()(np.asarray(x, float)).query(x, k=2)
     return 0.5 * float(np.median(d[:, 1]))
 
 
@@ -156,14 +166,14 @@ def neighbour_pairs(x: np.ndarray, shape_kind: str, half=None, radius=None,
         return np.zeros((0, 2), np.int64)
     if shape_kind == "sphere":
         r = infer_radius(x) if radius is None else float(radius)
-        pairs = cKDTree(x).query_pairs(2 * r * (1 + rtol), output_type="ndarray")
+        pairs = kdtree()(x).query_pairs(2 * r * (1 + rtol), output_type="ndarray")
         return _sorted_pairs(pairs)
     if shape_kind != "box":
         raise ValueError(f"shape_kind {shape_kind!r}; allowed: box, sphere")
     hb = box_half_sizes(x, half)
     scale = hb.max(axis=0)
     # candidates: |dx| <= 2 a1, |dy| <= 2 a2 (a box touches nothing farther)
-    pairs = cKDTree(x / scale).query_pairs(2.0 * (1 + rtol), p=np.inf, output_type="ndarray")
+    pairs = kdtree()(x / scale).query_pairs(2.0 * (1 + rtol), p=np.inf, output_type="ndarray")
     if len(pairs) == 0:
         return np.zeros((0, 2), np.int64)
     i, j = pairs[:, 0], pairs[:, 1]

@@ -48,12 +48,12 @@ from pathlib import Path
 from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .. import rundir
 from ..analysis import fields as _fields
 from ..analysis import fronts as _fronts
 from ..vocab import FIELD_UNITS, STRAIN_FIELDS
+
 
 # figure margins in pixels: left, right (colour bar), top (title), bottom (axis label)
 _MARGINS = (78, 120, 44, 54)
@@ -186,7 +186,7 @@ def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius
         pts = centres()
         hb = _fields.box_half_sizes(x, half)
         scale = hb.max(0)
-        tree = cKDTree(x / scale)
+        tree = _fields.kdtree()(x / scale)
         q = pts / scale
         eps = BOX_EPS
         _, idx = tree.query(q, k=1, p=np.inf, distance_upper_bound=1.0 + 1e-6, workers=workers)
@@ -214,7 +214,7 @@ def raster_index(x, shape_kind: str, size: tuple[int, int], *, half=None, radius
         if fill is None:
             fill = (xmax - xmin) / wpx > 0.5 * r
         reach = r * (2.0 / math.sqrt(3.0) if fill else 1.0) * (1 + 1e-9)
-        _, idx = cKDTree(x).query(centres(), k=1, distance_upper_bound=reach, workers=workers)
+        _, idx = _fields.kdtree()(x).query(centres(), k=1, distance_upper_bound=reach, workers=workers)
         out = np.where(idx < n, idx, -1).astype(np.int64)
     else:
         raise ValueError(f"shape_kind {shape_kind!r}; allowed: box, sphere")

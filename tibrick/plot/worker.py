@@ -12,7 +12,9 @@ slowed the parent's own imports by 0.3 s).  At the end the parent writes
 its data files, then hands ``energy.png`` to one worker and ``probes.png`` to the other
 and waits for both, then the snapshots' field maps, half of the snapshots to each
 (:meth:`PlotWorker.render_snapshots`: matplotlib and scipy.spatial are then never imported
-in the run's own process, and two snapshots are drawn at once); the workers write their
+in the run's own process, and two snapshots are drawn at once; a run without snapshots
+starts its workers without scipy.spatial, ``start(maps=False)``, so that their warm-up
+is done before a short run ends); the workers write their
 files without touching the run's manifest, and the parent records them (one writer of the
 manifest at a time).
 
@@ -37,6 +39,8 @@ _ROOT = str(Path(__file__).resolve().parent.parent.parent)    # the folder that 
 _LEN = struct.Struct("<Q")
 # set to "0" to draw in the run's own process (no worker)
 ENV = "TIBRICK_PLOT_WORKER"
+# the worker's argument when the run will draw field maps (start(maps=True))
+MAPS_FLAG = "--maps"
 
 
 def _send(stream, obj) -> None:
@@ -195,8 +199,11 @@ def _render_snapshots(files: list, kw: dict) -> tuple[list[str], list[dict]]:
 PROCESSES = 2
 
 
-def start(n: int = PROCESSES) -> PlotWorker | None:
-    """Start ``n`` drawing processes (None when ``TIBRICK_PLOT_WORKER=0`` or none starts)."""
+def start(n: int = PROCESSES, maps: bool = True) -> PlotWorker | None:
+    """Start ``n`` drawing processes (None when ``TIBRICK_PLOT_WORKER=0`` or none starts).
+    ``maps``: the run will draw field maps, so the workers' warm-up imports what they
+    need (scipy.spatial: 0.45 s of import, which a short run without snapshots would
+    otherwise wait for at its end, the workers running at nice 19 beside it)."""
     if os.environ.get(ENV, "1").strip() == "0":
         return None
     n = int(os.environ.get("TIBRICK_PLOT_PROCS", n))
@@ -205,19 +212,25 @@ def start(n: int = PROCESSES) -> PlotWorker | None:
     procs = []
     for _ in range(n):
         try:
-            procs.append(subprocess.Popen([sys.executable, "-m", "tibrick.plot.worker"], stdin=subprocess.PIPE,
-                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env,
-                                          close_fds=True))
+            procs.append(subprocess.Popen([sys.executable, "-m", "tibrick.plot.worker", *([MAPS_FLAG] if maps else [])],
+                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                          env=env, close_fds=True))
         except OSError:
             break
     return PlotWorker(procs) if procs else None
 
 
-def _warm_up() -> None:
-    """Import what drawing needs and draw a small figure into memory (fonts, text layout)."""
+def _warm_up(maps: bool = True) -> None:
+    """Import what drawing needs and draw a small figure into memory (fonts, text layout);
+    ``maps``: scipy.spatial too (the field maps' rasters and neighbour tables)."""
     import io
 
-    from .maps import _mpl      # the field maps' module, scipy.spatial with it (the time series use it too)
+    from .maps import _mpl      # the field maps' module (the time series use it too)
+
+    if maps:
+        from ..analysis import fields
+
+        fields.kdtree()
 
     _, Figure, Canvas = _mpl()
     fig = Figure(figsize=(3, 2), dpi=50)
@@ -230,13 +243,13 @@ def _warm_up() -> None:
     fig.savefig(io.BytesIO(), format="png")
 
 
-def serve(stdin=None, stdout=None) -> None:
-    """The worker's loop: jobs from stdin until it closes."""
+def serve(stdin=None, stdout=None, maps: bool = True) -> None:
+    """The worker's loop: jobs from stdin until it closes (``maps``: :func:`_warm_up`'s)."""
     stdin = stdin or sys.stdin.buffer
     stdout = stdout or sys.stdout.buffer
     from . import series
 
-    _warm_up()
+    _warm_up(maps)
     jobs = {"render_energy": series.render_energy, "render_probes": series.render_probes,
             "render_snapshots": _render_snapshots}
     while True:
@@ -258,6 +271,6 @@ if __name__ == "__main__":
         os.nice(19)         # the run's own process (and its stepping threads) come first
     except OSError:
         pass
-    serve()
+    serve(maps=MAPS_FLAG in sys.argv[1:])
     sys.stdout.flush()
     os._exit(0)             # no interpreter shutdown (0.2 s with matplotlib loaded): the parent waits on it
