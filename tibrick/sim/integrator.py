@@ -458,8 +458,9 @@ class Integrator(LanesPath, EnergyAccounting):
                 out[i, k] = a[k]
 
     @ti.kernel
-    def _k_accel_rows(self, t: ti.f64, p: ti.i32, s: ti.i32, indptr: ti.template(), col: ti.template(),
-                      wt: ti.template(), out: ti.template(), uout: ti.template(), with_u: ti.template()):
+    def _k_accel_rows(self, t: ti.f64, p: ti.i32, s: ti.i32, indptr: ti.types.ndarray(), col: ti.types.ndarray(),
+                      wt: ti.types.ndarray(), out: ti.types.ndarray(), uout: ti.types.ndarray(),
+                      with_u: ti.template()):
         """out[s, r] = sum_e wt[e] a_n(col[e]) over row r's entries (a CSR row per probe):
         pass 1, if any, then only the sampled bodies; ``with_u``: uout[s, r] the same sum
         of u_n."""
@@ -792,10 +793,10 @@ class Integrator(LanesPath, EnergyAccounting):
 
     def sample_accelerations(self, indptr, col, weights, out, slot: int, u_out=None) -> None:
         """``out[slot, r] = sum_e weights[e] a_n(col[e])`` on the device for the CSR rows
-        (``indptr`` (R + 1,), ``col``, ``weights`` Taichi fields; ``out`` a (S, R) vec3
-        field), computing a_n (:meth:`accelerations`) only for those bodies after pass 1
+        (``indptr`` (R + 1,), ``col``, ``weights`` Taichi ndarrays; ``out`` a (S, R) vec3
+        ndarray), computing a_n (:meth:`accelerations`) only for those bodies after pass 1
         of the terms that have one (:class:`~tibrick.sim.sampling.DeviceSampler`); with
-        ``u_out`` (a field like ``out``) also ``u_out[slot, r] = sum_e weights[e] u_n(col[e])``
+        ``u_out`` (an ndarray like ``out``) also ``u_out[slot, r] = sum_e weights[e] u_n(col[e])``
         in the same launch (a launch costs 40 to 85 us on the CPU)."""
         self._check_live()
         self._k_accel_rows(self.t, self.state.parity, int(slot), indptr, col, weights, out,

@@ -8,6 +8,8 @@ weights so and never imports scipy.sparse).  At a sample step
 w[e] u[col[e]]`` over the row's few entries, reading the state's current
 displacement field in place, so the step loop never copies the state to the
 host; :meth:`DeviceSampler.to_numpy` fetches the whole record once at the end.
+The tables and the record are Taichi ndarrays, passed to module-level kernels
+(upload, gather, fetch): one compiled instance of each serves every sampler.
 
 With ``accelerations=True`` (probes) each sample also records ``W @ a_n``, the
 integrator's acceleration at that step (:meth:`tibrick.sim.integrator.Integrator.
@@ -87,7 +89,6 @@ class Rows(NamedTuple):
         return out
 
 
-@ti.data_oriented
 class DeviceSampler:
     """Samples ``W @ u`` of a :class:`~tibrick.sim.state.State` at up to ``n_samples`` times.
 
@@ -107,65 +108,40 @@ class DeviceSampler:
         self.n_rows = int(w.shape[0])
         self.n_samples = int(n_samples)
         self.count = 0
-        ft = runtime.float_type()
+        self._ft = ft = runtime.float_type()
         nnz = max(int(w.nnz), 1)
-        self.indptr = ti.field(ti.i32, shape=self.n_rows + 1)
-        self.col = ti.field(ti.i32, shape=nnz)
-        self.w = ti.field(ft, shape=nnz)
-        self.buf = ti.Vector.field(3, ft, shape=(max(self.n_samples, 1), max(self.n_rows, 1)))
+        # Taichi ndarrays, not fields: the kernels that upload, gather and fetch them take
+        # them as arguments, so one compiled instance serves every sampler of a run (a
+        # kernel per field costs 25 to 45 ms to load from the offline cache in every
+        # process: two samplers' uploads and fetches were four of them)
+        self.indptr = ti.ndarray(ti.i32, shape=self.n_rows + 1)
+        self.col = ti.ndarray(ti.i32, shape=nnz)
+        self.w = ti.ndarray(ft, shape=nnz)
+        shape = (max(self.n_samples, 1), max(self.n_rows, 1))
+        self.buf = ti.Vector.ndarray(3, ft, shape=shape)
         self.with_accel = bool(accelerations)
         # a few rows of a few entries: on the CPU one thread gathers them (Taichi's parallel
         # dispatch, about 85 us a loop here, costs more than the gather)
         self.serial = runtime.arch() == "cpu"
-        self.abuf = (ti.Vector.field(3, ft, shape=(max(self.n_samples, 1), max(self.n_rows, 1)))
-                     if self.with_accel else None)
+        self.abuf = ti.Vector.ndarray(3, ft, shape=shape) if self.with_accel else None
         self._npf = runtime.np_float()
         self._fetched = None                      # (count, u, a): the last fetch of the record
-        # one upload and one fetch kernel per sampler, not Taichi's from_numpy / to_numpy,
-        # which instantiate a kernel per field (each about 30 ms of transform and cache
-        # load in every process: 9 of them for a run's two samplers)
-        col, val = (w.indices, w.data) if w.nnz else (np.zeros(1), np.zeros(1))     # (fields of 1: unread)
-        self._k_upload(w.indptr.astype(np.int32), col.astype(np.int32), val.astype(self._npf))
-
-    @ti.kernel
-    def _k_upload(self, indptr: ti.types.ndarray(), col: ti.types.ndarray(), w: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for r in range(indptr.shape[0]):
-            self.indptr[r] = indptr[r]
-        ti.loop_config(serialize=True)
-        for e in range(col.shape[0]):
-            self.col[e] = col[e]
-            self.w[e] = w[e]
-
-    @ti.kernel
-    def _k_fetch(self, u: ti.types.ndarray(), a: ti.types.ndarray()):
-        for k, r in ti.ndrange(u.shape[0], u.shape[1]):
-            for d in ti.static(range(3)):
-                u[k, r, d] = self.buf[k, r][d]
-                if ti.static(self.with_accel):
-                    a[k, r, d] = self.abuf[k, r][d]
+        col, val = (w.indices, w.data) if w.nnz else (np.zeros(1), np.zeros(1))     # (of 1: unread)
+        _k_upload(np.ascontiguousarray(w.indptr, np.int32), np.ascontiguousarray(col, np.int32),
+                  np.ascontiguousarray(val, self._npf), self.indptr, self.col, self.w)
 
     def _fetch(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(u, a) of the record so far, (count, n_rows, 3) in its own precision (a None
-        without accelerations): one launch, kept until the next sample."""
+        without accelerations): one launch per record, kept until the next sample."""
         if self._fetched is None or self._fetched[0] != self.count:
             u = np.zeros((self.count, self.n_rows, 3), self._npf)
-            a = np.zeros((self.count if self.with_accel else 1, self.n_rows if self.with_accel else 1, 3),
-                         self._npf)
+            a = np.zeros((self.count, self.n_rows, 3), self._npf) if self.with_accel else None
             if self.count and self.n_rows:
-                self._k_fetch(u, a)
-            self._fetched = (self.count, u, a if self.with_accel else None)
+                _k_fetch(self.buf, u)
+                if a is not None:
+                    _k_fetch(self.abuf, a)
+            self._fetched = (self.count, u, a)
         return self._fetched[1], self._fetched[2]
-
-    @ti.kernel
-    def _gather(self, k: ti.i32, U: ti.template(), p: ti.i32):
-        if ti.static(self.serial):
-            ti.loop_config(serialize=True)
-        for r in range(self.n_rows):
-            acc = ti.Vector.zero(self.w.dtype, 3)
-            for e in range(self.indptr[r], self.indptr[r + 1]):
-                acc += self.w[e] * U[self.col[e], p]
-            self.buf[k, r] = acc
 
     def sample(self, state, integrator=None) -> None:
         """Record W @ u of the state's current step (no host copy), and W @ a_n with
@@ -179,7 +155,8 @@ class DeviceSampler:
             if self.with_accel:                   # u and a_n in one launch
                 integrator.sample_accelerations(self.indptr, self.col, self.w, self.abuf, self.count, self.buf)
             else:
-                self._gather(self.count, state.u_field(), state.parity)
+                _k_gather(self.count, state.u_field(), state.parity, self.serial, self._ft, self.indptr, self.col,
+                          self.w, self.buf)
         self.count += 1
 
     def records(self) -> dict:
@@ -219,3 +196,37 @@ class DeviceSampler:
         if not self.n_rows:
             return np.zeros((self.count, 0, 3))
         return self._fetch()[1].astype(np.float64)
+
+
+@ti.kernel
+def _k_upload(indptr: ti.types.ndarray(), col: ti.types.ndarray(), w: ti.types.ndarray(),
+              indptr_d: ti.types.ndarray(), col_d: ti.types.ndarray(), w_d: ti.types.ndarray()):
+    """A sampler's CSR arrays (host) into its ndarrays (device)."""
+    ti.loop_config(serialize=True)
+    for r in range(indptr.shape[0]):
+        indptr_d[r] = indptr[r]
+    ti.loop_config(serialize=True)
+    for e in range(col.shape[0]):
+        col_d[e] = col[e]
+        w_d[e] = w[e]
+
+
+@ti.kernel
+def _k_fetch(buf: ti.types.ndarray(), out: ti.types.ndarray()):
+    """out[k, r, d] = buf[k, r][d] over out's (count, n_rows, 3)."""
+    for k, r in ti.ndrange(out.shape[0], out.shape[1]):
+        for d in ti.static(range(3)):
+            out[k, r, d] = buf[k, r][d]
+
+
+@ti.kernel
+def _k_gather(k: ti.i32, U: ti.template(), p: ti.i32, serial: ti.template(), ft: ti.template(),
+              indptr: ti.types.ndarray(), col: ti.types.ndarray(), w: ti.types.ndarray(), buf: ti.types.ndarray()):
+    """buf[k, r] = sum_e w[e] U[col[e], p] over row r's entries, summed in ``ft``."""
+    if ti.static(serial):
+        ti.loop_config(serialize=True)
+    for r in range(indptr.shape[0] - 1):
+        acc = ti.Vector.zero(ft, 3)
+        for e in range(indptr[r], indptr[r + 1]):
+            acc += w[e] * U[col[e], p]
+        buf[k, r] = acc
