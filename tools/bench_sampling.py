@@ -16,13 +16,12 @@ import json
 import time
 
 import numpy as np
-from scipy import sparse
 
 from tibrick import runtime
 from tibrick.scene import load
 from tibrick.sim import Integrator
 from tibrick.sim.run import strip_weights
-from tibrick.sim.sampling import DeviceSampler
+from tibrick.sim.sampling import DeviceSampler, Rows
 from tibrick.sim.system import from_scene
 
 ap = argparse.ArgumentParser()
@@ -39,10 +38,10 @@ sim = Integrator(setup.system, 1e-6, **({"layout": args.layout} if args.layout e
 sim.set_state(setup.u0)
 sim.warm_up()
 ti = runtime.taichi()
-w_p = sparse.csr_matrix((np.ones(2), (np.arange(2), [5, 77])), shape=(2, sim.N))
+w_p = Rows.from_coo(np.ones(2), np.arange(2), [5, 77], (2, sim.N))
 probes = DeviceSampler(w_p, 100000, accelerations=True)
 mats = [strip_weights(setup.model, setup.lattice, setup.source, d, 3)[1] for d in ("horizontal", "vertical")]
-strips = DeviceSampler(sparse.vstack(mats).tocsr(), 100000)
+strips = DeviceSampler(Rows.vstack(mats), 100000)
 
 
 def plain():

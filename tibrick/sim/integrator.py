@@ -458,12 +458,11 @@ class Integrator(LanesPath, EnergyAccounting):
                 out[i, k] = a[k]
 
     @ti.kernel
-    def _k_accel_rows(self, t: ti.f64, p: ti.i32, s: ti.i32, indptr: ti.types.ndarray(), col: ti.types.ndarray(),
-                      wt: ti.types.ndarray(), out: ti.types.ndarray(), uout: ti.types.ndarray(),
-                      with_u: ti.template()):
-        """out[s, r] = sum_e wt[e] a_n(col[e]) over row r's entries (a CSR row per probe):
-        pass 1, if any, then only the sampled bodies; ``with_u``: uout[s, r] the same sum
-        of u_n."""
+    def _k_accel_rows(self, t: ti.f64, p: ti.i32, indptr: ti.template(), col: ti.template(), wt: ti.template(),
+                      out: ti.types.ndarray(), uout: ti.types.ndarray(), with_u: ti.template()):
+        """out[r] = sum_e wt[e] a_n(col[e]) over row r's entries (a CSR row per probe; out
+        (R, 3)): pass 1, if any, then only the sampled bodies; ``with_u``: uout[r] the same
+        sum of u_n."""
         self._prepass(self.state.U, p)
         if ti.static(self.serial_reduce):               # the CPU: a few rows, one thread
             ti.loop_config(serialize=True)
@@ -474,9 +473,10 @@ class Integrator(LanesPath, EnergyAccounting):
                 acc += wt[e] * self._accel_body(col[e], p, t)
                 if ti.static(with_u):
                     uacc += wt[e] * self.state.U[col[e], p]
-            out[s, r] = acc
-            if ti.static(with_u):
-                uout[s, r] = uacc
+            for d in ti.static(range(3)):
+                out[r, d] = acc[d]
+                if ti.static(with_u):
+                    uout[r, d] = uacc[d]
 
     @ti.kernel
     def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
@@ -791,15 +791,16 @@ class Integrator(LanesPath, EnergyAccounting):
         self._k_accel(self.t, self.state.parity, out)
         return out.astype(np.float64)
 
-    def sample_accelerations(self, indptr, col, weights, out, slot: int, u_out=None) -> None:
-        """``out[slot, r] = sum_e weights[e] a_n(col[e])`` on the device for the CSR rows
-        (``indptr`` (R + 1,), ``col``, ``weights`` Taichi ndarrays; ``out`` a (S, R) vec3
-        ndarray), computing a_n (:meth:`accelerations`) only for those bodies after pass 1
-        of the terms that have one (:class:`~tibrick.sim.sampling.DeviceSampler`); with
-        ``u_out`` (an ndarray like ``out``) also ``u_out[slot, r] = sum_e weights[e] u_n(col[e])``
-        in the same launch (a launch costs 40 to 85 us on the CPU)."""
+    def sample_accelerations(self, indptr, col, weights, out, u_out=None) -> None:
+        """``out[r] = sum_e weights[e] a_n(col[e])`` for the CSR rows (``indptr`` (R + 1,),
+        ``col``, ``weights`` Taichi fields; ``out`` an (R, 3) array of the state's float
+        type, written in place), computing a_n (:meth:`accelerations`) only for those
+        bodies after pass 1 of the terms that have one
+        (:class:`~tibrick.sim.sampling.DeviceSampler`); with ``u_out`` (an array like
+        ``out``) also ``u_out[r] = sum_e weights[e] u_n(col[e])`` in the same launch (a
+        launch costs 40 to 85 us on the CPU)."""
         self._check_live()
-        self._k_accel_rows(self.t, self.state.parity, int(slot), indptr, col, weights, out,
+        self._k_accel_rows(self.t, self.state.parity, indptr, col, weights, out,
                            out if u_out is None else u_out, u_out is not None)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:

@@ -1,20 +1,19 @@
-"""Sampling on the device: weighted sums of body states into a device buffer.
+"""Sampling on the device: weighted sums of body states, a few rows per sample.
 
 Strips (averages across the strip width at each position along it) and probes
 (one body each) are rows of one sparse matrix W (n_rows, N): a scipy.sparse matrix,
 or :class:`Rows`, the same CSR arrays built with numpy alone (a run builds its
 weights so and never imports scipy.sparse).  At a sample step
-:meth:`DeviceSampler.sample` runs one gather kernel, ``buf[k, r] = sum_e
+:meth:`DeviceSampler.sample` runs one gather kernel, ``record[k, r] = sum_e
 w[e] u[col[e]]`` over the row's few entries, reading the state's current
 displacement field in place, so the step loop never copies the state to the
-host; :meth:`DeviceSampler.to_numpy` fetches the whole record once at the end.
-The tables and the record are Taichi ndarrays, passed to module-level kernels
-(upload, gather, fetch): one compiled instance of each serves every sampler.
+host: the kernel writes each sample's few rows into its slot of the record, a host
+array (in place on the CPU), which :meth:`DeviceSampler.to_numpy` returns.
 
 With ``accelerations=True`` (probes) each sample also records ``W @ a_n``, the
 integrator's acceleration at that step (:meth:`tibrick.sim.integrator.Integrator.
 sample_accelerations`: one kernel for u and a_n, pass 1 of the terms that have one,
-then only the sampled bodies), fetched by :meth:`DeviceSampler.accelerations`.
+then only the sampled bodies), returned by :meth:`DeviceSampler.accelerations`.
 """
 
 from typing import NamedTuple
@@ -89,6 +88,7 @@ class Rows(NamedTuple):
         return out
 
 
+@ti.data_oriented
 class DeviceSampler:
     """Samples ``W @ u`` of a :class:`~tibrick.sim.state.State` at up to ``n_samples`` times.
 
@@ -108,43 +108,56 @@ class DeviceSampler:
         self.n_rows = int(w.shape[0])
         self.n_samples = int(n_samples)
         self.count = 0
-        self._ft = ft = runtime.float_type()
+        ft = runtime.float_type()
         nnz = max(int(w.nnz), 1)
-        # Taichi ndarrays, not fields: the kernels that upload, gather and fetch them take
-        # them as arguments, so one compiled instance serves every sampler of a run (a
-        # kernel per field costs 25 to 45 ms to load from the offline cache in every
-        # process: two samplers' uploads and fetches were four of them)
-        self.indptr = ti.ndarray(ti.i32, shape=self.n_rows + 1)
-        self.col = ti.ndarray(ti.i32, shape=nnz)
-        self.w = ti.ndarray(ft, shape=nnz)
-        shape = (max(self.n_samples, 1), max(self.n_rows, 1))
-        self.buf = ti.Vector.ndarray(3, ft, shape=shape)
+        self.indptr = ti.field(ti.i32, shape=self.n_rows + 1)
+        self.col = ti.field(ti.i32, shape=nnz)
+        self.w = ti.field(ft, shape=nnz)
         self.with_accel = bool(accelerations)
         # a few rows of a few entries: on the CPU one thread gathers them (Taichi's parallel
         # dispatch, about 85 us a loop here, costs more than the gather)
         self.serial = runtime.arch() == "cpu"
-        self.abuf = ti.Vector.ndarray(3, ft, shape=shape) if self.with_accel else None
+        # the record: host arrays, each sample's row of W @ u (and W @ a_n) written by the
+        # gather itself into its slot (an external-array argument: in place on the CPU, a
+        # copy of those few rows on a GPU).  No fetch kernel at the end: a device buffer and
+        # its fetch kernel cost 40 to 45 ms per sampler to load in every process (measured).
         self._npf = runtime.np_float()
-        self._fetched = None                      # (count, u, a): the last fetch of the record
-        col, val = (w.indices, w.data) if w.nnz else (np.zeros(1), np.zeros(1))     # (of 1: unread)
-        _k_upload(np.ascontiguousarray(w.indptr, np.int32), np.ascontiguousarray(col, np.int32),
-                  np.ascontiguousarray(val, self._npf), self.indptr, self.col, self.w)
+        shape = (max(self.n_samples, 1), max(self.n_rows, 1), 3)
+        self._u = np.zeros(shape, self._npf)
+        self._a = np.zeros(shape, self._npf) if self.with_accel else None
+        col, val = (w.indices, w.data) if w.nnz else (np.zeros(1), np.zeros(1))     # (fields of 1: unread)
+        self._k_upload(w.indptr.astype(np.int32), col.astype(np.int32), val.astype(self._npf))
+
+    @ti.kernel
+    def _k_upload(self, indptr: ti.types.ndarray(), col: ti.types.ndarray(), w: ti.types.ndarray()):
+        ti.loop_config(serialize=True)
+        for r in range(indptr.shape[0]):
+            self.indptr[r] = indptr[r]
+        ti.loop_config(serialize=True)
+        for e in range(col.shape[0]):
+            self.col[e] = col[e]
+            self.w[e] = w[e]
 
     def _fetch(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """(u, a) of the record so far, (count, n_rows, 3) in its own precision (a None
-        without accelerations): one launch per record, kept until the next sample."""
-        if self._fetched is None or self._fetched[0] != self.count:
-            u = np.zeros((self.count, self.n_rows, 3), self._npf)
-            a = np.zeros((self.count, self.n_rows, 3), self._npf) if self.with_accel else None
-            if self.count and self.n_rows:
-                _k_fetch(self.buf, u)
-                if a is not None:
-                    _k_fetch(self.abuf, a)
-            self._fetched = (self.count, u, a)
-        return self._fetched[1], self._fetched[2]
+        """(u, a) of the record so far, (count, n_rows, 3) views in its own precision (a
+        None without accelerations)."""
+        n, r = self.count, self.n_rows
+        return self._u[:n, :r], (self._a[:n, :r] if self.with_accel else None)
+
+    @ti.kernel
+    def _gather(self, U: ti.template(), p: ti.i32, out: ti.types.ndarray()):
+        """out[r] = sum_e w[e] U[col[e], p] over row r's entries (out: this sample's slot)."""
+        if ti.static(self.serial):
+            ti.loop_config(serialize=True)
+        for r in range(self.n_rows):
+            acc = ti.Vector.zero(self.w.dtype, 3)
+            for e in range(self.indptr[r], self.indptr[r + 1]):
+                acc += self.w[e] * U[self.col[e], p]
+            for d in ti.static(range(3)):
+                out[r, d] = acc[d]
 
     def sample(self, state, integrator=None) -> None:
-        """Record W @ u of the state's current step (no host copy), and W @ a_n with
+        """Record W @ u of the state's current step (its few rows only reach the host), and W @ a_n with
         ``accelerations`` (``integrator``: the :class:`~tibrick.sim.integrator.Integrator`
         that owns ``state``)."""
         if self.count >= self.n_samples:
@@ -153,10 +166,10 @@ class DeviceSampler:
             raise ValueError("an acceleration sampler needs the integrator of the state it samples")
         if self.n_rows:
             if self.with_accel:                   # u and a_n in one launch
-                integrator.sample_accelerations(self.indptr, self.col, self.w, self.abuf, self.count, self.buf)
+                integrator.sample_accelerations(self.indptr, self.col, self.w, self._a[self.count],
+                                                u_out=self._u[self.count])
             else:
-                _k_gather(self.count, state.u_field(), state.parity, self.serial, self._ft, self.indptr, self.col,
-                          self.w, self.buf)
+                self._gather(state.u_field(), state.parity, self._u[self.count])
         self.count += 1
 
     def records(self) -> dict:
@@ -170,18 +183,15 @@ class DeviceSampler:
 
     def restore(self, rec: dict) -> None:
         """Put back the samples of :meth:`records` (a resumed run appends to them)."""
-        for key, fld in (("u", self.buf), ("a", self.abuf)):
-            if fld is None:
+        for key, arr in (("u", self._u), ("a", self._a)):
+            if arr is None:
                 continue
             have = np.asarray(rec[key])
-            full = fld.to_numpy()
-            if have.shape[0] > full.shape[0] or have.shape[1:] != full.shape[1:]:
+            if have.shape[0] > arr.shape[0] or have.shape[1:] != arr.shape[1:]:
                 raise ValueError(f"{have.shape[0]} samples of shape {have.shape[1:]}; this record holds "
-                                 f"{self.n_samples} of {full.shape[1:]}")
-            full[: have.shape[0]] = have
-            fld.from_numpy(full)
+                                 f"{self.n_samples} of {arr.shape[1:]}")
+            arr[: have.shape[0]] = have
             self.count = int(have.shape[0])
-        self._fetched = None
 
     def to_numpy(self) -> np.ndarray:
         """(count, n_rows, 3) float64: the record so far."""
@@ -197,36 +207,3 @@ class DeviceSampler:
             return np.zeros((self.count, 0, 3))
         return self._fetch()[1].astype(np.float64)
 
-
-@ti.kernel
-def _k_upload(indptr: ti.types.ndarray(), col: ti.types.ndarray(), w: ti.types.ndarray(),
-              indptr_d: ti.types.ndarray(), col_d: ti.types.ndarray(), w_d: ti.types.ndarray()):
-    """A sampler's CSR arrays (host) into its ndarrays (device)."""
-    ti.loop_config(serialize=True)
-    for r in range(indptr.shape[0]):
-        indptr_d[r] = indptr[r]
-    ti.loop_config(serialize=True)
-    for e in range(col.shape[0]):
-        col_d[e] = col[e]
-        w_d[e] = w[e]
-
-
-@ti.kernel
-def _k_fetch(buf: ti.types.ndarray(), out: ti.types.ndarray()):
-    """out[k, r, d] = buf[k, r][d] over out's (count, n_rows, 3)."""
-    for k, r in ti.ndrange(out.shape[0], out.shape[1]):
-        for d in ti.static(range(3)):
-            out[k, r, d] = buf[k, r][d]
-
-
-@ti.kernel
-def _k_gather(k: ti.i32, U: ti.template(), p: ti.i32, serial: ti.template(), ft: ti.template(),
-              indptr: ti.types.ndarray(), col: ti.types.ndarray(), w: ti.types.ndarray(), buf: ti.types.ndarray()):
-    """buf[k, r] = sum_e w[e] U[col[e], p] over row r's entries, summed in ``ft``."""
-    if ti.static(serial):
-        ti.loop_config(serialize=True)
-    for r in range(indptr.shape[0] - 1):
-        acc = ti.Vector.zero(ft, 3)
-        for e in range(indptr[r], indptr[r + 1]):
-            acc += w[e] * U[col[e], p]
-        buf[k, r] = acc
