@@ -115,3 +115,19 @@ def test_fast_frame_lines_on_a_frame_without_source_answers_as_inspect_does():
         got = inspect.getframeinfo(ns["frame"])
     assert want.code_context is None and got.code_context is None
     assert (got.filename, got.lineno, got.function, got.index) == (want.filename, want.lineno, want.function, None)
+
+
+@pytest.mark.parametrize("given, want", [(None, "ON"), ("OFF", "OFF")])
+def test_taichis_version_check_is_off_unless_the_environment_asks(given, want):
+    """tibrick pins taichi 1.7.4: no thread posts to Taichi's version server at ti.init,
+    unless TI_SKIP_VERSION_CHECK says otherwise."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "TI_SKIP_VERSION_CHECK"}
+    if given is not None:
+        env["TI_SKIP_VERSION_CHECK"] = given
+    code = ("import os; from tibrick import runtime; runtime.init('cpu', 'f64'); "
+            "print(os.environ.get('TI_SKIP_VERSION_CHECK'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.strip().splitlines()[-1] == want

@@ -205,7 +205,11 @@ def _cached_source() -> None:
 
 def _quiet_init(ti, **kwargs) -> None:
     """``ti.init`` without its ``[Taichi] Starting on arch=...`` line (anything else it
-    prints goes to standard error)."""
+    prints goes to standard error).  tibrick pins taichi==1.7.4, so Taichi's daily check
+    for a newer release (a POST to metadata.taichi.graphics from a thread that each
+    ``ti.init`` starts, 5 s timeout) is off unless the environment sets
+    ``TI_SKIP_VERSION_CHECK``."""
+    os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
     buf = io.StringIO()
     with stdout_to_stderr(), contextlib.redirect_stdout(buf):
         ti.init(**kwargs)
