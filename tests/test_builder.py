@@ -1,6 +1,7 @@
 """Finite-wall and sphere builders: counts, shapes, contacts, operator types, origin."""
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -261,3 +262,29 @@ def test_pairs_within_fuzzed_against_the_kd_tree():
 
     check()
     assert hypothesis
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 60), m=st.integers(0, 200), seed=st.integers(0, 2 ** 32 - 1))
+def test_pair_slots_order_is_the_lexsort_of_body_then_other(n, m, seed):
+    """pair_slots' one-key stable sort = np.lexsort((other, body)), ties by pair order."""
+    from tibrick.geometry.model import pair_slots
+
+    rng = np.random.default_rng(seed)
+    a, b = rng.integers(0, n, m), rng.integers(0, n, m)
+    body_, slot, order, width = pair_slots(n, a, b)
+    body, other = np.concatenate([a, b]), np.concatenate([b, a])
+    want = np.lexsort((other, body))
+    np.testing.assert_array_equal(order, want)
+    np.testing.assert_array_equal(body_, body[want])
+    assert width == max(int(np.bincount(body, minlength=n).max()) if m else 0, 1)
+
+
+@pytest.mark.parametrize("shape", [(1, 2), (7, 2), (146, 3)])
+def test_column_range_is_min_and_max_over_axis_0(shape):
+    from tibrick.geometry.model import column_range
+
+    x = np.random.default_rng(1).standard_normal(shape)
+    lo, hi = column_range(x)
+    np.testing.assert_array_equal(lo, x.min(0))
+    np.testing.assert_array_equal(hi, x.max(0))

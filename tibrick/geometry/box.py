@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import InputError
 from .lattice import Shape, unit_cell
-from .model import Model
+from .model import Model, column_range
 
 
 def _sites(cell, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
@@ -79,7 +79,8 @@ def build_box(pattern: str, nx: int, ny: int, shape: Shape, density: float, k: f
     a = np.concatenate(a_list)
     b = np.concatenate(b_list)
     ctype = np.concatenate(t_list)
-    origin = 0.5 * (x_raw.min(0) + x_raw.max(0))
+    lo, hi = column_range(x_raw)
+    origin = 0.5 * (lo + hi)
     half = np.tile(np.array(shape.half if shape.kind == "box" else (shape.radius,) * 3), (n, 1))
     mass = density * shape.volume
     inertia = mass * shape.inertia_unit_mass()[2]

@@ -25,7 +25,7 @@ from ..errors import InputError
 from ..operators import contact as _contact
 from ..vocab import BRICK_PATTERNS as WALL_PATTERNS, EDGE_STYLES as EDGE_KINDS, EDGES as EDGE_NAMES
 from .lattice import Contact, Shape, box, sphere, touching
-from .model import Model, unique_rows
+from .model import Model, column_range, unique_rows
 
 
 # ---------------------------------------------------------------------------- contacts
@@ -212,7 +212,8 @@ def build_model(pattern: str, x_raw: np.ndarray, shapes: tuple[Shape, ...], shap
     n = len(x_raw)
     if n == 0:
         raise InputError("the packing has no bodies")
-    origin = 0.5 * (x_raw.min(axis=0) + x_raw.max(axis=0))
+    lo, hi = column_range(x_raw)
+    origin = 0.5 * (lo + hi)
     x = x_raw - origin
     a, b, ctype, tcontacts, _, _ = find_contacts(x, shapes, shape_id)
     half = np.array([s.half if s.kind == "box" else (s.radius,) * 3 for s in shapes])[shape_id]

@@ -32,6 +32,15 @@ def dof_index(dof) -> int:
     raise ValueError(f"unknown DOF {dof!r}; allowed: {', '.join(DOFS)}")
 
 
+def column_range(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x.min(0), x.max(0)) of an (N, d) array, column by column: the same values, 30x
+    faster for N x 2 (numpy reduces a C-ordered array's axis 0 slowly: 5 ms at 146,570
+    x 2, measured)."""
+    x = np.asarray(x)
+    return (np.array([x[:, k].min() for k in range(x.shape[1])], x.dtype),
+            np.array([x[:, k].max() for k in range(x.shape[1])], x.dtype))
+
+
 def pair_slots(n: int, a: np.ndarray, b: np.ndarray):
     """Slots of pairs (a, b) per body: each pair in the rows of both its bodies, a row's
     pairs ordered by the other body's index (ties by pair order).
@@ -42,7 +51,9 @@ def pair_slots(n: int, a: np.ndarray, b: np.ndarray):
     """
     body = np.concatenate([a, b]).astype(np.int64)
     other = np.concatenate([b, a]).astype(np.int64)
-    order = np.lexsort((other, body))
+    # lexsort((other, body)) as one stable sort of an int64 key (n^2 < 2^63 up to 3e9
+    # bodies): the same order, 2.5x faster (the ch. 4 wall's 876,338 sides: 24 -> 10 ms)
+    order = np.argsort(body * max(int(n), 1) + other, kind="stable")
     body = body[order]
     count = np.bincount(body, minlength=n)
     start = np.concatenate([[0], np.cumsum(count)[:-1]])

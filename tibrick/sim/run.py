@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import plausible, rundir, runtime
 from ..errors import InputError, Interrupted, NumericalError
-from ..geometry.model import Model
+from ..geometry.model import Model, column_range
 from ..scene import Scene, load as load_scene
 from ..theory.continuum import LatticeModel
 from ..vocab import ENERGY_COLUMNS, ENERGY_EXTRA, STRAIN_FIELDS
@@ -90,8 +90,7 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
     x0, y0 = x[source]
     row = np.rint((x[:, 1] - y0) / dy).astype(np.int64)
     offs = np.arange(width) - (width - 1) // 2
-    lo = (float(x[:, 0].min()), float(x[:, 1].min()))      # column by column: 30x faster than x.min(0)
-    hi = (float(x[:, 0].max()), float(x[:, 1].max()))
+    lo, hi = column_range(x)
     if direction == "horizontal":
         n_lo, n_hi = int(math.ceil((lo[0] - x0) / dx)), int(math.floor((hi[0] - x0) / dx))
         along = np.arange(n_lo, n_hi + 1)
@@ -708,7 +707,7 @@ def _outline(scene, model: Model):
     half = np.asarray(model.half, float)[:, :2]
     if scene.is_spheres and scene.wall.shape == "circle":
         return "disc", float(np.max(np.hypot(model.x[:, 0], model.x[:, 1]) + half[:, 0]))
-    lo, hi = (model.x - half).min(0), (model.x + half).max(0)
+    lo, hi = column_range(model.x - half)[0], column_range(model.x + half)[1]
     return "box", (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
 
 
