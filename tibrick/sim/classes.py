@@ -32,15 +32,17 @@ def body_classes(flags: np.ndarray, mass_diag: np.ndarray, signatures) -> dict:
     Args:
       flags: (N,) int FIXED | PRESCRIBED bits.
       mass_diag: (N, 3) (m, m, I33).
-      signatures: per class-based term a (N, k) int array.
+      signatures: per class-based term a (N, k) int array, or a tuple of (N,) and
+        (N, k_j) arrays taken side by side.
 
     Returns dict(cls (N,) int32, flags (Cl,) int32, rep (Cl,) a body of each class,
     mass_id (N,)).
     """
     n = len(flags)
     _, _, mass_id = unique_rows(np.asarray(mass_diag, float))
+    parts = [p for s in signatures for p in (s if isinstance(s, tuple) else (s,))]
     _, rep, inv = unique_rows([np.asarray(flags, np.int64), mass_id]
-                              + [np.asarray(s).reshape(n, -1) for s in signatures])
+                              + [np.asarray(p).reshape(n, -1) for p in parts])
     return dict(cls=inv.astype(np.int32), flags=np.asarray(flags, np.int32)[rep].copy(), rep=rep,
                 mass_id=mass_id)
 
@@ -51,15 +53,19 @@ def dominant(tab: dict, op_signatures, n_bodies: int, min_share: float = 0.5):
     Among free, unprescribed classes, the (mass, blocks) signature that covers most
     bodies; None if it covers less than ``min_share`` of them.  ``classes`` are the
     classes to flag FAST; when one class alone covers ``min_share`` it is the only
-    one, and its offsets are static.
+    one, and its offsets are static.  ``op_signatures``: per class-based term its
+    (N, k) block ids, or a callable giving the rows of the bodies asked for
+    (:meth:`~tibrick.sim.terms.BlockSparseTerm.op_signature`: the classes'
+    representatives only).
     """
     cls, flags, rep = tab["cls"], tab["flags"], tab["rep"]
     cnt = np.bincount(cls, minlength=len(flags))
     free = np.flatnonzero(flags == 0)
     if len(free) == 0:
         return None
-    cols = [tab["mass_id"][rep[free]][:, None]] + [np.asarray(s)[rep[free]].reshape(len(free), -1)
-                                                   for s in op_signatures]
+    cols = [tab["mass_id"][rep[free]][:, None]] + [
+        (np.asarray(s(rep[free])) if callable(s) else np.asarray(s)[rep[free]]).reshape(len(free), -1)
+        for s in op_signatures]
     sig = np.column_stack(cols)
     _, inv = np.unique(sig, axis=0, return_inverse=True)
     inv = inv.reshape(-1)

@@ -183,7 +183,7 @@ class Integrator(LanesPath, EnergyAccounting):
             flags[p.body] |= PRESCRIBED
         classed = [t for t in terms if hasattr(t, "signature")]
         tab = body_classes(flags, model.mass_diag(), [t.signature() for t in classed])
-        dom = dominant(tab, [t.op_signature() for t in classed], n) if fast else None
+        dom = dominant(tab, [t.op_signature for t in classed], n) if fast else None
         self.has_fast = dom is not None
         fast_rep, static_off = None, False
         if self.has_fast:

@@ -87,15 +87,20 @@ class BlockSparseTerm:
         self.op, self.kind, self.name = op, kind, name
 
     # ---------------------------------------------------------------- numpy side
-    def op_signature(self) -> np.ndarray:
-        """(N, 1 + ns) the blocks each body uses (diagonal id, cross ids)."""
-        return np.column_stack([self.op.diag_id.astype(np.int64), self.op.cross_id.astype(np.int64)])
+    def op_signature(self, rows=None) -> np.ndarray:
+        """(N, 1 + ns) the blocks each body uses (diagonal id, cross ids); ``rows``: those
+        bodies' only."""
+        sel = slice(None) if rows is None else np.asarray(rows)
+        return np.column_stack([self.op.diag_id[sel].astype(np.int64), self.op.cross_id[sel].astype(np.int64)])
 
-    def signature(self) -> np.ndarray:
-        """(N, 1 + 2 ns) blocks and neighbour offsets: bodies equal here gather alike."""
+    def signature(self) -> tuple[np.ndarray, ...]:
+        """Blocks and neighbour offsets, bodies equal here gather alike: the columns of
+        the (N, 1 + 2 ns) signature as (N,) and (N, ns) arrays side by side (the
+        :func:`~tibrick.geometry.model.unique_rows` form: no 17 MB stacked copy on the
+        ch. 4 wall, 43 ms)."""
         col = self.op.col
         off = np.where(col >= 0, col - np.arange(self.op.n)[:, None], 0)
-        return np.column_stack([self.op_signature(), off])
+        return self.op.diag_id, self.op.cross_id, off
 
     def matrix(self):
         """A as scipy.sparse CSR (3N, 3N): the reference path of this term."""
