@@ -16,7 +16,7 @@ _runtime.taichi()          # first import of Taichi: its banner goes to standard
 # each @ti.kernel and @ti.func in a class body reads its frame's line (Taichi's
 # _inside_class): through linecache here, as for Taichi's own (30 ms of import)
 with _runtime.fast_frame_lines():
-    from . import sampling, watchdog  # noqa: E402, F401
+    from . import sampling, spectrum, watchdog  # noqa: E402, F401
     from .integrator import Integrator  # noqa: E402
     from .system import System, from_scene, rbsm_system  # noqa: E402
 
