@@ -32,17 +32,16 @@ def body_classes(flags: np.ndarray, mass_diag: np.ndarray, signatures) -> dict:
     Args:
       flags: (N,) int FIXED | PRESCRIBED bits.
       mass_diag: (N, 3) (m, m, I33).
-      signatures: per class-based term a (N, k) int array, or a tuple of (N,) and
-        (N, k_j) arrays taken side by side.
+      signatures: per class-based term a tuple of (N,) and (N, k_j) int arrays, taken
+        side by side (:meth:`~tibrick.sim.terms.BlockSparseTerm.signature`).
 
     Returns dict(cls (N,) int32, flags (Cl,) int32, rep (Cl,) a body of each class,
     mass_id (N,)).
     """
     n = len(flags)
     _, _, mass_id = unique_rows(np.asarray(mass_diag, float))
-    parts = [p for s in signatures for p in (s if isinstance(s, tuple) else (s,))]
     _, rep, inv = unique_rows([np.asarray(flags, np.int64), mass_id]
-                              + [np.asarray(p).reshape(n, -1) for p in parts])
+                              + [np.asarray(p).reshape(n, -1) for s in signatures for p in s])
     return dict(cls=inv.astype(np.int32), flags=np.asarray(flags, np.int32)[rep].copy(), rep=rep,
                 mass_id=mass_id)
 
@@ -53,9 +52,9 @@ def dominant(tab: dict, op_signatures, n_bodies: int, min_share: float = 0.5):
     Among free, unprescribed classes, the (mass, blocks) signature that covers most
     bodies; None if it covers less than ``min_share`` of them.  ``classes`` are the
     classes to flag FAST; when one class alone covers ``min_share`` it is the only
-    one, and its offsets are static.  ``op_signatures``: per class-based term its
-    (N, k) block ids, or a callable giving the rows of the bodies asked for
-    (:meth:`~tibrick.sim.terms.BlockSparseTerm.op_signature`: the classes'
+    one, and its offsets are static.  ``op_signatures``: per class-based term a
+    callable giving the block ids of the bodies asked for
+    (:meth:`~tibrick.sim.terms.BlockSparseTerm.op_signature`: here the classes'
     representatives only).
     """
     cls, flags, rep = tab["cls"], tab["flags"], tab["rep"]
@@ -64,8 +63,7 @@ def dominant(tab: dict, op_signatures, n_bodies: int, min_share: float = 0.5):
     if len(free) == 0:
         return None
     cols = [tab["mass_id"][rep[free]][:, None]] + [
-        (np.asarray(s(rep[free])) if callable(s) else np.asarray(s)[rep[free]]).reshape(len(free), -1)
-        for s in op_signatures]
+        np.asarray(s(rep[free])).reshape(len(free), -1) for s in op_signatures]
     sig = np.column_stack(cols)
     _, inv = np.unique(sig, axis=0, return_inverse=True)
     inv = inv.reshape(-1)

@@ -45,7 +45,8 @@ class Rows(NamedTuple):
         n_rows, n_cols = int(shape[0]), int(shape[1])
         if len(rows) and (rows.min() < 0 or rows.max() >= n_rows or cols.min() < 0 or cols.max() >= n_cols):
             raise ValueError(f"an entry lies outside the shape {(n_rows, n_cols)}")
-        key = rows * max(n_cols, 1) + cols
+        stride = max(n_cols, 1)
+        key = rows * stride + cols
         order = np.argsort(key, kind="stable")
         key, data = key[order], data[order]
         first = np.ones(len(key), bool)
@@ -53,10 +54,10 @@ class Rows(NamedTuple):
         starts = np.flatnonzero(first)
         summed = np.add.reduceat(data, starts) if len(data) else data     # duplicates, in input order
         key = key[starts]
-        r = key // max(n_cols, 1)
+        r = key // stride
         indptr = np.zeros(n_rows + 1, np.int64)
         np.cumsum(np.bincount(r, minlength=n_rows), out=indptr[1:])
-        return cls(indptr, key % max(n_cols, 1), summed, (n_rows, n_cols))
+        return cls(indptr, key % stride, summed, (n_rows, n_cols))
 
     @classmethod
     def vstack(cls, blocks) -> "Rows":
