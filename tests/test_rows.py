@@ -97,30 +97,12 @@ def test_source_digest_by_name_is_the_modules_own():
 
 def _strip_weights_loop(model, lattice, source, direction, width):
     """The strip weights one sample point at a time, with scipy.sparse: the form the run
-    used before its vectorised one (the reference it must equal bit for bit)."""
-    import math
+    used before its vectorised one (the reference it must equal bit for bit), on the
+    same sample points and body rows (tibrick.sim.run.strip_rows)."""
+    from tibrick.sim.run import strip_rows
 
-    if lattice.cell.shape.kind == "sphere":
-        a = lattice.cell.shape.radius
-        dx, dy = 2 * a, math.sqrt(3.0) * a
-    else:
-        a1, a2 = lattice.lengths
-        dx, dy = 2 * a1, 2 * a2
+    dx, x0, offs, along, pos, order, rix = strip_rows(model, lattice, source, direction, width)
     x = model.x
-    x0, y0 = x[source]
-    row = np.rint((x[:, 1] - y0) / dy).astype(np.int64)
-    offs = np.arange(width) - (width - 1) // 2
-    lo, hi = x.min(0), x.max(0)
-    if direction == "horizontal":
-        along = np.arange(int(math.ceil((lo[0] - x0) / dx)), int(math.floor((hi[0] - x0) / dx)) + 1)
-        pos = along * dx
-    else:
-        along = np.arange(int(math.ceil((lo[1] - y0) / dy)), int(math.floor((hi[1] - y0) / dy)) + 1)
-        pos = along * dy
-    order = np.lexsort((x[:, 0], row))
-    rows_u, starts = np.unique(row[order], return_index=True)
-    ends = np.append(starts[1:], len(order))
-    rix = {int(r): (s, e) for r, s, e in zip(rows_u, starts, ends)}
     ri, ci, vals, keep = [], [], [], []
     for k, n in enumerate(along):
         acc = []

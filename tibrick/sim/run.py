@@ -24,6 +24,7 @@ from pathlib import Path
 import signal
 import threading
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -69,17 +70,21 @@ class RunResult:
 
 
 # ---------------------------------------------------------------------------- strips
-def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: str,
-                  width: int) -> tuple[np.ndarray, Rows]:
-    """Sample positions along a strip through ``source`` and the (n_x, N) averaging matrix
-    (:class:`~tibrick.sim.sampling.Rows`: CSR arrays; ``.to_scipy()`` for scipy.sparse).
+class StripRows(NamedTuple):
+    """A strip's sample points and the wall's body rows (:func:`strip_rows`)."""
 
-    Bodies lie in horizontal rows (courses, or sphere rows) at spacing ``dy``
-    and at spacing ``dx`` along a row.  A sample point takes the bodies of its
-    row with hat weights ``max(0, 1 - |x_b - x_s| / dx)`` (one body when aligned,
-    two halves across a running-bond offset); ``width`` rows (horizontal strip)
-    or columns (vertical strip) centred on the source are averaged.
-    """
+    dx: float                   # the spacing along a body row (m)
+    x0: float                   # the source's x (m)
+    offs: np.ndarray            # (width,) the rows (horizontal) or columns (vertical) averaged
+    along: np.ndarray           # (n,) the sample points' indices along the strip
+    pos: np.ndarray             # (n,) their positions along it (m)
+    order: np.ndarray           # (N,) the bodies by row, then by x
+    rix: dict                   # body row -> (start, end) in ``order``
+
+
+def strip_rows(model: Model, lattice: LatticeModel, source: int, direction: str, width: int) -> StripRows:
+    """The geometry :func:`strip_weights` weighs: bodies lie in horizontal rows (courses,
+    or sphere rows) at spacing ``dy`` and at spacing ``dx`` along a row."""
     if lattice.cell.shape.kind == "sphere":
         a = lattice.cell.shape.radius
         dx, dy = 2 * a, math.sqrt(3.0) * a
@@ -100,10 +105,24 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
         along = np.arange(n_lo, n_hi + 1)
         pos = along * dy
     order = np.lexsort((x[:, 0], row))
-    rows_sorted = row[order]
-    rows_u, starts = np.unique(rows_sorted, return_index=True)
+    rows_u, starts = np.unique(row[order], return_index=True)
     ends = np.append(starts[1:], len(order))
     rix = {int(r): (s, e) for r, s, e in zip(rows_u, starts, ends)}
+    return StripRows(dx, x0, offs, along, pos, order, rix)
+
+
+def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: str,
+                  width: int) -> tuple[np.ndarray, Rows]:
+    """Sample positions along a strip through ``source`` and the (n_x, N) averaging matrix
+    (:class:`~tibrick.sim.sampling.Rows`: CSR arrays; ``.to_scipy()`` for scipy.sparse).
+
+    A sample point takes the bodies of its row (:func:`strip_rows`) with hat weights
+    ``max(0, 1 - |x_b - x_s| / dx)`` (one body when aligned, two halves across a
+    running-bond offset); ``width`` rows (horizontal strip) or columns (vertical strip)
+    centred on the source are averaged.
+    """
+    dx, x0, offs, along, pos, order, rix = strip_rows(model, lattice, source, direction, width)
+    x = model.x
     # the queries: along position k and offset m -> a body row r and a point xs on it
     kk, mm = np.meshgrid(np.arange(len(along)), np.arange(len(offs)), indexing="ij")
     kk, mm = kk.reshape(-1), mm.reshape(-1)
