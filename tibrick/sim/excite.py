@@ -23,6 +23,7 @@ import taichi as ti
 from ..errors import InputError
 from ..geometry.model import Model, dof_index
 from ..ground import GroundMotion, read_record  # noqa: F401  (the record and its integrals: numpy only)
+from .upload import Upload
 
 PULSE_SCALE = 4.0 / (3.0 * math.sqrt(3.0))   # makes max f = A
 
@@ -135,10 +136,12 @@ class PulseTable:
     Fields (P pulses): ``body``, ``dof`` (int32), ``amp``, ``omega``, ``t0`` (f64).
     :meth:`apply` sets a body's prescribed DOFs in a vector; the integrator calls
     it only for bodies flagged as prescribed.  ``dt`` is the step, for the
-    backward difference that gives the kick's w; ``ft`` the state's float type.
+    backward difference that gives the kick's w; ``ft`` the state's float type;
+    ``upload``: the :class:`~tibrick.sim.upload.Upload` that writes the fields (default:
+    one of its own, flushed here).
     """
 
-    def __init__(self, pulses, dt: float, ft):
+    def __init__(self, pulses, dt: float, ft, upload: Upload | None = None):
         self.pulses = tuple(pulses)
         self.ft = ft
         self.n = len(self.pulses)
@@ -149,18 +152,12 @@ class PulseTable:
             self.amp = ti.field(ti.f64, shape=self.n)
             self.omega = ti.field(ti.f64, shape=self.n)
             self.t0 = ti.field(ti.f64, shape=self.n)
-            ints = np.array([(p.body, p.dof) for p in self.pulses], np.int32)
-            flts = np.array([(p.amplitude, p.omega, p.t0) for p in self.pulses], np.float64)
-            self._k_upload(ints, flts)
-
-    @ti.kernel
-    def _k_upload(self, ints: ti.types.ndarray(), flts: ti.types.ndarray()):
-        for k in range(self.n):
-            self.body[k] = ints[k, 0]
-            self.dof[k] = ints[k, 1]
-            self.amp[k] = flts[k, 0]
-            self.omega[k] = flts[k, 1]
-            self.t0[k] = flts[k, 2]
+            up = Upload() if upload is None else upload
+            for f, attr in ((self.body, "body"), (self.dof, "dof"), (self.amp, "amplitude"),
+                            (self.omega, "omega"), (self.t0, "t0")):
+                up.put(f, np.array([getattr(p, attr) for p in self.pulses]))
+            if upload is None:
+                up.flush()
 
     @ti.func
     def _eval(self, k, t, rate: ti.template()):
@@ -223,9 +220,10 @@ class GroundTable:
     per step instead of searching the record.  n_max = ceil(t_max / dt) + 9 (a margin for
     :meth:`~tibrick.sim.integrator.Integrator.warm_up`'s steps); after the record's end
     the acceleration is zero (the base coasts, :meth:`~tibrick.ground.GroundMotion.motion`).
-    ``t_end``: the last time the table covers."""
+    ``t_end``: the last time the table covers; ``upload``: as :class:`PulseTable`'s."""
 
-    def __init__(self, ground: GroundMotion, dt: float, ft, t_max: float | None = None):
+    def __init__(self, ground: GroundMotion, dt: float, ft, t_max: float | None = None,
+                 upload: Upload | None = None):
         self.ground = ground
         self.dt = float(dt)
         t_max = ground.t_last if t_max is None else min(float(t_max), ground.t_last)
@@ -236,7 +234,10 @@ class GroundTable:
         tab = np.zeros((self.n, 3))
         tab[:, :2] = acc
         self.ag = ti.field(ft, shape=(self.n, 3))          # scalar: read under runtime.vector_codegen
-        self.ag.from_numpy(tab.astype(np.float64 if ft == ti.f64 else np.float32))
+        up = Upload() if upload is None else upload
+        up.put(self.ag, tab)
+        if upload is None:
+            up.flush()
 
     @ti.func
     def at(self, t):

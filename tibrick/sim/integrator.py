@@ -65,6 +65,7 @@ from .excite import GroundTable, PulseTable
 from .lanes import LanesPath, fast_groups
 from .state import State
 from .terms import Context
+from .upload import Upload
 
 # the state's layout: "lanes" on the CPU's parallel path (groups of the dominant class
 # stepped 4 (f64) or 8 (f32) bodies wide, tibrick.sim.state.LANES: docs/performance.md,
@@ -200,9 +201,12 @@ class Integrator(LanesPath, EnergyAccounting):
         if layout is None:
             layout = default_layout(self.settings["arch"], lanes_ok, work)
         self.state = State(n, self.dt, self.ft, self.npf, two_w=bool(self.damp), layout=layout)
-        self.pulses = PulseTable(system.pulses, self.dt, self.ft)
+        # the set-up tables of the integrator, its terms, pulses and ground table (and of
+        # samplers given it), written by one kernel at the first launch (tibrick.sim.upload)
+        self.upload = Upload()
+        self.pulses = PulseTable(system.pulses, self.dt, self.ft, self.upload)
         ground = getattr(system, "ground", None)
-        self.ground = None if ground is None else GroundTable(ground, self.dt, self.ft, t_max)
+        self.ground = None if ground is None else GroundTable(ground, self.dt, self.ft, t_max, self.upload)
         self.has_ground = self.ground is not None
         if self.has_ground:
             if system.pulses:
@@ -211,7 +215,7 @@ class Integrator(LanesPath, EnergyAccounting):
             self.base = ground.base_bodies(model)
             self.m_total = float(model.mass_diag()[:, 0].sum())
         ctx = Context(n=n, ft=self.ft, npf=self.npf, cls=tab["cls"], rep=tab["rep"], fast_rep=fast_rep,
-                      static_off=static_off)
+                      static_off=static_off, upload=self.upload)
         for t in terms:
             t.setup(ctx)
         self.pre = [t for t in self.stiff if getattr(t, "n_pre", 0) > 0]
@@ -243,32 +247,22 @@ class Integrator(LanesPath, EnergyAccounting):
             self.fast_mass = [float(self.npf(v)) for v in model.mass_diag()[fast_rep]]   # as cmass holds it
         self.gfast = ti.field(ti.i32, shape=len(gfast))
         self.fast_groups = int(gfast.sum()) if self.lanes_path else 0
-        self._k_upload(tab["cls"], np.ascontiguousarray(model.x, dtype=self.npf), tab["flags"],
-                       np.column_stack([invm, mass]).astype(self.npf), gfast)
+        up = self.upload                     # written at the first launch (_check_live)
+        up.put(self.state.tag, tab["cls"])
+        up.put(self.X, model.x)
+        up.put(self.cflag, tab["flags"])
+        up.put(self.cinvm, invm)
+        up.put(self.cmass, mass)
+        up.put(self.gfast, gfast)
         self.wall_s = 0.0
         self.body_steps = 0
 
     # ------------------------------------------------------------------ setup
-    @ti.kernel
-    def _k_upload(self, cls: ti.types.ndarray(), x: ti.types.ndarray(), flags: ti.types.ndarray(),
-                  cf: ti.types.ndarray(), gfast: ti.types.ndarray()):
-        for i in range(self.N):
-            self.state.tag[i] = cls[i]
-            self.X[i, 0] = x[i, 0]
-            self.X[i, 1] = x[i, 1]
-        for c in range(self.n_classes):
-            self.cflag[c] = flags[c]
-            for k in ti.static(range(3)):
-                self.cinvm[c, k] = cf[c, k]
-                self.cmass[c, k] = cf[c, 3 + k]
-        for g in range(gfast.shape[0]):
-            self.gfast[g] = gfast[g]
-        self._zero_diss()
-
     def _check_live(self):
         if runtime.generation() != self._gen:
             raise RuntimeError("Taichi was re-initialised (tibrick.runtime.init with other settings) "
                                "after this simulation was made: its fields are gone; make a new one")
+        self.upload.flush()                  # the set-up tables, before the first kernel reads them
 
     # ------------------------------------------------------------------ Taichi functions
     @ti.func

@@ -368,8 +368,6 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     sim = Integrator(setup.system, dt, dt_crit=dtc, t_max=scene.time.t_end,
                      allow_unstable=ctx.force or dt > dtc, layout=None if layout == "auto" else layout,
                      block=None if spl == "auto" else spl, work=float(model.n_bodies) * n_steps)
-    sim.set_state(setup.u0)
-    warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
     t_pulse_end = max((p.t0 + p.duration for p in pulses), default=0.0)
     decimals = rundir.time_decimals(dt)
     half = model.half                        # (model.neighbours(), cached, where a snapshot needs it)
@@ -415,7 +413,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     if probe_ids:
         w_p = Rows.from_coo(np.ones(len(probe_ids)), np.arange(len(probe_ids)), probe_ids,
                             (len(probe_ids), model.n_bodies))
-        probe_sampler = DeviceSampler(w_p, sum(1 for ev in events if ev % e_every == 0), accelerations=True)
+        probe_sampler = DeviceSampler(w_p, sum(1 for ev in events if ev % e_every == 0), accelerations=True,
+                                      upload=sim.upload)
     strip_sampler, strip_rows = None, {}
     if strips:
         mats, r0 = [], 0
@@ -423,7 +422,11 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             strip_rows[name] = (r0, r0 + mat.shape[0])
             r0 += mat.shape[0]
             mats.append(mat)
-        strip_sampler = DeviceSampler(Rows.vstack(mats), sum(1 for ev in events if ev % s_every == 0))
+        strip_sampler = DeviceSampler(Rows.vstack(mats), sum(1 for ev in events if ev % s_every == 0),
+                                      upload=sim.upload)
+    # the samplers' tables are queued with the integrator's: set_state's launch writes them all
+    sim.set_state(setup.u0)
+    warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
 
     e_cols = ENERGY_COLUMNS + (ENERGY_EXTRA if ground is not None else ())
     total_frame = ground is not None and scene.output.frame == "total"

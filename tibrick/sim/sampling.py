@@ -22,6 +22,7 @@ import numpy as np
 import taichi as ti
 
 from .. import runtime
+from .upload import Upload
 
 
 class Rows(NamedTuple):
@@ -97,9 +98,12 @@ class DeviceSampler:
       weights: (n_rows, N): :class:`Rows` or a scipy.sparse matrix (CSR after conversion).
       n_samples: capacity of the record.
       accelerations: also record ``W @ a_n`` (then :meth:`sample` needs the integrator).
+      upload: the :class:`~tibrick.sim.upload.Upload` that writes the rows' tables
+        (``Integrator.upload``: with the integrator's own, in its first launch; default:
+        one of the sampler's own, flushed here).
     """
 
-    def __init__(self, weights, n_samples: int, accelerations: bool = False):
+    def __init__(self, weights, n_samples: int, accelerations: bool = False, upload: Upload | None = None):
         if isinstance(weights, Rows):
             w = weights
         else:
@@ -126,18 +130,13 @@ class DeviceSampler:
         shape = (max(self.n_samples, 1), max(self.n_rows, 1), 3)
         self._u = np.zeros(shape, self._npf)
         self._a = np.zeros(shape, self._npf) if self.with_accel else None
-        col, val = (w.indices, w.data) if w.nnz else (np.zeros(1), np.zeros(1))     # (fields of 1: unread)
-        self._k_upload(w.indptr.astype(np.int32), col.astype(np.int32), val.astype(self._npf))
-
-    @ti.kernel
-    def _k_upload(self, indptr: ti.types.ndarray(), col: ti.types.ndarray(), w: ti.types.ndarray()):
-        ti.loop_config(serialize=True)
-        for r in range(indptr.shape[0]):
-            self.indptr[r] = indptr[r]
-        ti.loop_config(serialize=True)
-        for e in range(col.shape[0]):
-            self.col[e] = col[e]
-            self.w[e] = w[e]
+        self.upload = Upload() if upload is None else upload
+        self.upload.put(self.indptr, w.indptr)
+        if w.nnz:                                 # (else fields of 1: unread)
+            self.upload.put(self.col, w.indices)
+            self.upload.put(self.w, w.data)
+        if upload is None:
+            self.upload.flush()
 
     def _fetch(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(u, a) of the record so far, (count, n_rows, 3) views in its own precision (a
@@ -165,6 +164,7 @@ class DeviceSampler:
             raise IndexError(f"sampler full ({self.n_samples} samples)")
         if self.with_accel and (integrator is None or integrator.state is not state):
             raise ValueError("an acceleration sampler needs the integrator of the state it samples")
+        self.upload.flush()                       # (queued tables: the first launch writes them)
         if self.n_rows:
             if self.with_accel:                   # u and a_n in one launch
                 integrator.sample_accelerations(self.indptr, self.col, self.w, self._a[self.count],

@@ -38,6 +38,7 @@ import taichi as ti
 
 from ..geometry.model import unique_rows
 from ..operators.blocksparse import BlockSparse
+from .upload import Upload
 
 KINDS = ("stiffness", "damping", "diagonal")
 
@@ -48,7 +49,9 @@ class Context:
 
     cls: (N,) class of each body; rep: (Cl,) one body of each class;
     fast_rep: a body of the dominant class (or None); static_off: whether the
-    dominant class is a single class (its neighbour offsets become constants).
+    dominant class is a single class (its neighbour offsets become constants);
+    upload: where a term queues its fields' tables (:class:`~tibrick.sim.upload.Upload`,
+    written before the integrator's first kernel).
     """
 
     n: int
@@ -58,6 +61,7 @@ class Context:
     rep: np.ndarray
     fast_rep: int | None
     static_off: bool
+    upload: Upload
 
 
 def _nonzeros(m: np.ndarray) -> list[tuple[int, int, float]]:
@@ -124,8 +128,11 @@ class BlockSparseTerm:
         self.Cop = ti.field(ctx.ft, shape=(max(len(op.cross), 1), 3, 3))
         cross = np.zeros((max(len(op.cross), 1), 3, 3), ctx.npf)
         cross[:len(op.cross)] = op.cross
-        self._k_upload(np.ascontiguousarray(off), np.ascontiguousarray(cid, dtype=np.int32),
-                       np.ascontiguousarray(op.diag[op.diag_id[rep]], dtype=ctx.npf), cross)
+        up = ctx.upload
+        up.put(self.coff, off)
+        up.put(self.cop, cid)
+        up.put(self.Ssum, op.diag[op.diag_id[rep]])
+        up.put(self.Cop, cross)
         self.fast_S, self.fast_C, self.fast_has, self.fast_off = [], [], [], []
         self.static_off = False
         if ctx.fast_rep is not None:
@@ -136,19 +143,6 @@ class BlockSparseTerm:
             self.static_off = bool(ctx.static_off)
             if ctx.static_off:
                 self.fast_off = [int(op.col[r, s] - r) if o >= 0 else 0 for s, o in enumerate(op.cross_id[r])]
-
-    @ti.kernel
-    def _k_upload(self, off: ti.types.ndarray(), cid: ti.types.ndarray(), diag: ti.types.ndarray(),
-                  cross: ti.types.ndarray()):
-        for c in range(off.shape[0]):
-            for s in ti.static(range(self.ns)):
-                self.coff[c, s] = off[c, s]
-                self.cop[c, s] = cid[c, s]
-            for k, l in ti.static(ti.ndrange(3, 3)):
-                self.Ssum[c, k, l] = diag[c, k, l]
-        for o in range(cross.shape[0]):
-            for k, l in ti.static(ti.ndrange(3, 3)):
-                self.Cop[o, k, l] = cross[o, k, l]
 
     # ---------------------------------------------------------------- Taichi side
     @ti.func
@@ -321,29 +315,19 @@ class PDSTerm:
         self.scaled = bool(np.any(vsc != 1.0))
         self.vs = ti.field(ctx.ft, shape=T if self.scaled else 1)
         if self.scaled:
-            self.vs.from_numpy(np.ascontiguousarray(vsc, dtype=npf))
+            ctx.upload.put(self.vs, vsc)
         self.const = [(int(lo), int(hi), [[float(x) for x in A[lo, a]] for a in range(3)],
                        [float(x) for x in w[lo]], float(vol[lo]), float(vsc[lo])) for lo, hi in self.groups]
         self.rest = int(self.groups[-1][1]) if self.groups else 0
         flat = np.where(t_tab >= 0, 3 * inv[np.maximum(t_tab, 0)] + k_tab, -1).astype(np.int32)
-        self._k_upload(np.ascontiguousarray(corners, dtype=np.int32), np.ascontiguousarray(A, dtype=npf),
-                       np.ascontiguousarray(w, dtype=npf), np.ascontiguousarray(vol, dtype=npf),
-                       np.ascontiguousarray(flat), np.ascontiguousarray(p.diag_theta(), dtype=npf))
-
-    @ti.kernel
-    def _k_upload(self, corner: ti.types.ndarray(), A: ti.types.ndarray(), w: ti.types.ndarray(),
-                  vol: ti.types.ndarray(), flat: ti.types.ndarray(), dth: ti.types.ndarray()):
-        for t in range(corner.shape[0]):
-            self.vol[t] = vol[t]
-            for a in ti.static(range(3)):
-                self.corner[t][a] = corner[t, a]
-                self.wt[t][a] = w[t, a]
-                for k in ti.static(range(2)):
-                    self.Ab[t, a][k] = A[t, a, k]
-        for i in range(flat.shape[0]):
-            self.dth[i] = dth[i]
-            for s in ti.static(range(self.S)):
-                self.slot[i, s] = flat[i, s]
+        up = ctx.upload
+        if p.n:                             # (no triangle: fields of one, unread)
+            up.put(self.corner, corners)
+            up.put(self.Ab, A)
+            up.put(self.wt, w)
+            up.put(self.vol, vol)
+        up.put(self.slot, flat)
+        up.put(self.dth, p.diag_theta())
 
     @ti.func
     def _triangle(self, t, src: ti.template(), p, g: ti.template()):

@@ -55,6 +55,7 @@ class Watchdog:
     def __init__(self, sim, dt_crit: float):
         self.sim = sim
         self.dt_crit = float(dt_crit)
+        sim.upload.flush()                         # the body tables its kernels read (cmass, tag)
         n, ft = sim.N, sim.ft
         self.Ug = ti.Vector.field(3, ft, shape=n)
         self.Wg = ti.Vector.field(3, ft, shape=n)

@@ -1,0 +1,114 @@
+"""One kernel writes a run's set-up tables (tibrick.sim.upload.Upload).
+
+Each queued table must reach its field exactly (every element, in C order, cast to the
+field's type as numpy casts it), for scalar, vector and matrix fields of i32, f32 and
+f64; a run's integrator, terms, pulses and samplers queue theirs into one Upload, which
+the first launch writes (one kernel instead of five: docs/performance.md).
+"""
+from pathlib import Path
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+import taichi as ti
+
+from tibrick import runtime
+from tibrick.sim.upload import Upload
+
+_TYPES = {"i32": (ti.i32, np.int32), "f32": (ti.f32, np.float32), "f64": (ti.f64, np.float64)}
+# (field dims, element shape): scalar fields of 1 to 3 dims, vector fields of 1 and 2, matrix fields of 1
+_LAYOUTS = [(1, ()), (2, ()), (3, ()), (1, (3,)), (2, (2,)), (1, (2, 3))]
+
+
+def _field(kind, elem, dims):
+    dt = _TYPES[kind][0]
+    if not elem:
+        return ti.field(dt, shape=dims)
+    if len(elem) == 1:
+        return ti.Vector.field(elem[0], dt, shape=dims)
+    return ti.Matrix.field(elem[0], elem[1], dt, shape=dims)
+
+
+def _values(rng, kind, shape):
+    if kind == "i32":
+        return rng.integers(-2**31, 2**31 - 1, shape, dtype=np.int64).astype(np.int32)
+    return rng.standard_normal(shape) * 10.0 ** rng.integers(-30, 30, shape)    # f64: f32 fields round
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(sorted(_TYPES)), st.sampled_from(range(len(_LAYOUTS))),
+                          st.lists(st.integers(1, 7), min_size=3, max_size=3)), min_size=1, max_size=8),
+       st.integers(0, 2**31))
+def test_one_flush_writes_every_table_exactly(tables, seed):
+    runtime.ensure("cpu")
+    rng = np.random.default_rng(seed)
+    up = Upload()
+    want = []
+    for kind, layout, sizes in tables:
+        nd, elem = _LAYOUTS[layout]
+        dims = tuple(sizes[:nd])
+        f = _field(kind, elem, dims)
+        vals = _values(rng, kind, dims + elem)
+        up.put(f, vals)
+        want.append((f, vals.astype(_TYPES[kind][1])))
+    assert up.pending
+    n0 = up.launches
+    up.flush()
+    assert up.launches == n0 + 1 and not up.pending
+    for f, vals in want:
+        got = f.to_numpy()
+        assert got.dtype == vals.dtype
+        np.testing.assert_array_equal(got, vals)
+
+
+def test_flush_with_nothing_queued_launches_nothing_and_a_later_put_flushes_again():
+    runtime.ensure("cpu")
+    up = Upload()
+    up.flush()
+    assert up.launches == 0
+    a = ti.field(ti.i32, shape=4)
+    b = ti.field(ti.f64, shape=(2, 3))
+    up.put(a, [1, 2, 3, 4])
+    up.flush()
+    up.put(b, np.arange(6.0).reshape(2, 3))      # a second plan: a kernel of its own
+    up.put(a, [5, 6, 7, 8])                      # the later put wins
+    up.flush()
+    assert up.launches == 2
+    np.testing.assert_array_equal(a.to_numpy(), [5, 6, 7, 8])
+    np.testing.assert_array_equal(b.to_numpy(), np.arange(6.0).reshape(2, 3))
+
+
+def test_put_rejects_a_wrong_shape_and_an_unsupported_type():
+    runtime.ensure("cpu")
+    up = Upload()
+    with pytest.raises(ValueError, match="shape"):
+        up.put(ti.field(ti.f64, shape=(3, 2)), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="element shape"):
+        up.put(ti.Vector.field(3, ti.f64, shape=4), np.zeros(4))
+    with pytest.raises(TypeError, match="i32, f32, f64"):
+        up.put(ti.field(ti.u8, shape=2), [1, 2])
+    assert not up.pending
+
+
+def test_a_run_writes_its_set_up_tables_in_one_launch():
+    """The integrator, its springs, the pulse and a sampler given the integrator's
+    Upload: nothing launched until the first integrator call, then one kernel."""
+    from tibrick.scene import load
+    from tibrick.sim import Integrator, from_scene
+    from tibrick.sim.sampling import DeviceSampler, Rows
+
+    runtime.init("cpu", "f64")
+    scene = load(Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml",
+                 overrides=["wall.nx=12", "wall.ny=9"])
+    setup = from_scene(scene)
+    sim = Integrator(setup.system, 0.5 * setup.system.dt_crit())
+    assert sim.upload.pending and sim.upload.launches == 0
+    n = setup.model.n_bodies
+    smp = DeviceSampler(Rows.from_coo(np.ones(2), np.arange(2), [0, n - 1], (2, n)), 3, upload=sim.upload)
+    sim.set_state()
+    assert sim.upload.launches == 1 and not sim.upload.pending
+    sim.advance(5)
+    smp.sample(sim.state)
+    u = sim.displacements()
+    np.testing.assert_array_equal(smp.to_numpy()[0], u[[0, n - 1]])
+    assert sim.upload.launches == 1
