@@ -217,8 +217,8 @@ class PulseTable:
 class GroundTable:
     """The base acceleration a_g(n dt), n = 0 .. n_max, on the device (``ag``, a vec3
     field with zero third component, float type ``ft``): the step loop reads one entry
-    per step instead of searching the record.  n_max = ceil(t_max / dt) + 9 (a margin for
-    :meth:`~tibrick.sim.integrator.Integrator.warm_up`'s steps); after the record's end
+    per step instead of searching the record.  n_max = ceil(t_max / dt) + 9 (a margin of
+    nine steps past t_max); after the record's end
     the acceleration is zero (the base coasts, :meth:`~tibrick.ground.GroundMotion.motion`).
     ``t_end``: the last time the table covers; ``upload``: as :class:`PulseTable`'s."""
 

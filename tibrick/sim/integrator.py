@@ -241,6 +241,8 @@ class Integrator(LanesPath, EnergyAccounting):
         # vectors (one AVX2 instruction per L-vector statement); everything else scalarised
         self._codegen = runtime.vector_codegen if self.lanes_path else contextlib.nullcontext
         self.n_groups = self.state.groups if layout == "lanes" else 0
+        self.n_items = self.n_groups if self.lanes_path else n      # what a step kernel's loop runs over
+        self._fresh = True                   # the state as allocated: all zero (set_state need not load it)
         gfast = np.zeros(1, np.int32)
         if self.lanes_path:
             gfast = fast_groups(tab["flags"][tab["cls"]] == FAST, self.state.lanes, self.n_groups)
@@ -473,21 +475,23 @@ class Integrator(LanesPath, EnergyAccounting):
                     uout[r, d] = uacc[d]
 
     @ti.kernel
-    def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template()):
-        """nsub steps, one top-level parallel loop each."""
+    def _k_par(self, t0: ti.f64, p0: ti.i32, nsub: ti.template(), n: ti.i32):
+        """nsub steps, one top-level parallel loop each, over the first ``n`` bodies (or
+        groups on the lanes path): all of them (:attr:`n_items`), or none for
+        :meth:`warm_up` (compiled and loaded, nothing stepped)."""
         for s in ti.static(range(nsub)):
             self._prepass(self.state.U, (p0 + s) % 2)
             if ti.static(self.block_dim > 0):
                 ti.loop_config(block_dim=self.block_dim)
             if ti.static(self.lanes_path):
-                for g in range(self.n_groups):
+                for g in range(n):
                     self._step_group(g, (p0 + s) % 2, t0 + (s + 1) * self.dt, False)
             else:
-                for i in range(self.N):
+                for i in range(n):
                     self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt, False)
 
     @ti.kernel
-    def _k_step1(self, t0: ti.f64, p0: ti.i32, want: ti.i32, eout: ti.types.ndarray()):
+    def _k_step1(self, t0: ti.f64, p0: ti.i32, want: ti.i32, eout: ti.types.ndarray(), nb: ti.i32):
         """One step, over blocks of :attr:`eblock` bodies; when ``want`` != 0 it also
         writes the energies of its starting step into :attr:`eparts` (each block summed
         in body order by one thread, from the forces the step computes anyway:
@@ -495,9 +499,10 @@ class Integrator(LanesPath, EnergyAccounting):
         = 2: the energies only (:meth:`_kick_drift`).  With ``want`` = 0 it is also the
         odd step of a chunk, one less kernel to compile than a one-step :meth:`_k_par`,
         though slower: 0.70x a :meth:`_k_par` step's rate on ``aos``, 0.80x on ``lanes``
-        (ch. 4 wall, measured); a default 2000-step run has 55 odd steps."""
+        (ch. 4 wall, measured); a default 2000-step run has 55 odd steps.  ``nb``: the
+        blocks stepped, all (:attr:`n_eblk`) or none for :meth:`warm_up`."""
         self._prepass(self.state.U, p0)
-        for b in range(self.n_eblk):
+        for b in range(nb):
             acc = ti.Vector.zero(ti.f64, self.n_e)
             if ti.static(self.lanes_path):      # blocks of whole groups: eblock is a multiple of L
                 gb = ti.static(self.eblock // self.state.lanes)
@@ -615,12 +620,15 @@ class Integrator(LanesPath, EnergyAccounting):
         u[self.model.fixed] = 0.0
         v[self.model.fixed] = 0.0
         self.state.reset(t)
-        self._k_load(self.t, u.astype(self.npf), v.astype(self.npf))
         # at rest before every pulse (the common start): a_n = 0 and every f(t) = f(t - dt) = 0,
         # so w_n = v_n = 0 and the half kicks are 0, exactly what the kernels below give; a
-        # warm run then compiles neither (0.2 to 0.4 s of Taichi's per-process AST transform)
+        # warm run then compiles neither (0.2 to 0.4 s of Taichi's per-process AST transform),
+        # and a state never written yet (all zero as allocated) is what the load would write
         at_rest = (not self.has_ground and not u.any() and not v.any()
                    and all(float(t) - p.t0 <= 0.0 for p in self.system.pulses))
+        if not (at_rest and self._fresh):
+            self._k_load(self.t, u.astype(self.npf), v.astype(self.npf))
+            self._fresh = False
         if not at_rest:
             w = np.empty((n, 3), self.npf)
             self._k_init_w(self.t, w)
@@ -637,7 +645,6 @@ class Integrator(LanesPath, EnergyAccounting):
             if self.has_ground:
                 self._gw0 = float(acc[self._ng])
                 self._gref = self._ground_cross(self.t, np.array([acc[3], acc[4]]))
-        self._last_set = (u, v, float(t))
 
     def checkpoint(self) -> dict:
         """Everything needed to go on bit for bit (:meth:`restore`): the state's raw u_n
@@ -661,6 +668,7 @@ class Integrator(LanesPath, EnergyAccounting):
             raise InputError(f"checkpoint of {np.shape(d['u'])[0]} bodies at dt = {float(d['dt']):.17g} s; "
                              f"this simulation has {self.N} bodies at dt = {self.dt:.17g} s")
         self.state.from_numpy(d)
+        self._fresh = False
         D = np.asarray(d["D"], np.float64)
         if D.shape != (len(self.D), self.N):
             raise InputError(f"checkpoint holds {D.shape[0]} dissipated-energy records; this simulation "
@@ -675,21 +683,27 @@ class Integrator(LanesPath, EnergyAccounting):
             self._gref = float(d["gref"])
 
     def warm_up(self) -> float:
-        """Compile the step kernels before the clock starts, so that :attr:`wall_s`
-        and :attr:`body_steps_per_s` measure stepping alone: advance one block and one
-        single step (the kernels a run launches: :meth:`_k_par` of a block, and
-        :meth:`_k_step1` with :attr:`fuse_energy`, else :meth:`_k_par` of one step; one
-        serial step when serial), then go back to the state of the last
-        :meth:`set_state` and zero the clock.
+        """Compile and load the step kernels before the clock starts, so that
+        :attr:`wall_s` and :attr:`body_steps_per_s` measure stepping alone: each kernel
+        a run launches (:meth:`_k_par` of a block, :meth:`_k_step1` with
+        :attr:`fuse_energy`, else :meth:`_k_par` of one step; :meth:`_k_ser` when
+        serial) is launched once with nothing to step (its loop over no body), so the
+        state, the clock and the records stay as they are (no :meth:`set_state` after
+        it: a warm run then never launches the load kernel at rest, 55 to 80 ms).
         Returns the seconds it took (compilation or loading from the offline cache)."""
         self._check_live()
         t0 = time.perf_counter()
-        u, v, ts = getattr(self, "_last_set", (None, None, self.t))
+        st = self.state
         if self.serial:
-            self.advance(1, check=False)
+            self._k_ser(0, self.t, st.parity)
         else:
-            self.advance(self.block + 1, check=False, energy=self.fuse_energy)
-        self.set_state(u, v, ts)
+            with self._codegen():
+                if self.fuse_energy:
+                    self._k_step1(self.t, st.parity, 0, self._eout, 0)
+                self._k_par(self.t, st.parity, self.block, 0)
+                if not self.fuse_energy and self.block != 1:
+                    self._k_par(self.t, st.parity, 1, 0)
+        ti.sync()
         self.wall_s = 0.0
         self.body_steps = 0
         return time.perf_counter() - t0
@@ -716,6 +730,7 @@ class Integrator(LanesPath, EnergyAccounting):
                              f"t = {self.t:.6g} s would pass it")
         t_start = self.t
         t0 = time.perf_counter()
+        self._fresh = self._fresh and n_steps == 0
         if self.serial:
             if n_steps:
                 self._k_ser(n_steps, self.t, st.parity)
@@ -724,16 +739,17 @@ class Integrator(LanesPath, EnergyAccounting):
             done = 0
             with self._codegen():
                 if fused:
-                    self._k_step1(st.t0 + st.step * self.dt, st.parity, 1, self._eout)
+                    self._k_step1(st.t0 + st.step * self.dt, st.parity, 1, self._eout, self.n_eblk)
                     done = 1
                 while n_steps - done >= b:
-                    self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b)
+                    self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b, self.n_items)
                     done += b
                 while done < n_steps:              # (on a GPU the block loop is the slower one)
                     if self.fuse_energy:
-                        self._k_step1(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self._eout)
+                        self._k_step1(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self._eout,
+                                      self.n_eblk)
                     else:
-                        self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1)
+                        self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1, self.n_items)
                     done += 1
         if fused:
             self._fused = self._energy_dict(self._energy_sums(), t_start)

@@ -59,7 +59,7 @@ class Watchdog:
         n, ft = sim.N, sim.ft
         self.Ug = ti.Vector.field(3, ft, shape=n)
         self.Wg = ti.Vector.field(3, ft, shape=n)
-        self.out = ti.field(ti.f64, shape=4)       # K_w, max body K, first non-finite body, argmax body
+        self.out = ti.field(ti.f64, shape=4)       # _k_where: (unused), max body K, first non-finite, argmax body
         self._res = np.zeros(2, np.float64)          # K_w and the non-finite count, from _k_check
         self.e_in: float | None = None
         self.good_step: int | None = None
@@ -92,26 +92,29 @@ class Watchdog:
 
     @ti.kernel
     def _k_check(self, p: ti.i32, bound: ti.f64, save: ti.i32, res: ti.types.ndarray()):
-        """out[0] = K_w over the finite bodies, out[2] = how many are not finite: two plain
-        sums (thread-local, then one add per thread); both copied into ``res`` (a host
-        array written in place: no second launch to fetch them).  Then u_n and w_n are
-        copied into the saved state when ``save`` = 2, or when ``save`` = 1 and the state
-        is good (every body finite, K_w <= ``bound``): the check and the save of a run's
-        guard are one kernel (each kernel costs 20 to 40 ms to load in every process)."""
+        """res[0] = K_w over the finite bodies, res[1] = how many are not finite: two plain
+        sums (thread-local, then one add per thread) straight into ``res``, a host array
+        the caller zeroes (:meth:`_launch`).  Then u_n and w_n are copied into the saved
+        state when ``save`` = 2, or when ``save`` = 1 and the state is good (every body
+        finite, K_w <= ``bound``): the check and the save of a run's guard are one kernel
+        of two loops and nothing else (each kernel costs 20 to 40 ms to load in every
+        process, and each top-level task in it 7 to 10 ms more: a zeroing and a copy
+        between the loops were two more, docs/performance.md)."""
         st = self.sim.state
-        self.out[0] = 0.0
-        self.out[2] = 0.0
         for i in range(ti.static(self.sim.N)):
             k = self._kinetic(i, p)
             ok = self._finite(i, p, k)
-            self.out[0] += ti.select(ok, k, 0.0)
-            self.out[2] += ti.select(ok, 0.0, 1.0)
-        res[0] = self.out[0]
-        res[1] = self.out[2]
+            res[0] += ti.select(ok, k, 0.0)
+            res[1] += ti.select(ok, 0.0, 1.0)
         for i in range(ti.static(self.sim.N)):
-            if save == 2 or (save == 1 and self.out[2] == 0.0 and self.out[0] <= bound):
+            if save == 2 or (save == 1 and res[1] == 0.0 and res[0] <= bound):
                 self.Ug[i] = st.U[i, p]
                 self.Wg[i] = st.w(i, p)
+
+    def _launch(self, bound: float, save: int) -> None:
+        """:meth:`_k_check` of the current state, its sums into :attr:`_res`."""
+        self._res[:] = 0.0
+        self._k_check(self.sim.state.parity, bound, save, self._res)
 
     @ti.kernel
     def _k_where(self, p: ti.i32):
@@ -149,7 +152,7 @@ class Watchdog:
         self.checks += 1
         b = self.bound()
         st = self.sim.state
-        self._k_check(st.parity, math.inf if b is None else b, 1 if save else 0, self._res)
+        self._launch(math.inf if b is None else b, 1 if save else 0)
         k, n_bad = float(self._res[0]), float(self._res[1])
         if n_bad == 0 and (b is None or k <= b):
             if save:
@@ -168,7 +171,7 @@ class Watchdog:
 
     def save(self) -> None:
         """Keep the current (good) state on the device (the check's kernel, its sums unread)."""
-        self._k_check(self.sim.state.parity, math.inf, 2, self._res)
+        self._launch(math.inf, 2)
         self.good_step = self.sim.state.step
 
     def restore(self) -> bool:
