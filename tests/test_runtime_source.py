@@ -46,10 +46,125 @@ def test_a_func_inlined_at_five_sites_is_read_once(tmp_path, monkeypatch):
         return real(obj)
 
     monkeypatch.setattr(inspect, "getsourcelines", counting)
+    fast = runtime._code_block
+
+    def counting_fast(obj):
+        calls.append(getattr(obj, "__name__", obj))
+        return fast(obj)
+
+    monkeypatch.setattr(runtime, "_code_block", counting_fast)
     x = np.array([1.0, 4.0])
     mod.five_uses(x)
     np.testing.assert_allclose(x, [2 + 2 + 4 + 12, 8 + 2 + 4 + 12])
     assert calls.count("twice") == 1 and calls.count("five_uses") == 1, calls
+
+
+def _inspect_block(obj):
+    """inspect.getsourcelines without the block's trailing blank and comment lines."""
+    src, start = inspect.getsourcelines(obj)
+    while src and (not src[-1].strip() or src[-1].strip().startswith("#")):
+        src.pop()
+    return src, start
+
+
+def _functions(mod):
+    for v in vars(mod).values():
+        if inspect.isfunction(v) and v.__module__ == mod.__name__:
+            yield v
+        elif inspect.isclass(v) and v.__module__ == mod.__name__:
+            for m in vars(v).values():
+                m = getattr(m, "__func__", m)
+                m = getattr(m, "_primal", None) and getattr(m._primal, "func", None) or getattr(m, "func", m)
+                if inspect.isfunction(m):
+                    yield m
+
+
+def test_the_code_block_is_inspects_for_every_tibrick_function():
+    """runtime._code_block (a function's lines from its code object, no tokenizer) gives
+    inspect's block for each function and method of tibrick's modules, kernels and
+    ti.funcs included, and answers for nearly all of them."""
+    import pkgutil
+
+    import tibrick
+
+    seen, answered = 0, 0
+    for info in pkgutil.walk_packages(tibrick.__path__, "tibrick."):
+        if info.name.endswith("__main__") or ".plot.worker" in info.name:
+            continue
+        mod = importlib.import_module(info.name)
+        for f in _functions(mod):
+            if f.__code__.co_filename != mod.__file__:      # generated (dataclasses, NamedTuple)
+                continue
+            seen += 1
+            got = runtime._code_block(f)
+            if got is None:
+                continue
+            answered += 1
+            assert (list(got[0]), got[1]) == _inspect_block(f), f.__qualname__
+    assert seen > 300 and answered >= 0.9 * seen, (seen, answered)
+
+
+EDGES = '''
+import functools
+
+
+def deco(f):
+    return f
+
+
+@deco
+@functools.lru_cache(None)
+def decorated(a,
+              b=2):
+    return (a +
+            b)
+
+
+def nested_last(a):
+    def inner(x):
+        y = x + a
+        return y
+    # a comment
+    return inner
+
+
+def ends_in_nested():
+    x = 1
+
+    def inner():
+        return x
+        # trailing comment in the body
+
+
+def ends_in_pass(x):
+    if x:
+        pass
+
+
+def ends_in_string():
+    """only a docstring,
+    on two lines"""
+
+
+class K:
+    def method(self, a):
+        return [a
+                for _ in range(2)]
+
+    def after(self):
+        return 1
+'''
+
+
+def test_the_code_block_on_edge_cases_is_inspects_or_declines(tmp_path):
+    mod, _ = _module(tmp_path, "tb_src_edges", EDGES)
+    for f in (mod.decorated.__wrapped__, mod.nested_last, mod.ends_in_nested, mod.ends_in_pass,
+              mod.ends_in_string, mod.K.method, mod.K.after):
+        got = runtime._code_block(f)
+        if got is not None:
+            assert (list(got[0]), got[1]) == _inspect_block(f), f.__qualname__
+    assert runtime._code_block(mod.nested_last) is not None
+    assert runtime._code_block(mod.K.method) is not None
 
 
 def test_a_redefined_func_is_read_afresh(tmp_path):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import linecache
 import os
 import sys
 
@@ -177,7 +178,7 @@ def _cached_source() -> None:
         try:
             src, start = lines[obj]
         except (KeyError, TypeError):
-            src, start = read_lines(obj)
+            src, start = _code_block(obj) or read_lines(obj)
             with contextlib.suppress(TypeError):      # not weakly referable: not kept
                 lines[obj] = (tuple(src), start)
         return list(src), start
@@ -201,6 +202,48 @@ def _cached_source() -> None:
     getsourcelines._tibrick_cached = True
     ki.getsourcelines, ki.getsourcefile = getsourcelines, getsourcefile
     ki.textwrap = types.SimpleNamespace(fill=fill, dedent=textwrap.dedent)
+
+
+def _code_positions(code):
+    """Every (line, end line, col, end col) of a code object and the code objects in it."""
+    yield from code.co_positions()
+    for c in code.co_consts:
+        if hasattr(c, "co_positions"):
+            yield from _code_positions(c)
+
+
+def _indent(line: str) -> int:
+    return len(line) - len(line.lstrip())
+
+
+def _code_block(obj):
+    """``inspect.getsourcelines(obj)`` of a plain function, from its code object instead
+    of the tokenizer: the lines from ``co_firstlineno`` (its first decorator, where
+    inspect starts too) to the last line any of its instructions (nested code included)
+    spans.  inspect tokenizes the file from there to find the block's end, about 1 ms a
+    function (35 in a warm run of the ch. 4 wall: 35 to 39 ms).  None when unsure: no
+    code object or source, or a line of code after that end still indented under the
+    ``def`` (the caller then asks inspect)."""
+    code = getattr(obj, "__code__", None)
+    if code is None or not hasattr(code, "co_positions"):
+        return None
+    linecache.checkcache(code.co_filename)      # (a file rewritten since: read afresh, as inspect does)
+    src = linecache.getlines(code.co_filename)
+    first = code.co_firstlineno
+    if not src or not 0 < first <= len(src) or not src[first - 1].lstrip().startswith(("def ", "@", "async def ")):
+        return None
+    last = max((e for _, e, _, _ in _code_positions(code) if e is not None), default=None)
+    if last is None or last < first or last > len(src):
+        return None
+    base = _indent(src[first - 1])
+    for line in src[last:]:                     # the block must end there
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        if _indent(line) > base:
+            return None
+        break
+    return src[first - 1:last], first
 
 
 def _quiet_init(ti, **kwargs) -> None:
