@@ -113,7 +113,7 @@ class PlotWorker:
 
         jobs = [(name, a, {**kw, "record": False}, getattr(series, name))
                 for name, a, kw in series.run_series_jobs(run_dir, *args, **kwargs)]
-        procs = [self.procs[k] if k < len(self.procs) else None for k in range(len(jobs))]
+        procs = [self.procs[k % len(self.procs)] if self.procs else None for k in range(len(jobs))]
         paths, error = self._dispatch(jobs, procs)
         if paths:
             rundir.record(run_dir, paths)
