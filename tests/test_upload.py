@@ -112,3 +112,44 @@ def test_a_run_writes_its_set_up_tables_in_one_launch():
     u = sim.displacements()
     np.testing.assert_array_equal(smp.to_numpy()[0], u[[0, n - 1]])
     assert sim.upload.launches == 1
+
+
+def _small_sim(**kw):
+    from tibrick.scene import load
+    from tibrick.sim import Integrator, from_scene
+
+    scene = load(Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml",
+                 overrides=["wall.nx=10", "wall.ny=8"])
+    setup = from_scene(scene)
+    return Integrator(setup.system, 0.5 * setup.system.dt_crit(), **kw), setup
+
+
+@pytest.mark.parametrize("layout", ["aos", "lanes"])
+def test_warm_up_steps_nothing_and_a_fresh_state_at_rest_is_not_loaded(layout):
+    """warm_up launches the step kernels over no body: a moving state, the clock and the
+    step count are as they were, and the steps after it are those of an integrator that
+    never warmed up; set_state at rest on a state never written launches no load."""
+    runtime.init("cpu", "f64")
+    sim, setup = _small_sim(layout=layout, serial=False)
+    loads = []
+    real = sim._k_load
+    sim._k_load = lambda *a: (loads.append(1), real(*a))
+    sim.set_state()
+    assert loads == []                           # all zero as allocated: nothing to load
+    n = setup.model.n_bodies
+    rng = np.random.default_rng(3)
+    u0, v0 = 1e-6 * rng.standard_normal((n, 3)), 1e-3 * rng.standard_normal((n, 3))
+    sim.set_state(u0, v0)
+    assert loads == [1]
+    before = sim.state.to_numpy()
+    assert sim.warm_up() > 0
+    after = sim.state.to_numpy()
+    for k in ("u", "w"):
+        np.testing.assert_array_equal(after[k], before[k])
+    assert sim.step_count == 0 and sim.t == 0.0
+    sim.advance(7)
+    ref, _ = _small_sim(layout=layout, serial=False)
+    ref.set_state(u0, v0)
+    ref.advance(7)
+    np.testing.assert_array_equal(sim.displacements(), ref.displacements())
+    np.testing.assert_array_equal(sim.velocities(), ref.velocities())

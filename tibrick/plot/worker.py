@@ -105,9 +105,9 @@ class PlotWorker:
         return answers, error
 
     def render_run_series(self, run_dir, *args, **kwargs) -> list[str]:
-        """Draw ``energy.png`` and ``probes.png``, one per process, side by side; the
-        parent adds them to the manifest.  A drawing whose process has gone is drawn
-        here."""
+        """Draw ``energy.png`` and ``probes.png``, one per process, side by side (with
+        one process, both there in turn); the parent adds them to the manifest.  A
+        drawing whose process has gone is drawn here."""
         from .. import rundir
         from . import series
 
