@@ -242,7 +242,6 @@ class Integrator(LanesPath, EnergyAccounting):
         self._codegen = runtime.vector_codegen if self.lanes_path else contextlib.nullcontext
         self.n_groups = self.state.groups if layout == "lanes" else 0
         self.n_items = self.n_groups if self.lanes_path else n      # what a step kernel's loop runs over
-        self._fresh = True                   # the state as allocated: all zero (set_state need not load it)
         gfast = np.zeros(1, np.int32)
         if self.lanes_path:
             gfast = fast_groups(tab["flags"][tab["cls"]] == FAST, self.state.lanes, self.n_groups)
@@ -626,9 +625,9 @@ class Integrator(LanesPath, EnergyAccounting):
         # and a state never written yet (all zero as allocated) is what the load would write
         at_rest = (not self.has_ground and not u.any() and not v.any()
                    and all(float(t) - p.t0 <= 0.0 for p in self.system.pulses))
-        if not (at_rest and self._fresh):
+        if not (at_rest and self.state.fresh):
             self._k_load(self.t, u.astype(self.npf), v.astype(self.npf))
-            self._fresh = False
+            self.state.fresh = False
         if not at_rest:
             w = np.empty((n, 3), self.npf)
             self._k_init_w(self.t, w)
@@ -668,7 +667,6 @@ class Integrator(LanesPath, EnergyAccounting):
             raise InputError(f"checkpoint of {np.shape(d['u'])[0]} bodies at dt = {float(d['dt']):.17g} s; "
                              f"this simulation has {self.N} bodies at dt = {self.dt:.17g} s")
         self.state.from_numpy(d)
-        self._fresh = False
         D = np.asarray(d["D"], np.float64)
         if D.shape != (len(self.D), self.N):
             raise InputError(f"checkpoint holds {D.shape[0]} dissipated-energy records; this simulation "
@@ -730,7 +728,6 @@ class Integrator(LanesPath, EnergyAccounting):
                              f"t = {self.t:.6g} s would pass it")
         t_start = self.t
         t0 = time.perf_counter()
-        self._fresh = self._fresh and n_steps == 0
         if self.serial:
             if n_steps:
                 self._k_ser(n_steps, self.t, st.parity)

@@ -115,6 +115,9 @@ class State:
             raise InputError(f"layout {layout!r}; allowed: {', '.join(LAYOUTS)}")
         self.n, self.dt, self.ft, self.npf = int(n), float(dt), ft, npf
         self.two_w, self.layout = bool(two_w), layout
+        # the buffers as allocated, all zero, until a step or a load writes them (then
+        # whoever writes them clears it): an integrator need not load zeros into them
+        self.fresh = True
         self.tag = ti.field(ti.i32)
         self.lanes = lanes_for(npf) if layout == "lanes" else 1
         if layout == "lanes":
@@ -165,6 +168,7 @@ class State:
         """Record that ``n_steps`` steps were taken (the buffers flip each step)."""
         self.step += int(n_steps)
         self.parity = (self.parity + int(n_steps)) % 2
+        self.fresh = self.fresh and int(n_steps) == 0
 
     def reset(self, t0: float) -> None:
         self.t0, self.step, self.parity = float(t0), 0, 0
@@ -238,4 +242,5 @@ class State:
     def from_numpy(self, d: dict) -> None:
         """Load :meth:`to_numpy`'s dict (raw u_n, w_n: no prescription applied)."""
         self._k_put(np.ascontiguousarray(d["u"], dtype=self.npf), np.ascontiguousarray(d["w"], dtype=self.npf))
+        self.fresh = False
         self.t0, self.step, self.parity = float(d["t0"]), int(d["step"]), 0

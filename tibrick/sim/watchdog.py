@@ -180,6 +180,7 @@ class Watchdog:
             return False
         self._k_restore()
         st = self.sim.state
+        st.fresh = False
         st.step, st.parity = int(self.good_step), 0
         return True
 
