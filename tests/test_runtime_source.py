@@ -246,3 +246,66 @@ def test_taichis_version_check_is_off_unless_the_environment_asks(given, want):
             "print(os.environ.get('TI_SKIP_VERSION_CHECK'))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert out.stdout.strip().splitlines()[-1] == want
+
+
+KERNELS = '''
+import taichi as ti
+from tibrick import runtime
+
+
+class Mixin:
+    @ti.kernel
+    def add(self, v: ti.f64):
+        for i in range(self.x.shape[0]):
+            self.x[i] += v
+
+
+@runtime.data_oriented
+class Base(Mixin):
+    def __init__(self, n):
+        self.x = ti.field(ti.f64, shape=n)
+        self.scale = 2.0
+
+    @property
+    def total(self):
+        return float(self.x.to_numpy().sum())
+
+    @ti.func
+    def twice(self, a):
+        return self.scale * a
+
+    @ti.kernel
+    def double(self):
+        for i in range(self.x.shape[0]):
+            self.x[i] = self.twice(self.x[i])
+
+    @staticmethod
+    @ti.kernel
+    def fill(f: ti.template(), v: ti.f64):
+        for i in range(f.shape[0]):
+            f[i] = v
+
+
+@runtime.data_oriented
+class Child(Base):
+    @ti.kernel
+    def double(self):                      # overrides Base's
+        for i in range(self.x.shape[0]):
+            self.x[i] = 3.0 * self.x[i]
+'''
+
+
+def test_data_oriented_binds_kernels_without_a_getattribute(tmp_path):
+    """runtime.data_oriented: the class, mixin, static and overriding kernels run as
+    under ti.data_oriented, properties and ti.funcs read as before, and attribute reads
+    go through Python's own __getattribute__ (Taichi's costs 0.74 us a read)."""
+    runtime.init("cpu", "f64")
+    mod, _ = _module(tmp_path, "tb_data_oriented", KERNELS)
+    b, c = mod.Base(3), mod.Child(3)
+    for obj in (b, c):
+        assert type(obj).__getattribute__ is object.__getattribute__
+        obj.fill(obj.x, 1.0)
+        obj.add(0.5)
+        obj.double()
+    assert b.total == pytest.approx(3 * 2.0 * 1.5) and c.total == pytest.approx(3 * 3.0 * 1.5)
+    assert mod.Base.double is not mod.Child.double

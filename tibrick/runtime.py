@@ -373,6 +373,56 @@ def ensure(arch: str | None = None, precision: str | None = None, threads: int |
                 offline_cache=cur.get("offline_cache", True), debug=cur.get("debug", False))
 
 
+class _ClassKernel:
+    """A class kernel of a :func:`data_oriented` class, bound at attribute access as
+    Taichi's ``data_oriented`` binds it (``_BoundedDifferentiableMethod``)."""
+
+    __slots__ = ("wrapped",)
+
+    def __init__(self, wrapped):
+        self.wrapped = wrapped
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self.wrapped
+        from taichi.lang.kernel_impl import _BoundedDifferentiableMethod
+
+        bound = _BoundedDifferentiableMethod(obj, self.wrapped)
+        bound.__name__ = self.wrapped.__name__
+        return bound
+
+
+def data_oriented(cls):
+    """``ti.data_oriented(cls)`` without its ``__getattribute__``.
+
+    Taichi 1.7 binds a class's kernels to the instance in a Python ``__getattribute__``
+    that every attribute access then goes through: 0.74 us a read against 0.08 us
+    (measured), and a run's step loop and samplers read their objects' attributes
+    about 80 times for each pair of samples.  Here each class kernel (of the class
+    or of a base, a mixin's too) is a descriptor of the class that binds it the same
+    way, and the class keeps Python's own attribute access; a property or any other
+    attribute reads as it did.  Taichi's mark (``_data_oriented``) stays, which its
+    bound kernels check.
+    """
+    ti = taichi()
+    cls = ti.data_oriented(cls)
+    if "__getattribute__" in vars(cls):
+        del cls.__getattribute__
+    done = set()
+    for klass in cls.__mro__:
+        for name, v in vars(klass).items():
+            if name in done:
+                continue
+            done.add(name)
+            fn = v.__func__ if isinstance(v, staticmethod) else v
+            if isinstance(v, property) and hasattr(v.fget, "_is_wrapped_kernel"):
+                raise TypeError(f"{cls.__name__}.{name}: a kernel as a property is not supported")
+            if getattr(fn, "_is_wrapped_kernel", False) and getattr(fn, "_is_classkernel", False):
+                fn._is_staticmethod = isinstance(v, staticmethod)
+                setattr(cls, name, _ClassKernel(fn))
+    return cls
+
+
 @contextlib.contextmanager
 def vector_codegen():
     """Kernels first launched inside compile with Taichi's matrix and vector values

@@ -20,6 +20,7 @@ import math
 import numpy as np
 import taichi as ti
 
+from .. import runtime
 from ..errors import InputError
 from ..geometry.model import Model, dof_index
 from ..ground import GroundMotion, read_record  # noqa: F401  (the record and its integrals: numpy only)
@@ -129,7 +130,7 @@ def random_state(model: Model, amplitude: float, seed: int = 0) -> np.ndarray:
     return u
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class PulseTable:
     """The pulses of a run on the device (allocates nothing without pulses).
 
@@ -213,7 +214,7 @@ class PulseTable:
         return out
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class GroundTable:
     """The base acceleration a_g(n dt), n = 0 .. n_max, on the device (``ag``, a vec3
     field with zero third component, float type ``ft``): the step loop reads one entry

@@ -112,7 +112,7 @@ def default_block(work: float | None = None) -> int:
 
 
 SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
-@ti.data_oriented
+@runtime.data_oriented
 class Integrator(LanesPath, EnergyAccounting):
     """One simulation of a system: its state, and velocity Verlet over its terms.
 

@@ -90,7 +90,7 @@ class Rows(NamedTuple):
         return out
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class DeviceSampler:
     """Samples ``W @ u`` of a :class:`~tibrick.sim.state.State` at up to ``n_samples`` times.
 

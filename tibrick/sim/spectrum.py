@@ -27,6 +27,7 @@ import math
 import numpy as np
 import taichi as ti
 
+from .. import runtime
 from ..errors import InputError
 from ..geometry.model import Model
 from ..operators.blocksparse import BlockSparse
@@ -36,7 +37,7 @@ from ..operators.blocksparse import BlockSparse
 MATRIX_FREE_ABOVE = 500_000
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class BlockMatvec:
     """q (N, 3) -> S A S q for a :class:`BlockSparse` A and a diagonal S (N, 3), f64,
     one parallel loop over bodies (gather: no atomics).  Callable as ``op @ v`` on a

@@ -32,6 +32,7 @@ import numpy as np
 import taichi as ti
 from taichi.lang import impl as _ti_impl
 
+from .. import runtime
 from ..errors import InputError
 from ..vocab import LAYOUTS
 
@@ -51,7 +52,7 @@ def lanes_for(npf) -> int:
     return LANES["f32" if np.dtype(npf) == np.float32 else "f64"]
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class LaneView:
     """Per-body view of a "lanes" quantity: ``view[i, p]`` (two buffers) or ``view[i]``
     (one) is body i's vec3, from ``comps[k][i // L, p, i % L]``.
@@ -98,7 +99,7 @@ class LaneRow:
         return ti.Vector([sub(None, self.comp, g, p, lane) for lane in range(self.L)])
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class State:
     """u, w, t and the step count of N bodies (see the module docstring).
 

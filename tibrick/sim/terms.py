@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
+from .. import runtime
 from ..geometry.model import unique_rows
 from ..operators.blocksparse import BlockSparse
 from .upload import Upload
@@ -71,7 +72,7 @@ def _nonzeros(m: np.ndarray) -> list[tuple[int, int, float]]:
             if scale > 0 and abs(m[r, k]) > 1e-14 * scale]
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class BlockSparseTerm:
     """f = -A q for a :class:`~tibrick.operators.blocksparse.BlockSparse` A.
 
@@ -241,7 +242,7 @@ def spin_damping(zeta: float, omega_spin: float) -> DiagonalDamping:
     return DiagonalDamping((0.0, 0.0, 2.0 * float(zeta) * float(omega_spin)), name="rotational")
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class PDSAssembled(BlockSparseTerm):
     """PDS-FEM's stiffness summed into 3x3 blocks once (:func:`~tibrick.operators.blocksparse.from_matrix`
     of :meth:`~tibrick.operators.pds.PDS.matrix`) and gathered as the RBSM springs
@@ -256,7 +257,7 @@ class PDSAssembled(BlockSparseTerm):
         self.pds = pds
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class PDSTerm:
     """PDS-FEM's force f = -dE/du (kind "stiffness") of a :class:`~tibrick.operators.pds.PDS`,
     per triangle, gathered per body with no atomics.

@@ -35,6 +35,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from .. import runtime
+
 #: steps between two checks (a chunk boundary of the run loop, like a sample)
 EVERY = 64
 #: margin of the energy bound over the estimate for a stable run (module docstring)
@@ -43,7 +45,7 @@ FACTOR = 10.0
 MIN_MARGIN = 1e-3
 
 
-@ti.data_oriented
+@runtime.data_oriented
 class Watchdog:
     """Checks an integrator's state for a blow-up (module docstring).
 
