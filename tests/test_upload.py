@@ -78,6 +78,17 @@ def test_flush_with_nothing_queued_launches_nothing_and_a_later_put_flushes_agai
     np.testing.assert_array_equal(b.to_numpy(), np.arange(6.0).reshape(2, 3))
 
 
+def test_put_keeps_the_values_as_they_were_when_queued():
+    runtime.ensure("cpu")
+    up = Upload()
+    f = ti.field(ti.f64, shape=3)
+    vals = np.array([1.0, 2.0, 3.0])
+    up.put(f, vals)
+    vals[:] = -1.0                               # the caller reuses its array before the flush
+    up.flush()
+    np.testing.assert_array_equal(f.to_numpy(), [1.0, 2.0, 3.0])
+
+
 def test_put_rejects_a_wrong_shape_and_an_unsupported_type():
     runtime.ensure("cpu")
     up = Upload()

@@ -67,7 +67,8 @@ class Upload:
             raise ValueError(f"Upload.put: values of shape {arr.shape} for a field of shape {dims} "
                              f"and element shape {elem}")
         if arr.size:
-            self._items.append((field, kind, dims, elem, np.ascontiguousarray(arr, _TYPES[kind][1]).ravel()))
+            # a copy: the values as they are now, whatever the caller does with its array
+            self._items.append((field, kind, dims, elem, np.array(arr, _TYPES[kind][1], order="C").ravel()))
 
     def flush(self) -> None:
         """Write every queued table (one kernel launch, none when nothing is queued)."""
@@ -83,6 +84,8 @@ class Upload:
                                _strides(all_dims), all_dims))
             chunks[kind].append(flat)
             offsets[kind] += flat.size
+        if max(offsets) >= 2**31:                  # the kernel's flat index is an i32
+            raise ValueError(f"Upload.flush: {max(offsets)} values of one type in one flush (at most 2**31 - 1)")
         bufs = [np.concatenate(c) if c else np.zeros(1, npt) for c, (_, npt) in zip(chunks, _TYPES)]
         n = max(len(flat) for *_, flat in items)
         _kernel(tuple(tuple(p) for p in plan), n)(*bufs)
