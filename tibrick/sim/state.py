@@ -15,7 +15,9 @@ Layouts: "aos" (per body: u, w, tag together), "vec" (one array of vec3 per
 buffer), "soa" (one array per component) and "lanes": groups of L consecutive
 bodies, each component of a group's u (per buffer) and w L consecutive scalars,
 ``Uc[k][g, p, l]`` = u_k of body g L + l (L = :func:`lanes_for`: 4 in f64, 8 in f32,
-one 256-bit vector either way).  On "lanes" the integrator steps the groups whose
+one 256-bit vector either way), one array per component and buffer with the groups
+end to end (body g L + l of buffer p at (p G + g) L + l: any L consecutive bodies are
+one vector load).  On "lanes" the integrator steps the groups whose
 bodies are all of the dominant class with L-wide arithmetic
 (:mod:`tibrick.sim.lanes`); ``U`` and ``W`` are then :class:`LaneView` s, read per
 body as the other layouts' fields are.  The lanes are scalar fields, not
@@ -126,11 +128,14 @@ class State:
             self.groups = -(-n // L) + 1         # one more: a group's neighbour groups stay in bounds
             self.Uc = [ti.field(ft) for _ in range(3)]
             self.Wc = [ti.field(ft) for _ in range(3)]
-            group = ti.root.dense(ti.i, self.groups)
+            # one array per component and buffer, the groups' lanes end to end: c[g, p, l] is
+            # element (p G + g) L + l, so that a neighbour at a lane offset, L consecutive
+            # bodies across two groups, is one unaligned vector load (a group's components
+            # side by side in one cell instead: 1.05 to 1.27x slower in f64, 1.11 to 1.13x
+            # in f32, measured; docs/performance.md)
             for comps, nbuf in ((self.Uc, 2), (self.Wc, 2 if two_w else 1)):
-                cell = group.dense(ti.j, nbuf)   # per buffer, a group's three components side by side,
-                for c in comps:                  # each its L lanes in a row
-                    cell.dense(ti.k, L).place(c)
+                for c in comps:
+                    ti.root.dense(ti.j, nbuf).dense(ti.i, self.groups).dense(ti.k, L).place(c)
             ti.root.dense(ti.i, n).place(self.tag)
             self.U = LaneView(self.Uc, L, True, ft)
             self.W = LaneView(self.Wc, L, two_w, ft)
