@@ -17,7 +17,7 @@ bodies, each component of a group's u (per buffer) and w L consecutive scalars,
 ``Uc[k][g, p, l]`` = u_k of body g L + l (L = :func:`lanes_for`: 4 in f64, 8 in f32,
 one 256-bit vector either way), one array per component and buffer with the groups
 end to end (body g L + l of buffer p at (p G + g) L + l: any L consecutive bodies are
-one vector load).  On "lanes" the integrator steps the groups whose
+contiguous).  On "lanes" the integrator steps the groups whose
 bodies are all of the dominant class with L-wide arithmetic
 (:mod:`tibrick.sim.lanes`); ``U`` and ``W`` are then :class:`LaneView` s, read per
 body as the other layouts' fields are.  The lanes are scalar fields, not
@@ -130,9 +130,9 @@ class State:
             self.Wc = [ti.field(ft) for _ in range(3)]
             # one array per component and buffer, the groups' lanes end to end: c[g, p, l] is
             # element (p G + g) L + l, so that a neighbour at a lane offset, L consecutive
-            # bodies across two groups, is one unaligned vector load (a group's components
-            # side by side in one cell instead: 1.05 to 1.27x slower in f64, 1.11 to 1.13x
-            # in f32, measured; docs/performance.md)
+            # bodies across two groups, is contiguous and LLVM can load it as one vector (a
+            # group's components side by side in one cell instead: the step 1.05 to 1.27x
+            # slower in f64, 1.08 to 1.13x in f32, measured; docs/performance.md)
             for comps, nbuf in ((self.Uc, 2), (self.Wc, 2 if two_w else 1)):
                 for c in comps:
                     ti.root.dense(ti.j, nbuf).dense(ti.i, self.groups).dense(ti.k, L).place(c)
