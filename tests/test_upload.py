@@ -15,6 +15,7 @@ import taichi as ti
 from tibrick import runtime
 from tibrick.sim.upload import Upload
 
+_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml"
 _TYPES = {"i32": (ti.i32, np.int32), "f32": (ti.f32, np.float32), "f64": (ti.f64, np.float64)}
 # (field dims, element shape): scalar fields of 1 to 3 dims, vector fields of 1 and 2, matrix fields of 1
 _LAYOUTS = [(1, ()), (2, ()), (3, ()), (1, (3,)), (2, (2,)), (1, (2, 3))]
@@ -109,8 +110,7 @@ def test_a_run_writes_its_set_up_tables_in_one_launch():
     from tibrick.sim.sampling import DeviceSampler, Rows
 
     runtime.init("cpu", "f64")
-    scene = load(Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml",
-                 overrides=["wall.nx=12", "wall.ny=9"])
+    scene = load(_SCENE, overrides=["wall.nx=12", "wall.ny=9"])
     setup = from_scene(scene)
     sim = Integrator(setup.system, 0.5 * setup.system.dt_crit())
     assert sim.upload.pending and sim.upload.launches == 0
@@ -129,8 +129,7 @@ def _small_sim(**kw):
     from tibrick.scene import load
     from tibrick.sim import Integrator, from_scene
 
-    scene = load(Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml",
-                 overrides=["wall.nx=10", "wall.ny=8"])
+    scene = load(_SCENE, overrides=["wall.nx=10", "wall.ny=8"])
     setup = from_scene(scene)
     return Integrator(setup.system, 0.5 * setup.system.dt_crit(), **kw), setup
 

@@ -24,7 +24,7 @@ from .. import runtime
 from ..errors import InputError
 from ..geometry.model import Model, dof_index
 from ..ground import GroundMotion, read_record  # noqa: F401  (the record and its integrals: numpy only)
-from .upload import Upload
+from .upload import Upload, queued
 
 PULSE_SCALE = 4.0 / (3.0 * math.sqrt(3.0))   # makes max f = A
 
@@ -153,12 +153,10 @@ class PulseTable:
             self.amp = ti.field(ti.f64, shape=self.n)
             self.omega = ti.field(ti.f64, shape=self.n)
             self.t0 = ti.field(ti.f64, shape=self.n)
-            up = Upload() if upload is None else upload
-            for f, attr in ((self.body, "body"), (self.dof, "dof"), (self.amp, "amplitude"),
-                            (self.omega, "omega"), (self.t0, "t0")):
-                up.put(f, np.array([getattr(p, attr) for p in self.pulses]))
-            if upload is None:
-                up.flush()
+            with queued(upload) as up:
+                for f, attr in ((self.body, "body"), (self.dof, "dof"), (self.amp, "amplitude"),
+                                (self.omega, "omega"), (self.t0, "t0")):
+                    up.put(f, np.array([getattr(p, attr) for p in self.pulses]))
 
     @ti.func
     def _eval(self, k, t, rate: ti.template()):
@@ -235,10 +233,8 @@ class GroundTable:
         tab = np.zeros((self.n, 3))
         tab[:, :2] = acc
         self.ag = ti.field(ft, shape=(self.n, 3))          # scalar: read under runtime.vector_codegen
-        up = Upload() if upload is None else upload
-        up.put(self.ag, tab)
-        if upload is None:
-            up.flush()
+        with queued(upload) as up:
+            up.put(self.ag, tab)
 
     @ti.func
     def at(self, t):

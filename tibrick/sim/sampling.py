@@ -22,7 +22,7 @@ import numpy as np
 import taichi as ti
 
 from .. import runtime
-from .upload import Upload
+from .upload import Upload, queued
 
 
 class Rows(NamedTuple):
@@ -130,13 +130,11 @@ class DeviceSampler:
         shape = (max(self.n_samples, 1), max(self.n_rows, 1), 3)
         self._u = np.zeros(shape, self._npf)
         self._a = np.zeros(shape, self._npf) if self.with_accel else None
-        self.upload = Upload() if upload is None else upload
-        self.upload.put(self.indptr, w.indptr)
-        if w.nnz:                                 # (else fields of 1: unread)
-            self.upload.put(self.col, w.indices)
-            self.upload.put(self.w, w.data)
-        if upload is None:
-            self.upload.flush()
+        with queued(upload) as self.upload:
+            self.upload.put(self.indptr, w.indptr)
+            if w.nnz:                             # (else fields of 1: unread)
+                self.upload.put(self.col, w.indices)
+                self.upload.put(self.w, w.data)
 
     def _fetch(self) -> tuple[np.ndarray, np.ndarray | None]:
         """(u, a) of the record so far, (count, n_rows, 3) views in its own precision (a

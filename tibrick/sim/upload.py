@@ -20,6 +20,7 @@ Fields: scalar fields of any shape, vector and matrix fields (``values`` of the 
 or f64.  The values are cast with numpy to the field's type, then copied exactly.
 """
 
+import contextlib
 import math
 
 import numpy as np
@@ -90,6 +91,17 @@ class Upload:
         n = max(len(flat) for *_, flat in items)
         _kernel(tuple(tuple(p) for p in plan), n)(*bufs)
         self.launches += 1
+
+
+@contextlib.contextmanager
+def queued(upload: Upload | None):
+    """``upload``, or, when None, an :class:`Upload` of the block's own that is flushed
+    when the block ends: an owner of tables made without a shared Upload writes its
+    fields at once."""
+    up = Upload() if upload is None else upload
+    yield up
+    if upload is None:
+        up.flush()
 
 
 def _kernel(plan: tuple, n: int):
