@@ -3,8 +3,10 @@ field maps in drawing processes that imported matplotlib while the run went on; 
 are those of an in-process run, a failed write is the same OSError, and a dead worker means
 drawing in-process."""
 import errno
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +69,38 @@ def test_a_dead_worker_means_drawing_here(tmp_path, monkeypatch):
     w.close()
 
 
+@pytest.mark.skipif(not worker.FORKS, reason="no os.fork here: each worker is a fresh interpreter")
+def test_the_second_worker_is_forked_from_the_first(tmp_path, monkeypatch):
+    """One interpreter imports matplotlib; the second worker is its fork (a process of its
+    own, on pipes of its own), it draws as the first does, and it exits when the run closes
+    its pipe; killed, its drawing is done here."""
+    import os
+
+    monkeypatch.setenv(worker.ENV, "1")
+    energy, t, probes, pts = _series()
+    w = worker.start()
+    first, forked = w.procs
+    assert isinstance(forked, worker.Forked) and not isinstance(first, worker.Forked)
+    paths = w.render_run_series(tmp_path / "a", energy, t, probes, probe_points=pts)
+    assert all(Path(p).is_file() for p in paths)
+    assert forked.pid not in (None, first.pid, os.getpid()) and forked.poll() is None
+    forked.kill()
+    forked.wait(timeout=10)
+    assert forked.poll() is not None
+    paths = w.render_run_series(tmp_path / "b", energy, t, probes, probe_points=pts)   # probes.png drawn here
+    assert [Path(p).name for p in paths] == [rundir.ENERGY_PLOT, rundir.PROBES_PLOT]
+    assert (tmp_path / "a" / rundir.PROBES_PLOT).read_bytes() == (tmp_path / "b" / rundir.PROBES_PLOT).read_bytes()
+    w.close()
+    w2 = worker.start()
+    assert w2.procs[1]._hello()
+    pid = w2.procs[1].pid
+    w2.close()                                      # its pipe closed: it has gone
+    with pytest.raises(ProcessLookupError):
+        for _ in range(100):                        # (reaped by its parent, which ignores SIGCHLD)
+            os.kill(pid, 0)
+            time.sleep(0.05)
+
+
 def test_off_by_the_environment(monkeypatch):
     monkeypatch.setenv(worker.ENV, "0")
     assert worker.start() is None
@@ -98,7 +132,7 @@ def _snapshots(run, times=(0.0005, 0.001, 0.0015)):
     return run
 
 
-@pytest.mark.parametrize("kill, maps", [(None, True), (0, True), (None, False)])
+@pytest.mark.parametrize("kill, maps", [(None, True), (0, True), (1, True), (None, False)])
 def test_snapshot_maps_in_the_workers_are_those_drawn_here(tmp_path, monkeypatch, kill, maps):
     """Half of the snapshots to each worker (and, with one killed, its half drawn here):
     the same files, bytes, order and details as :func:`render_snapshot` in this process;

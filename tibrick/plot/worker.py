@@ -3,12 +3,15 @@
 Importing matplotlib and drawing a run's first figure costs about 0.5 to 0.7 s on this
 project's machine (the import, the font cache, the first text layout), and each of the
 two time-series figures 0.15 to 0.2 s more: a third of a warm ``tibrick run`` of the
-ch. 4 wall.  ``tibrick run`` therefore starts two workers (fresh interpreters,
-:func:`start`) before it imports the simulator; each imports
-:mod:`tibrick.plot.series` and draws a small figure into memory while the parent builds
-the model, compiles and steps, then waits on its stdin (at nice 19: on the CPU it takes
-only what the run leaves; measured, at the default priority the two workers' imports
-slowed the parent's own imports by 0.3 s).  At the end the parent writes
+ch. 4 wall.  ``tibrick run`` therefore starts two workers (:func:`start`) before it imports the
+simulator: one fresh interpreter, which imports :mod:`tibrick.plot.series` and draws a
+small figure into memory while the parent builds the model, compiles and steps, then
+forks the second worker (where ``os.fork`` exists: the second worker's import and
+warm-up cost no CPU of their own, 1.2 to 1.4 s of the 2-vCPU machine's in each short run,
+measured) and waits on its stdin.  The forked worker reads its jobs from a pipe of its
+own, which the parent made at the start and the first worker passed on.  The workers
+run at nice 19: on the CPU they take only what the run leaves (measured, at the default
+priority two workers' imports slowed the parent's own imports by 0.3 s).  At the end the parent writes
 its data files, then hands ``energy.png`` to one worker and ``probes.png`` to the other
 and waits for both, then the snapshots' field maps, half of the snapshots to each
 (:meth:`PlotWorker.render_snapshots`: matplotlib and scipy.spatial are then never imported
@@ -28,6 +31,8 @@ from __future__ import annotations
 
 import os
 import pickle
+import select
+import signal
 import struct
 import subprocess
 import sys
@@ -41,6 +46,9 @@ _LEN = struct.Struct("<Q")
 ENV = "TIBRICK_PLOT_WORKER"
 # the worker's argument when the run will draw field maps (start(maps=True))
 MAPS_FLAG = "--maps"
+# the worker's argument "--fork=R,W;R,W": after its warm-up it forks one worker per pair,
+# which reads its jobs from descriptor R and writes its answers to W
+FORK_FLAG = "--fork="
 
 
 def _send(stream, obj) -> None:
@@ -58,6 +66,64 @@ def _recv(stream):
     if len(data) < n:
         raise EOFError("the drawing worker closed its pipe")
     return pickle.loads(data)
+
+
+class Forked:
+    """The parent's handle on a forked worker (a child of the first worker, not of the
+    run): the ``subprocess.Popen`` methods :class:`PlotWorker` uses, on its two pipes.
+    The worker's first answer is its process id (:meth:`kill` needs it)."""
+
+    def __init__(self, jobs_fd: int, answers_fd: int):
+        self.stdin = os.fdopen(jobs_fd, "wb")
+        self.stdout = self
+        self._answers = os.fdopen(answers_fd, "rb")
+        self.pid = None
+        self.returncode = None
+
+    def _hello(self) -> bool:
+        """Read the worker's process id once (False: it has gone without one)."""
+        if self.pid is None and self.returncode is None:
+            try:
+                self.pid = int(_recv(self._answers))
+            except (OSError, EOFError, pickle.PickleError, TypeError, ValueError):
+                self.returncode = -1
+        return self.pid is not None
+
+    def read(self, n: int) -> bytes:
+        """Its answers (after the process id), for :func:`_recv`."""
+        return self._answers.read(n) if self._hello() else b""
+
+    def poll(self):
+        """None while it may be alive (a dead one shows when its pipe breaks), else -1."""
+        if self.returncode is None and self.pid is not None:
+            try:
+                os.kill(self.pid, 0)
+            except ProcessLookupError:
+                self.returncode = -1
+            except OSError:
+                pass
+        return self.returncode
+
+    def wait(self, timeout=None):
+        """Until its answer pipe closes (the worker has exited)."""
+        fd = self._answers.fileno()
+        while self.returncode is None:
+            ready, _, _ = select.select([fd], [], [], timeout)
+            if not ready:
+                raise subprocess.TimeoutExpired("tibrick.plot.worker (forked)", timeout)
+            if not os.read(fd, 1 << 16):
+                self.returncode = 0
+        return self.returncode
+
+    def kill(self) -> None:
+        if self._hello() and self.poll() is None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except OSError:
+                pass
+
+    def close(self) -> None:
+        self._answers.close()
 
 
 class PlotWorker:
@@ -158,9 +224,10 @@ class PlotWorker:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-            if proc.stdout is not None:
+            out = proc if isinstance(proc, Forked) else proc.stdout
+            if out is not None:
                 try:
-                    proc.stdout.close()
+                    out.close()
                 except OSError:
                     pass
 
@@ -209,15 +276,51 @@ def start(n: int = PROCESSES, maps: bool = True) -> PlotWorker | None:
     n = int(os.environ.get("TIBRICK_PLOT_PROCS", n))
     env = dict(os.environ)
     env["PYTHONPATH"] = _ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[var] = "1"                  # drawing needs no BLAS threads (and a fork then copies none)
+    argv = [sys.executable, "-m", "tibrick.plot.worker", *([MAPS_FLAG] if maps else [])]
+    if n > 1 and FORKS:
+        try:
+            return _start_forking(n, argv, env)
+        except OSError:
+            pass
     procs = []
     for _ in range(n):
         try:
-            procs.append(subprocess.Popen([sys.executable, "-m", "tibrick.plot.worker", *([MAPS_FLAG] if maps else [])],
-                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                          env=env, close_fds=True))
+            procs.append(_popen(argv, env))
         except OSError:
             break
     return PlotWorker(procs) if procs else None
+
+
+#: whether the second worker is forked from the first (else each is a fresh interpreter)
+FORKS = hasattr(os, "fork") and sys.platform != "win32"
+
+
+def _popen(argv: list, env: dict, pass_fds=()) -> subprocess.Popen:
+    return subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            env=env, close_fds=True, pass_fds=pass_fds)
+
+
+def _start_forking(n: int, argv: list, env: dict) -> PlotWorker:
+    """One fresh worker, which forks ``n - 1`` more after its warm-up, each on a pair of
+    pipes made here (the worker's ends passed to it, then closed here)."""
+    pairs, theirs = [], []
+    try:
+        for _ in range(n - 1):
+            jr, jw = os.pipe()
+            ar, aw = os.pipe()
+            pairs.append((jw, ar))
+            theirs += [jr, aw]
+        spec = ";".join(f"{theirs[2 * k]},{theirs[2 * k + 1]}" for k in range(n - 1))
+        first = _popen(argv + [FORK_FLAG + spec], env, pass_fds=theirs)
+    except OSError:
+        for fd in theirs + [fd for pair in pairs for fd in pair]:
+            os.close(fd)
+        raise
+    for fd in theirs:
+        os.close(fd)
+    return PlotWorker([first] + [Forked(jw, ar) for jw, ar in pairs])
 
 
 def _warm_up(maps: bool = True) -> None:
@@ -243,13 +346,54 @@ def _warm_up(maps: bool = True) -> None:
     fig.savefig(io.BytesIO(), format="png")
 
 
-def serve(stdin=None, stdout=None, maps: bool = True) -> None:
-    """The worker's loop: jobs from stdin until it closes (``maps``: :func:`_warm_up`'s)."""
+def _fork(forks: list[tuple[int, int]]) -> tuple | None:
+    """Fork one worker per (jobs, answers) descriptor pair; in a forked worker, its
+    streams (its process id sent first), else None.  Each process keeps only its own
+    pipes' descriptors, so that each sees the end of its jobs when the run closes them."""
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)       # the forked workers need no reaping
+    for k, (jr, aw) in enumerate(forks):
+        try:
+            pid = os.fork()
+        except OSError:                 # the run's jobs for it then break its pipe: drawn there
+            pid = -1
+        if pid == 0:
+            signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+            for j, pair in enumerate(forks):
+                if j != k:
+                    for fd in pair:
+                        _close(fd)
+            null = os.open(os.devnull, os.O_RDWR)
+            os.dup2(null, 0)            # not the first worker's pipes
+            os.dup2(null, 1)
+            os.close(null)
+            stdout = os.fdopen(aw, "wb")
+            _send(stdout, os.getpid())
+            return os.fdopen(jr, "rb"), stdout
+        for fd in (jr, aw):
+            _close(fd)
+    return None
+
+
+def _close(fd: int) -> None:
+    try:
+        os.close(fd)
+    except OSError:
+        pass
+
+
+def serve(stdin=None, stdout=None, maps: bool = True, forks=()) -> None:
+    """The worker's loop: jobs from stdin until it closes (``maps``: :func:`_warm_up`'s);
+    ``forks``: the (jobs, answers) descriptors of the workers to fork after the warm-up
+    (:func:`_fork`), each of which then runs this loop on its own pipes."""
     stdin = stdin or sys.stdin.buffer
     stdout = stdout or sys.stdout.buffer
     from . import series
 
     _warm_up(maps)
+    if forks:
+        mine = _fork(list(forks))
+        if mine is not None:
+            stdin, stdout = mine
     jobs = {"render_energy": series.render_energy, "render_probes": series.render_probes,
             "render_snapshots": _render_snapshots}
     while True:
@@ -271,6 +415,8 @@ if __name__ == "__main__":
         os.nice(19)         # the run's own process (and its stepping threads) come first
     except OSError:
         pass
-    serve(maps=MAPS_FLAG in sys.argv[1:])
+    spec = next((a[len(FORK_FLAG):] for a in sys.argv[1:] if a.startswith(FORK_FLAG)), "")
+    serve(maps=MAPS_FLAG in sys.argv[1:],
+          forks=[tuple(int(fd) for fd in pair.split(",")) for pair in spec.split(";") if pair])
     sys.stdout.flush()
     os._exit(0)             # no interpreter shutdown (0.2 s with matplotlib loaded): the parent waits on it
