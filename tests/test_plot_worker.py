@@ -74,7 +74,6 @@ def test_the_second_worker_is_forked_from_the_first(tmp_path, monkeypatch):
     """One interpreter imports matplotlib; the second worker is its fork (a process of its
     own, on pipes of its own), it draws as the first does, and it exits when the run closes
     its pipe; killed, its drawing is done here."""
-    import os
 
     monkeypatch.setenv(worker.ENV, "1")
     energy, t, probes, pts = _series()
