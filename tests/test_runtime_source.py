@@ -309,3 +309,34 @@ def test_data_oriented_binds_kernels_without_a_getattribute(tmp_path):
         obj.double()
     assert b.total == pytest.approx(3 * 2.0 * 1.5) and c.total == pytest.approx(3 * 3.0 * 1.5)
     assert mod.Base.double is not mod.Child.double
+
+
+def test_the_fast_node_dispatch_keeps_taichis_errors(tmp_path):
+    """``_fast_builder``: an unsupported statement and a failing build still give Taichi's
+    messages (file, line, text), and a good kernel after them still builds."""
+    from taichi.lang.ast.ast_transformer_utils import Builder
+
+    runtime.init("cpu", "f64")
+    ti = runtime.taichi()
+    assert getattr(Builder.__call__, "_tibrick_fast", False)
+    text = '''
+import taichi as ti
+
+@ti.kernel
+def unsupported(x: ti.types.ndarray()):
+    with open("f") as f:
+        x[0] = 1.0
+
+@ti.kernel
+def good(x: ti.types.ndarray()):
+    for i in range(1):
+        x[i] = 2.0 * x[i] + 1.0
+'''
+    mod, path = _module(tmp_path, "tb_src_fast", text)
+    with pytest.raises(ti.TaichiSyntaxError) as err:
+        mod.unsupported(np.array([1.0]))
+    line = text.splitlines().index('    with open("f") as f:') + 1
+    assert f'File "{path}", line {line}' in str(err.value) and 'Unsupported node "With"' in str(err.value)
+    x = np.array([1.0])
+    mod.good(x)
+    assert x[0] == 3.0

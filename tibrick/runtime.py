@@ -143,6 +143,76 @@ def _short_source_info() -> None:
     get_pos_info._tibrick_short = True
     ctx.get_pos_info = get_pos_info
     _cached_source()
+    _fast_builder()
+
+
+def _fast_builder() -> None:
+    """Make Taichi's per-node dispatch of its AST transform cheaper.
+
+    ``Builder.__call__`` runs once per AST node of every kernel and inlined ``ti.func``
+    (12,000 to 15,000 nodes in a warm run of the ch. 4 wall): it looks the node's
+    ``build_`` method up by name, formats the node's source position and pushes it in a
+    guard object.  Here the method is looked up once per (builder, node type), the
+    position once per line of each function (it names the line, not the column), and the
+    position stack is pushed and popped directly; an error takes Taichi's own path (the
+    same message).  Measured: the kernels' transform 0.40 to 0.46 s against 0.45 to 0.53 s
+    (three alternating warm runs each).  Idempotent; another Taichi layout keeps its own."""
+    import ast
+    import traceback
+
+    try:
+        from taichi.lang import impl
+        from taichi.lang.ast import ast_transformer_utils as atu
+        from taichi.lang.exception import TaichiCompilationError, handle_exception_from_cpp
+    except ImportError:
+        return
+    builder = getattr(atu, "Builder", None)
+    if builder is None or getattr(builder.__call__, "_tibrick_fast", False) or not hasattr(impl, "get_runtime"):
+        return
+    real = builder.__call__
+    methods: dict = {}
+    positioned = (ast.stmt, ast.expr)
+
+    def failed(ctx, node, e):
+        """Taichi's handling of an error in a node's build (Builder.__call__), verbatim."""
+        if impl.get_runtime().print_full_traceback:
+            raise e
+        if ctx.raised or not isinstance(node, positioned):
+            raise e.with_traceback(None)
+        ctx.raised = True
+        e = handle_exception_from_cpp(e)
+        if not isinstance(e, TaichiCompilationError):
+            msg = ctx.get_pos_info(node) + traceback.format_exc()
+            raise TaichiCompilationError(msg) from None
+        msg = ctx.get_pos_info(node) + str(e)
+        raise type(e)(msg) from None
+
+    def __call__(self, ctx, node):
+        key = (type(self), type(node))
+        method = methods.get(key)
+        if method is None:
+            method = getattr(self, "build_" + node.__class__.__name__, None)
+            if method is None:                      # unsupported: Taichi's own error
+                return real(self, ctx, node)
+            methods[key] = method
+        info = ""
+        if isinstance(node, positioned):
+            lines = ctx.__dict__.setdefault("_tibrick_pos", {})
+            info = lines.get(node.lineno)
+            if info is None:
+                info = lines[node.lineno] = ctx.get_pos_info(node)
+        stack = impl.get_runtime().src_info_stack
+        stack.append(info)
+        try:
+            out = method(ctx, node)
+        except Exception as e:                     # noqa: BLE001 - re-raised as Taichi does
+            stack.pop()
+            failed(ctx, node, e)
+        stack.pop()
+        return out
+
+    __call__._tibrick_fast = True
+    builder.__call__ = __call__
 
 
 def _cached_source() -> None:
