@@ -182,6 +182,37 @@ def test_sampling_reads_any_system_state(wall):
         smp.sample(sim.state)
 
 
+def test_strips_sampled_beside_the_probes_in_their_launch(wall):
+    """``DeviceSampler.sample(..., also=)``: the strips' rows gathered in the probes' launch
+    are the host product W @ u, the probes' u and a_n are those sampled alone, a sample
+    not due is not recorded, and the strips' own kernel is not launched."""
+    runtime.init("cpu", "f64")
+    sim = Integrator(System(wall, rbsm_terms(wall)), 1e-7)
+    rng = np.random.default_rng(6)
+    sim.set_state(1e-6 * rng.standard_normal((wall.n_bodies, 3)))
+    pw = sp.csr_matrix((np.ones(2), ([0, 1], [3, 11])), shape=(2, wall.n_bodies))
+    sw = sp.random(4, wall.n_bodies, density=0.2, random_state=7, format="csr")
+    probes, alone, strips = DeviceSampler(pw, 3, accelerations=True), DeviceSampler(pw, 3, accelerations=True), \
+        DeviceSampler(sw, 3)
+    launched = []
+    strips._gather = lambda *a: launched.append(a)
+    want = []
+    for due in (True, False, True):
+        sim.advance(5)
+        probes.sample(sim.state, sim, also=strips, also_due=due)
+        alone.sample(sim.state, sim)
+        if due:
+            want.append(sw @ sim.displacements())
+    assert not launched and strips.count == 2 and probes.count == 3
+    np.testing.assert_allclose(strips.to_numpy(), np.array(want), rtol=1e-12, atol=1e-24)
+    np.testing.assert_array_equal(probes.to_numpy(), alone.to_numpy())
+    np.testing.assert_array_equal(probes.accelerations(), alone.accelerations())
+    with pytest.raises(ValueError):
+        strips.sample(sim.state, sim, also=probes)        # also: beside a sampler of accelerations
+    with pytest.raises(IndexError):
+        probes.sample(sim.state, sim, also=strips)        # (full)
+
+
 def test_block_sparse_operator_equals_its_scipy_form(wall):
     """from_pairs of the contact springs = the reference assembly contact by contact;
     matvec = the CSR product."""

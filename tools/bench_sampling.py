@@ -63,17 +63,26 @@ def default():
     for _ in range(4):
         sim.advance(10, check=False, energy=True)
         sim.energy_before()
+        probes.sample(sim.state, sim, also=strips)    # as tibrick run: the strips in the probes' launch
+
+
+def two_launches():
+    for _ in range(4):
+        sim.advance(10, check=False, energy=True)
+        sim.energy_before()
         probes.sample(sim.state, sim)
         strips.sample(sim.state)
 
 
 loops = {"plain stepping (40 steps a call)": plain, "10-step chunks, nothing sampled": chunks,
-         "10-step chunks, fused energy": energy, "default outputs (energy, probes, strips)": default}
+         "10-step chunks, fused energy": energy, "default outputs (energy, probes, strips)": default,
+         "the same, probes and strips in two launches": two_launches}
 for f in loops.values():
     f()
 res = {k: [] for k in loops}
 for _ in range(args.reps):
     for k, f in loops.items():
+        probes.count = strips.count = 0
         ti.sync()
         t0 = clock()
         f()

@@ -567,11 +567,14 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
                 energy_due = True
             else:
                 take_energy(sim.energy())
+        strip_due = strip_sampler is not None and ev % s_every == 0
+        if strip_due:
+            strip_t.append(sim.t)
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
-            probe_sampler.sample(sim.state, sim)          # u_n and a_n of the probe bodies
-        if strip_sampler is not None and ev % s_every == 0:
-            strip_t.append(sim.t)
+            # u_n and a_n of the probe bodies, and the strips when due, in one launch
+            probe_sampler.sample(sim.state, sim, also=strip_sampler, also_due=strip_due)
+        elif strip_due:
             strip_sampler.sample(sim.state)
         if ev in snap_steps or ev in anim_steps or (full_field and ev % s_every == 0):
             if ev in snap_steps:

@@ -154,22 +154,36 @@ class DeviceSampler:
             for d in ti.static(range(3)):
                 out[r, d] = acc[d]
 
-    def sample(self, state, integrator=None) -> None:
+    def sample(self, state, integrator=None, also: "DeviceSampler | None" = None, also_due: bool = True) -> None:
         """Record W @ u of the state's current step (its few rows only reach the host), and W @ a_n with
         ``accelerations`` (``integrator``: the :class:`~tibrick.sim.integrator.Integrator`
-        that owns ``state``)."""
+        that owns ``state``).
+
+        ``also``: another sampler of the same state, without accelerations (the strips
+        beside the probes), that records its sample in the same launch when ``also_due``
+        (a launch fewer per sample; ``also`` given every time, due or not, so that the
+        launches share one kernel)."""
         if self.count >= self.n_samples:
             raise IndexError(f"sampler full ({self.n_samples} samples)")
         if self.with_accel and (integrator is None or integrator.state is not state):
             raise ValueError("an acceleration sampler needs the integrator of the state it samples")
+        if also is not None:
+            if not self.with_accel or also.with_accel:
+                raise ValueError("also: a sampler without accelerations, beside one with them")
+            if also_due and also.count >= also.n_samples:
+                raise IndexError(f"sampler full ({also.n_samples} samples)")
+            also.upload.flush()
         self.upload.flush()                       # (queued tables: the first launch writes them)
-        if self.n_rows:
-            if self.with_accel:                   # u and a_n in one launch
-                integrator.sample_accelerations(self.indptr, self.col, self.w, self._a[self.count],
-                                                u_out=self._u[self.count])
-            else:
-                self._gather(state.u_field(), state.parity, self._u[self.count])
+        if self.with_accel and (self.n_rows or also is not None):    # u and a_n (and also's u) in one launch
+            shared = None if also is None or not also.n_rows else (also.indptr, also.col, also.w)
+            integrator.sample_accelerations(self.indptr, self.col, self.w, self._a[self.count],
+                                            u_out=self._u[self.count], also=shared,
+                                            also_out=also._u[also.count] if shared and also_due else None)
+        elif self.n_rows:
+            self._gather(state.u_field(), state.parity, self._u[self.count])
         self.count += 1
+        if also is not None and also_due:
+            also.count += 1
 
     def records(self) -> dict:
         """The samples so far in the record's own precision (a checkpoint: :meth:`restore`):

@@ -67,24 +67,37 @@ class StateIO:
 
     @ti.kernel
     def _k_accel_rows(self, t: ti.f64, p: ti.i32, indptr: ti.template(), col: ti.template(), wt: ti.template(),
-                      out: ti.types.ndarray(), uout: ti.types.ndarray(), with_u: ti.template()):
+                      out: ti.types.ndarray(), uout: ti.types.ndarray(), with_u: ti.template(),
+                      sptr: ti.template(), scol: ti.template(), swt: ti.template(), sout: ti.types.ndarray(),
+                      ns: ti.i32):
         """out[r] = sum_e wt[e] a_n(col[e]) over row r's entries (a CSR row per probe; out
         (R, 3)): pass 1, if any, then only the sampled bodies; ``with_u``: uout[r] the same
-        sum of u_n."""
+        sum of u_n; and, in the same loop, the first ``ns`` rows of a second CSR set of u
+        only (sptr, scol, swt: the strips; ns = 0: none this time): sout[r] = sum_e swt[e]
+        u_n(scol[e])."""
         self._prepass(self.state.U, p)
+        na = ti.static(indptr.shape[0] - 1)
         if ti.static(self.serial_reduce):               # the CPU: a few rows, one thread
             ti.loop_config(serialize=True)
-        for r in range(indptr.shape[0] - 1):
-            acc = ti.Vector.zero(self.ft, 3)
-            uacc = ti.Vector.zero(self.ft, 3)
-            for e in range(indptr[r], indptr[r + 1]):
-                acc += wt[e] * self._accel_body(col[e], p, t)
-                if ti.static(with_u):
-                    uacc += wt[e] * self.state.U[col[e], p]
-            for d in ti.static(range(3)):
-                out[r, d] = acc[d]
-                if ti.static(with_u):
-                    uout[r, d] = uacc[d]
+        for r in range(na + ns):
+            if r < na:
+                acc = ti.Vector.zero(self.ft, 3)
+                uacc = ti.Vector.zero(self.ft, 3)
+                for e in range(indptr[r], indptr[r + 1]):
+                    acc += wt[e] * self._accel_body(col[e], p, t)
+                    if ti.static(with_u):
+                        uacc += wt[e] * self.state.U[col[e], p]
+                for d in ti.static(range(3)):
+                    out[r, d] = acc[d]
+                    if ti.static(with_u):
+                        uout[r, d] = uacc[d]
+            else:
+                q = r - na
+                uacc = ti.Vector.zero(self.ft, 3)
+                for e in range(sptr[q], sptr[q + 1]):
+                    uacc += swt[e] * self.state.U[scol[e], p]
+                for d in ti.static(range(3)):
+                    sout[q, d] = uacc[d]
 
     @ti.kernel
     def _k_vel(self, t: ti.f64, p: ti.i32, out: ti.types.ndarray()):
@@ -244,17 +257,25 @@ class StateIO:
         self._k_accel(self.t, self.state.parity, out)
         return out.astype(np.float64)
 
-    def sample_accelerations(self, indptr, col, weights, out, u_out=None) -> None:
+    def sample_accelerations(self, indptr, col, weights, out, u_out=None, also=None, also_out=None) -> None:
         """``out[r] = sum_e weights[e] a_n(col[e])`` for the CSR rows (``indptr`` (R + 1,),
         ``col``, ``weights`` Taichi fields; ``out`` an (R, 3) array of the state's float
         type, written in place), computing a_n (:meth:`accelerations`) only for those
         bodies after pass 1 of the terms that have one
         (:class:`~tibrick.sim.sampling.DeviceSampler`); with ``u_out`` (an array like
         ``out``) also ``u_out[r] = sum_e weights[e] u_n(col[e])`` in the same launch (a
-        launch costs 40 to 85 us on the CPU)."""
+        launch costs 40 to 85 us on the CPU).
+
+        ``also``: (indptr, col, weights) fields of a second CSR set, of u only (the
+        strips), gathered in the same launch into ``also_out`` (R2, 3) when that is given
+        (None: none of them this time, the same kernel)."""
         self._check_live()
+        if also is None:
+            also, also_out = (indptr, col, weights), None
+        ns = 0 if also_out is None else also[0].shape[0] - 1
         self._k_accel_rows(self.t, self.state.parity, indptr, col, weights, out,
-                           out if u_out is None else u_out, u_out is not None)
+                           out if u_out is None else u_out, u_out is not None, *also,
+                           out if also_out is None else also_out, ns)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
         """(u_n, v_n), each (N, 3) float64."""
