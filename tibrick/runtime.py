@@ -462,6 +462,82 @@ class _ClassKernel:
         return bound
 
 
+class Launcher:
+    """Launches of one compiled instantiation of a class kernel without Taichi's per-call
+    Python.
+
+    Taichi 1.7's ``Kernel.__call__`` checks and converts every argument, looks the
+    template instantiation up from them and fills a launch context, each launch: on the
+    project's 2-vCPU machine a launch of the step kernel with nothing to step took 234 to
+    314 us that way and 117 to 159 us here (the C++ launch and its empty loops are the
+    same; a busy main thread between launches slows the next ones there too, measured).
+    A step loop launches the same instantiations again and again, so this makes one from
+    a first call's arguments (``bound``: the bound class kernel, ``args``: all of its
+    arguments, templates included), compiling it if need be, and each call then takes
+    the non-template arguments in order: numbers for the scalar parameters (f32/f64 and
+    signed integers) and C-contiguous numpy arrays of the first call's dtype and number
+    of dimensions for the ``ti.types.ndarray()`` parameters (a new array each call is
+    fine: its address is read each time).  Kernels with a return value, a print or
+    autodiff are refused (ValueError), as are other parameter kinds."""
+
+    __slots__ = ("_tk", "_kinds", "name")
+
+    def __init__(self, bound, *args):
+        from taichi.lang.enums import AutodiffMode
+        from taichi.lang.util import cook_dtype
+        from taichi.types import ndarray_type, primitive_types, template
+        from taichi.types.utils import is_signed
+
+        prim = bound._primal
+        full = args if bound._is_staticmethod else (bound._kernel_owner, *args)
+        self.name = getattr(bound, "__name__", None) or prim.func.__name__
+        if prim.return_type is not None or getattr(prim, "has_print", False) or prim.autodiff_mode != AutodiffMode.NONE:
+            raise ValueError(f"Launcher({self.name}): a kernel with a return value, a print or autodiff")
+        kinds = []
+        for arg, val in zip(prim.arguments, full, strict=True):
+            ann = arg.annotation
+            if isinstance(ann, template):
+                continue
+            if id(ann) in primitive_types.real_type_ids:
+                kinds.append("f")
+            elif id(ann) in primitive_types.integer_type_ids and is_signed(cook_dtype(ann)):
+                kinds.append("i")
+            elif (isinstance(ann, ndarray_type.NdarrayType) and isinstance(val, np.ndarray)
+                  and (ann.dtype is None or id(ann.dtype) in primitive_types.type_ids)):
+                kinds.append((val.dtype, val.ndim))
+            else:
+                raise ValueError(f"Launcher({self.name}): parameter {arg.name} of a kind it does not set")
+        key = prim.ensure_compiled(*full)
+        self._tk = prim.compiled_kernels[key]
+        self._kinds = tuple(kinds)
+
+    def __call__(self, *values) -> None:
+        from taichi.lang import impl
+        from taichi.lang.exception import handle_exception_from_cpp
+
+        if len(values) != len(self._kinds):
+            raise TypeError(f"{self.name}: {len(self._kinds)} arguments, {len(values)} given")
+        rt = impl.get_runtime()
+        rt.materialize()                        # (fields made since the last launch)
+        ctx = self._tk.make_launch_context()
+        for j, (kind, v) in enumerate(zip(self._kinds, values)):
+            if kind == "f":
+                ctx.set_arg_float((j,), float(v))
+            elif kind == "i":
+                ctx.set_arg_int((j,), int(v))
+            else:
+                if not (isinstance(v, np.ndarray) and v.dtype == kind[0] and v.ndim == kind[1]
+                        and v.flags.c_contiguous):
+                    raise ValueError(f"{self.name}: argument {j}: a C-contiguous {kind[0]} array of "
+                                     f"{kind[1]} dimensions, got {type(v).__name__}")
+                ctx.set_arg_external_array_with_shape((j,), int(v.ctypes.data), v.nbytes, v.shape, 0)
+        prog = rt.prog
+        try:
+            prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), self._tk), ctx)
+        except Exception as e:                 # noqa: BLE001 - as Taichi reports it
+            raise handle_exception_from_cpp(e) from None
+
+
 def data_oriented(cls):
     """``ti.data_oriented(cls)`` without its ``__getattribute__``.
 

@@ -233,7 +233,7 @@ class EnergyAccounting:
         # compiles no energy kernel of its own
         st = self.state
         with self._codegen():
-            self._k_step1(st.t0 + st.step * self.dt, st.parity, 2, self._eout, self.n_eblk)
+            self._step1()(st.t0 + st.step * self.dt, st.parity, 2, self._eout, self.n_eblk)
         return self._energy_dict(self._energy_sums(), self.t)
 
     def energy_by_kernel(self) -> dict:

@@ -207,6 +207,7 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         # the set-up tables of the integrator, its terms, pulses and ground table (and of
         # samplers given it), written by one kernel at the first launch (tibrick.sim.upload)
         self.upload = Upload()
+        self._launchers: dict = {}                 # runtime.Launcher of the step kernels (_par, _step1)
         self.pulses = PulseTable(system.pulses, self.dt, self.ft, self.upload)
         ground = getattr(system, "ground", None)
         self.ground = None if ground is None else GroundTable(ground, self.dt, self.ft, t_max, self.upload)
@@ -491,6 +492,22 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
     def step_count(self) -> int:
         return self.state.step
 
+    def _par(self, nsub: int) -> "runtime.Launcher":
+        """:meth:`_k_par` of ``nsub`` steps a launch, as a :class:`~tibrick.runtime.Launcher`
+        (made at its first use, inside the codegen context): called (t0, p0, n)."""
+        lp = self._launchers.get(("par", nsub))
+        if lp is None:
+            lp = self._launchers[("par", nsub)] = runtime.Launcher(self._k_par, 0.0, 0, nsub, 0)
+        return lp
+
+    def _step1(self) -> "runtime.Launcher":
+        """:meth:`_k_step1` as a :class:`~tibrick.runtime.Launcher`: called (t0, p0, want,
+        eout, nb)."""
+        lp = self._launchers.get("step1")
+        if lp is None:
+            lp = self._launchers["step1"] = runtime.Launcher(self._k_step1, 0.0, 0, 0, self._eout, 0)
+        return lp
+
     def warm_up(self) -> float:
         """Compile and load the step kernels before the clock starts, so that
         :attr:`wall_s` and :attr:`body_steps_per_s` measure stepping alone: each kernel
@@ -508,10 +525,10 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         else:
             with self._codegen():
                 if self.fuse_energy:
-                    self._k_step1(self.t, st.parity, 0, self._eout, 0)
-                self._k_par(self.t, st.parity, self.block, 0)
+                    self._step1()(self.t, st.parity, 0, self._eout, 0)
+                self._par(self.block)(self.t, st.parity, 0)
                 if not self.fuse_energy and self.block != 1:
-                    self._k_par(self.t, st.parity, 1, 0)
+                    self._par(1)(self.t, st.parity, 0)
         ti.sync()
         self.wall_s = 0.0
         self.body_steps = 0
@@ -547,17 +564,18 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
             done = 0
             with self._codegen():
                 if fused:
-                    self._k_step1(st.t0 + st.step * self.dt, st.parity, 1, self._eout, self.n_eblk)
+                    self._step1()(st.t0 + st.step * self.dt, st.parity, 1, self._eout, self.n_eblk)
                     done = 1
+                par = self._par(b) if n_steps - done >= b else None
                 while n_steps - done >= b:
-                    self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, b, self.n_items)
+                    par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, self.n_items)
                     done += b
                 while done < n_steps:              # (on a GPU the block loop is the slower one)
                     if self.fuse_energy:
-                        self._k_step1(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self._eout,
+                        self._step1()(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self._eout,
                                       self.n_eblk)
                     else:
-                        self._k_par(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 1, self.n_items)
+                        self._par(1)(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, self.n_items)
                     done += 1
         if fused:
             self._fused = self._energy_dict(self._energy_sums(), t_start)

@@ -6,7 +6,8 @@ a_n (all bodies, or per probe on the device); the stiffness forces at a given u.
 are: its ``ti.func`` methods and kernels read the integrator's state, terms and tables
 (``state``, ``stiff``, ``damp``, ``cflag``, ``cinvm``, ``beta``, ``pulses``, ``Q``,
 ``ft``, ``npf``, ``dt``, ``N``, ``_sum``, ``_prepass``, ``_prescribe``,
-``_ground_acc``, ``_velocity``), and :meth:`StateIO.set_state` resets the energy
+``_ground_acc``, ``_velocity``; ``_launchers``, where the per-probe kernel's
+:class:`~tibrick.runtime.Launcher` is kept), and :meth:`StateIO.set_state` resets the energy
 records through the :class:`~tibrick.sim.energy.EnergyAccounting` kernels.  The
 stepping itself (:meth:`~tibrick.sim.integrator.Integrator.advance`) is the
 integrator's.
@@ -18,6 +19,7 @@ device the state's own float type (:attr:`npf`).
 import numpy as np
 import taichi as ti
 
+from .. import runtime
 from ..errors import InputError
 from .classes import FIXED, PRESCRIBED
 
@@ -273,9 +275,16 @@ class StateIO:
         if also is None:
             also, also_out = (indptr, col, weights), None
         ns = 0 if also_out is None else also[0].shape[0] - 1
-        self._k_accel_rows(self.t, self.state.parity, indptr, col, weights, out,
-                           out if u_out is None else u_out, u_out is not None, *also,
-                           out if also_out is None else also_out, ns)
+        fields = (indptr, col, weights, *also)                   # the template arguments (and u_out's flag)
+        key = ("rows", u_out is not None, *map(id, fields))
+        lp = self._launchers.get(key)
+        if lp is None:                          # (the fields kept beside it: their ids stay theirs)
+            lp = runtime.Launcher(self._k_accel_rows, 0.0, 0, indptr, col, weights, out, out, u_out is not None,
+                                  *also, out, 0)
+            self._launchers[key] = (lp, fields)
+        else:
+            lp = lp[0]
+        lp(self.t, self.state.parity, out, out if u_out is None else u_out, out if also_out is None else also_out, ns)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
         """(u_n, v_n), each (N, 3) float64."""
