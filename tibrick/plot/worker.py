@@ -3,23 +3,24 @@
 Importing matplotlib and drawing a run's first figure costs about 0.5 to 0.7 s on this
 project's machine (the import, the font cache, the first text layout), and each of the
 two time-series figures 0.15 to 0.2 s more: a third of a warm ``tibrick run`` of the
-ch. 4 wall.  ``tibrick run`` therefore starts two workers (:func:`start`) before it imports the
-simulator: one fresh interpreter, which imports :mod:`tibrick.plot.series` and draws a
-small figure into memory while the parent builds the model, compiles and steps, then
-forks the second worker (where ``os.fork`` exists: the second worker's import and
-warm-up cost no CPU of their own, 1.2 to 1.4 s of the 2-vCPU machine's in each short run,
-measured) and waits on its stdin.  The forked worker reads its jobs from a pipe of its
-own, which the parent made at the start and the first worker passed on.  The workers
-run at nice 19: on the CPU they take only what the run leaves (measured, at the default
-priority two workers' imports slowed the parent's own imports by 0.3 s).  At the end the parent writes
-its data files, then hands ``energy.png`` to one worker and ``probes.png`` to the other
-and waits for both, then the snapshots' field maps, half of the snapshots to each
-(:meth:`PlotWorker.render_snapshots`: matplotlib and scipy.spatial are then never imported
-in the run's own process, and two snapshots are drawn at once; a run without snapshots
-starts its workers without scipy.spatial, ``start(maps=False)``, so that their warm-up
-is done before a short run ends); the workers write their
-files without touching the run's manifest, and the parent records them (one writer of the
-manifest at a time).
+ch. 4 wall.  ``tibrick run`` therefore starts two workers (:func:`start`) before it
+imports the simulator: one fresh interpreter, which imports :mod:`tibrick.plot.series`
+and draws a small figure into memory while the parent builds the model, compiles and
+steps, then forks the second worker (where ``os.fork`` exists: the second worker's
+import and warm-up cost no CPU of their own, 1.2 to 1.4 s of the 2-vCPU machine's in
+each short run, measured) and waits on its stdin.  The forked worker reads its jobs
+from a pipe of its own, which the parent made at the start and the first worker passed
+on.  The workers run at nice 19: on the CPU they take only what the run leaves
+(measured, at the default priority two workers' imports slowed the parent's own
+imports by 0.3 s).  At the end the parent writes its data files, then hands
+``energy.png`` to one worker and ``probes.png`` to the other and waits for both, then
+the snapshots' field maps, half of the snapshots to each
+(:meth:`PlotWorker.render_snapshots`: matplotlib and scipy.spatial are then never
+imported in the run's own process, and two snapshots are drawn at once; a run without
+snapshots starts its workers without scipy.spatial, ``start(maps=False)``, so that
+their warm-up is done before a short run ends); the workers write their files without
+touching the run's manifest, and the parent records them (one writer of the manifest
+at a time).
 
 Jobs and answers are pickles with an 8-byte length in front, on a worker's stdin and
 stdout.  An answer is ``("ok", value)`` or ``("error", kind, args)``; an ``OSError``
