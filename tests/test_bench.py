@@ -8,7 +8,7 @@ from tibrick.bench import run_bench
 
 
 def test_bench_structure_and_accuracy():
-    res = run_bench(nx=24, ny=20, steps=20, e2e=False, side_reps=3)
+    res = run_bench(nx=24, ny=20, steps=20, e2e=False, side_reps=3, pairs=1)
     codes = [r["code"] for r in res["rows"]]
     assert codes[0].startswith("scipy") and len(codes) == 5
     assert codes[3:] == ["tibrick PDS assembled (f64)", "tibrick PDS triangles (f64)"]
@@ -33,6 +33,9 @@ def test_bench_structure_and_accuracy():
             assert 0 < sb[key]["q25"] <= sb[key]["median"] <= sb[key]["q75"]
     assert res["side_by_side"]["f64"]["kernel_vs_scipy"]["median"] > 0 and "kernel_vs_scipy" not in \
         res["side_by_side"]["f32"]
+    pr = res["f32_over_f64_pairs"]                           # f64 then f32 child processes, as neighbours
+    assert len(pr["pairs"]) == 1 and pr["median"] == pytest.approx(
+        pr["pairs"][0]["f64_s_per_step"] / pr["pairs"][0]["f32_s_per_step"])
 
 
 def test_bench_end_to_end_rows():

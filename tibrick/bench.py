@@ -14,6 +14,10 @@ bricks, 146,570 bodies) unless told otherwise:
   roofline ``bandwidth / bytes per body-step``; and ``side_by_side``: the kernel, the
   probe and the scipy baseline timed in turn, repetition after repetition, the
   medians of their ratios (this VM's speed drifts: only neighbours compare);
+* f32 against f64 in neighbouring processes (``precision_pairs``): child processes
+  alternating f64 and f32, each timing the same steps of the same wall, the ratio of
+  each f64 process's step time to the next f32 one's (the two precisions cannot share
+  a Taichi runtime, and the rows and ``side_by_side`` time them half a minute apart);
 * speed against error: the f32 run's deviation from the f64 run after the same
   steps, and for each time-step choice the Verlet phase error at omega_spin
   (the top of the spectrum) and at a 1.57e4 rad/s pulse, against the wall time
@@ -299,9 +303,53 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
     return out
 
 
+def _precision_child(nx: int, ny: int, precision: str, steps: int, reps: int) -> float:
+    """In a child process (:func:`precision_pairs`): the median seconds per step of
+    ``reps`` timings of ``steps`` steps of the ch. 4 wall (its default layout)."""
+    from .sim import Integrator, rbsm_system
+
+    runtime.init("cpu", precision)
+    ti = runtime.taichi()
+    model = builder.build_wall(nx=nx, ny=ny, **CH4)
+    sim = Integrator(rbsm_system(model), 1.0e-6)
+    sim.set_state(_state(model))
+    sim.warm_up()
+    sim.advance(steps, check=False)
+    times = []
+    for _ in range(reps):
+        ti.sync()
+        t0 = time.perf_counter()
+        sim.advance(steps, check=False)
+        ti.sync()
+        times.append((time.perf_counter() - t0) / steps)
+    return float(np.median(times))
+
+
+def precision_pairs(nx: int, ny: int, pairs: int = 4, steps: int = 60, reps: int = 8) -> dict:
+    """f32 against f64 as neighbours: ``pairs`` times an f64 child process then an f32
+    one, each :func:`_precision_child`; the ratio of each pair's f64 step time to its f32
+    one (the f32 speed-up), their median and quartiles."""
+    env = dict(os.environ)
+    env.setdefault("PYTHONPATH", str(Path(__file__).resolve().parent.parent))
+    code = "import sys; from tibrick.bench import _precision_child as c; print(c({}, {}, sys.argv[1], {}, {}))"
+    out = []
+    for _ in range(max(1, int(pairs))):
+        t = {}
+        for p in ("f64", "f32"):
+            proc = subprocess.run([sys.executable, "-c", code.format(nx, ny, steps, reps), p], env=env,
+                                  capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise RuntimeError(f"bench: the {p} child failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
+            t[p] = float(proc.stdout.split()[-1])
+        out.append({"f64_s_per_step": t["f64"], "f32_s_per_step": t["f32"], "ratio": t["f64"] / t["f32"]})
+    r = [x["ratio"] for x in out]
+    return {"median": float(np.median(r)), "q25": float(np.quantile(r, 0.25)), "q75": float(np.quantile(r, 0.75)),
+            "pairs": out}
+
+
 def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, e2e_steps=(200, 2200),
               e2e_methods=("rbsm", "pds"), e2e_first: bool = True, e2e_repeats: int = 3,
-              side_reps: int = 15) -> dict:
+              side_reps: int = 15, pairs: int = 4) -> dict:
     """The benchmark table (see the module docstring); returns a JSON-able dict.
     ``e2e``: also time ``tibrick run`` end to end (:func:`end_to_end`: child processes)."""
     model = builder.build_wall(nx=nx, ny=ny, **CH4)
@@ -322,6 +370,7 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, 
     bw = bandwidth_probe(model.n_bodies, "f64")
     bw32 = bandwidth_probe(model.n_bodies, "f32")
     sbs = {p: side_by_side(model, dt, u0, p, reps=side_reps) for p in ("f64", "f32")}
+    prec = precision_pairs(nx, ny, pairs) if pairs else None
     ref = base["u"]
     norm = np.linalg.norm(ref)
     err64 = float(np.linalg.norm(t64["u"] - ref) / norm)
@@ -369,6 +418,7 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, 
             "fixed_costs": fixed, "end_to_end": e2e_res if e2e else {}, "side_by_side": sbs,
             "f32_over_f64_side_by_side": sbs["f32"]["kernel_body_steps_per_s"]["median"]
             / sbs["f64"]["kernel_body_steps_per_s"]["median"],
+            "f32_over_f64_pairs": prec,
             "speed_vs_error": tradeoff,
             "notes": "f32 difference is against the f64 scipy path after the same steps; phase errors are "
                      "velocity Verlet's (2/dt) asin(omega dt / 2) / omega - 1"}
