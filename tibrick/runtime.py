@@ -480,10 +480,12 @@ class Launcher:
     fine: its address is read each time).  Kernels with a return value, a print or
     autodiff are refused (ValueError), as are other parameter kinds."""
 
-    __slots__ = ("_tk", "_kinds", "name")
+    __slots__ = ("_tk", "_kinds", "name", "_runtime", "_cpp_error")
 
     def __init__(self, bound, *args):
+        from taichi.lang import impl
         from taichi.lang.enums import AutodiffMode
+        from taichi.lang.exception import handle_exception_from_cpp
         from taichi.lang.util import cook_dtype
         from taichi.types import ndarray_type, primitive_types, template
         from taichi.types.utils import is_signed
@@ -510,14 +512,12 @@ class Launcher:
         key = prim.ensure_compiled(*full)
         self._tk = prim.compiled_kernels[key]
         self._kinds = tuple(kinds)
+        self._runtime, self._cpp_error = impl.get_runtime, handle_exception_from_cpp   # (no import per launch)
 
     def __call__(self, *values) -> None:
-        from taichi.lang import impl
-        from taichi.lang.exception import handle_exception_from_cpp
-
         if len(values) != len(self._kinds):
             raise TypeError(f"{self.name}: {len(self._kinds)} arguments, {len(values)} given")
-        rt = impl.get_runtime()
+        rt = self._runtime()
         rt.materialize()                        # (fields made since the last launch)
         ctx = self._tk.make_launch_context()
         for j, (kind, v) in enumerate(zip(self._kinds, values)):
@@ -535,7 +535,7 @@ class Launcher:
         try:
             prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), self._tk), ctx)
         except Exception as e:                 # noqa: BLE001 - as Taichi reports it
-            raise handle_exception_from_cpp(e) from None
+            raise self._cpp_error(e) from None
 
 
 def data_oriented(cls):

@@ -225,10 +225,9 @@ class PlotWorker:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-            out = proc if isinstance(proc, Forked) else proc.stdout
-            if out is not None:
+            if proc.stdout is not None:         # (a Forked is its own stdout)
                 try:
-                    out.close()
+                    proc.stdout.close()
                 except OSError:
                     pass
 
