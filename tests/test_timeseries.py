@@ -46,6 +46,40 @@ def test_probes_png_has_a_panel_per_dof_and_one_for_acceleration(tmp_path):
         series.render_probes(tmp_path / "c.png", t, {})
 
 
+def _drawings():
+    """(name, draw(path)) of energy.png and probes.png in the cases their code branches on."""
+    t = np.linspace(0, 1e-3, 300)
+    u = np.column_stack([np.sin(2e4 * t), 1e-3 * np.cos(2e4 * t), 1e-2 * np.sin(1e4 * t)])
+    big = np.column_stack([1e5 + t, -3e-12 * t, 7.0 + 0 * t])            # an offset text, tiny values, a flat line
+    e, few = _energy(), _energy(12)
+    w = dict(e, work_base=2.0 * e["kinetic_u"] + 1e-3)
+    return [
+        ("energy drift", lambda p: series.render_energy(p, e, pulse_end=3e-4, title="x", record=False)),
+        ("energy no drift", lambda p: series.render_energy(p, e, pulse_end=2e-3, record=False)),
+        ("energy work", lambda p: series.render_energy(p, w, record=False)),
+        ("energy few", lambda p: series.render_energy(p, few, pulse_end=1e-4, record=False)),
+        ("probes", lambda p: series.render_probes(p, t, {"A": u, "B": -u}, where={"A": "(here)"}, record=False)),
+        ("probes accel", lambda p: series.render_probes(p, t, {"A": u}, accel={"A": u[:, :2] * 4e8}, record=False)),
+        ("probes offset", lambda p: series.render_probes(p, t[:9], {"A": big[:9]}, record=False)),
+    ]
+
+
+@pytest.mark.parametrize("case", range(len(_drawings())), ids=[n for n, _ in _drawings()])
+def test_a_prepared_figure_draws_the_same_bytes(tmp_path, case, monkeypatch):
+    """The drawing workers make the time series' figures before their data
+    (``series.prepare_run_series``): a drawing that takes one writes the bytes of one
+    drawn on a new figure, and takes it (the next one gets a new figure again)."""
+    monkeypatch.setattr(series, "_READY", {})
+    _, draw = _drawings()[case]
+    fresh = (tmp_path / "fresh.png").read_bytes() if draw(tmp_path / "fresh.png") else None
+    series.prepare_run_series()
+    ready = sum(map(len, series._READY.values()))
+    assert ready == 3
+    prepared = (tmp_path / "prepared.png").read_bytes() if draw(tmp_path / "prepared.png") else None
+    assert sum(map(len, series._READY.values())) == ready - 1           # it took one
+    assert prepared == fresh
+
+
 def test_every_run_writes_them(tmp_path):
     d = {"wall": {"nx": 6, "ny": 6},
          "excitation": [{"kind": "pulse", "at": "center", "dof": "u2", "amplitude": 1e-4, "omega": 1e5}],

@@ -30,7 +30,16 @@ _ENERGY_CURVES = (("kinetic_u", "kinetic (translation)", "-"),
 _UNITS = {"u1": "m", "u2": "m", "theta3": "rad"}
 
 
-def _figure(n_panels: int, width: float = 10.0, height: float = 2.4, dpi: int = 110):
+#: the figures' panel heights (inches): energy.png's two panels, probes.png's three or four
+ENERGY_PANEL_H = 2.4
+PROBES_PANEL_H = 2.0
+#: tick marks made on each axis of a prepared figure (more than a panel of these draws)
+READY_TICKS = 12
+#: figures made before their data (:func:`prepare`): {(n_panels, width, height, dpi): [figure]}
+_READY: dict[tuple, list] = {}
+
+
+def _new_figure(n_panels: int, width: float, height: float, dpi: int):
     from .maps import _mpl          # here: importing this module (tibrick.plot.worker's parent) stays light
 
     matplotlib, Figure, Canvas = _mpl()
@@ -38,6 +47,37 @@ def _figure(n_panels: int, width: float = 10.0, height: float = 2.4, dpi: int = 
     Canvas(fig)
     axes = fig.subplots(n_panels, 1, squeeze=False, sharex=True)[:, 0]
     return matplotlib, fig, axes
+
+
+def _figure(n_panels: int, width: float = 10.0, height: float = ENERGY_PANEL_H, dpi: int = 110):
+    """(matplotlib, figure, its (n_panels,) axes): a prepared one of this shape if there is one."""
+    ready = _READY.get((n_panels, width, height, dpi))
+    return ready.pop() if ready else _new_figure(n_panels, width, height, dpi)
+
+
+def prepare(n_panels: int, width: float = 10.0, height: float = ENERGY_PANEL_H, dpi: int = 110) -> None:
+    """Make the empty figure of one later drawing now: its panels and :data:`READY_TICKS`
+    tick marks on each axis (matplotlib makes a tick mark as two lines and two texts, 2 ms
+    each on the project's machine, at the drawing's first layout otherwise).  The drawing
+    that takes it gives the same bytes as with a new figure: the ticks it does not use
+    are not drawn, and every tick takes the later tick settings (``grid``, the shared
+    axis's hidden labels) as the first one does (``tests/test_plot_worker.py``)."""
+    made = _new_figure(n_panels, width, height, dpi)
+    for ax in made[2]:
+        ax.xaxis.get_major_ticks(READY_TICKS)
+        ax.yaxis.get_major_ticks(READY_TICKS)
+    _READY.setdefault((n_panels, width, height, dpi), []).append(made)
+
+
+def prepare_run_series() -> None:
+    """One empty figure for each drawing of :func:`render_run_series`: ``energy.png`` and
+    ``probes.png`` with and without the acceleration panel.  The drawing workers make
+    them after their warm-up, while the run steps (:mod:`tibrick.plot.worker`); the
+    drawing of the larger ``probes.png`` at the run's end then takes about 0.1 s less
+    (0.37 to 0.49 s -> 0.24 to 0.37 s, warm, the ch. 4 wall's two probes)."""
+    prepare(2)
+    for n in (len(DOFS), len(DOFS) + 1):
+        prepare(n, height=PROBES_PANEL_H)
 
 
 def _legend(ax) -> None:
@@ -132,7 +172,7 @@ def render_probes(path_png, t, probes: Mapping[str, np.ndarray], *, accel: Mappi
     t = np.asarray(t, float)
     accel = {k: v for k, v in (accel or {}).items() if v is not None}
     n_panels = len(DOFS) + (1 if accel else 0)
-    matplotlib, fig, axes = _figure(n_panels, height=2.0)
+    matplotlib, fig, axes = _figure(n_panels, height=PROBES_PANEL_H)
     colors = matplotlib.colormaps["tab10"].colors
     names = list(probes)
     for j, dof in enumerate(DOFS):

@@ -390,6 +390,7 @@ def serve(stdin=None, stdout=None, maps: bool = True, forks=()) -> None:
     from . import series
 
     _warm_up(maps)
+    series.prepare_run_series()     # before the fork: every worker has them
     if forks:
         mine = _fork(list(forks))
         if mine is not None:
