@@ -222,17 +222,31 @@ E2E_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall
 E2E_LAYOUT = "lanes"
 
 
-def _run_child(scene: Path, out: Path, sets: list, env: dict) -> tuple[float, dict]:
-    """``python -m tibrick run`` in a child process: (its wall time, its summary.json)."""
-    cmd = [sys.executable, "-m", "tibrick", "run", str(scene), "--out", str(out), "--overwrite", "--quiet",
-           "--arch", "cpu"]
-    for kv in sets:
-        cmd += ["--set", kv]
+def _child_env(**extra) -> dict:
+    """The environment of a benchmark's child process: this one's, with ``extra`` set
+    and this tibrick importable."""
+    env = {**os.environ, **extra}
+    env.setdefault("PYTHONPATH", str(Path(__file__).resolve().parent.parent))
+    return env
+
+
+def _child(args: list, env: dict, what: str) -> tuple[float, str]:
+    """``python args...`` in a child process: (its wall time, its standard output);
+    RuntimeError naming ``what`` when it fails."""
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, *args], env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
-        raise RuntimeError(f"bench: tibrick run failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
+        raise RuntimeError(f"bench: {what} failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
+    return wall, proc.stdout
+
+
+def _run_child(scene: Path, out: Path, sets: list, env: dict) -> tuple[float, dict]:
+    """``python -m tibrick run`` in a child process: (its wall time, its summary.json)."""
+    args = ["-m", "tibrick", "run", str(scene), "--out", str(out), "--overwrite", "--quiet", "--arch", "cpu"]
+    for kv in sets:
+        args += ["--set", kv]
+    wall, _ = _child(args, env, "tibrick run")
     return wall, json.loads((out / "summary.json").read_text())
 
 
@@ -255,11 +269,9 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
     keys = ("build", "dt_crit", "warmup", "write")
     with tempfile.TemporaryDirectory(prefix="tibrick-bench-") as tmp:
         tmp = Path(tmp)
-        env = dict(os.environ)
-        if first:
-            env["TI_OFFLINE_CACHE_FILE_PATH"] = str(tmp / "ticache")     # empty Taichi and tibrick caches
-            env["TIBRICK_CACHE_DIR"] = str(tmp / "cache")
-        env.setdefault("PYTHONPATH", str(Path(__file__).resolve().parent.parent))
+        # a first run: empty Taichi and tibrick caches
+        env = _child_env(**({"TI_OFFLINE_CACHE_FILE_PATH": str(tmp / "ticache"),
+                             "TIBRICK_CACHE_DIR": str(tmp / "cache")} if first else {}))
         for method in methods:
             base = [f"wall.nx={nx}", f"wall.ny={ny}", f"time.dt={dt!r}", "output.snapshots=[]",
                     f"scene.method={method}"]
@@ -329,18 +341,14 @@ def precision_pairs(nx: int, ny: int, pairs: int = 4, steps: int = 60, reps: int
     """f32 against f64 as neighbours: ``pairs`` times an f64 child process then an f32
     one, each :func:`_precision_child`; the ratio of each pair's f64 step time to its f32
     one (the f32 speed-up), their median and quartiles."""
-    env = dict(os.environ)
-    env.setdefault("PYTHONPATH", str(Path(__file__).resolve().parent.parent))
+    env = _child_env()
     code = "import sys; from tibrick.bench import _precision_child as c; print(c({}, {}, sys.argv[1], {}, {}))"
     out = []
     for _ in range(max(1, int(pairs))):
         t = {}
         for p in ("f64", "f32"):
-            proc = subprocess.run([sys.executable, "-c", code.format(nx, ny, steps, reps), p], env=env,
-                                  capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise RuntimeError(f"bench: the {p} child failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
-            t[p] = float(proc.stdout.split()[-1])
+            _, stdout = _child(["-c", code.format(nx, ny, steps, reps), p], env, f"the {p} child")
+            t[p] = float(stdout.split()[-1])
         out.append({"f64_s_per_step": t["f64"], "f32_s_per_step": t["f32"], "ratio": t["f64"] / t["f32"]})
     r = [x["ratio"] for x in out]
     return {"median": float(np.median(r)), "q25": float(np.quantile(r, 0.25)), "q75": float(np.quantile(r, 0.75)),

@@ -478,11 +478,13 @@ class Launcher:
     signed integers) and C-contiguous numpy arrays of the first call's dtype and number
     of dimensions for the ``ti.types.ndarray()`` parameters (a new array each call is
     fine: its address is read each time).  Kernels with a return value, a print or
-    autodiff are refused (ValueError), as are other parameter kinds."""
+    autodiff are refused (ValueError), as are other parameter kinds.  ``keep``: objects
+    that live as long as the launcher (the template fields whose ids a caller keys its
+    launchers by)."""
 
-    __slots__ = ("_tk", "_kinds", "name", "_runtime", "_cpp_error")
+    __slots__ = ("_tk", "_kinds", "name", "_runtime", "_cpp_error", "keep")
 
-    def __init__(self, bound, *args):
+    def __init__(self, bound, *args, keep=()):
         from taichi.lang import impl
         from taichi.lang.enums import AutodiffMode
         from taichi.lang.exception import handle_exception_from_cpp
@@ -513,6 +515,7 @@ class Launcher:
         self._tk = prim.compiled_kernels[key]
         self._kinds = tuple(kinds)
         self._runtime, self._cpp_error = impl.get_runtime, handle_exception_from_cpp   # (no import per launch)
+        self.keep = tuple(keep)
 
     def __call__(self, *values) -> None:
         if len(values) != len(self._kinds):

@@ -207,7 +207,7 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         # the set-up tables of the integrator, its terms, pulses and ground table (and of
         # samplers given it), written by one kernel at the first launch (tibrick.sim.upload)
         self.upload = Upload()
-        self._launchers: dict = {}                 # runtime.Launcher of the step kernels (_par, _step1)
+        self._launchers: dict = {}                 # runtime.Launcher by kernel: the step kernels, the per-probe one
         self.pulses = PulseTable(system.pulses, self.dt, self.ft, self.upload)
         ground = getattr(system, "ground", None)
         self.ground = None if ground is None else GroundTable(ground, self.dt, self.ft, t_max, self.upload)

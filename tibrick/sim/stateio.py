@@ -278,12 +278,9 @@ class StateIO:
         fields = (indptr, col, weights, *also)                   # the template arguments (and u_out's flag)
         key = ("rows", u_out is not None, *map(id, fields))
         lp = self._launchers.get(key)
-        if lp is None:                          # (the fields kept beside it: their ids stay theirs)
-            lp = runtime.Launcher(self._k_accel_rows, 0.0, 0, indptr, col, weights, out, out, u_out is not None,
-                                  *also, out, 0)
-            self._launchers[key] = (lp, fields)
-        else:
-            lp = lp[0]
+        if lp is None:                          # (it keeps the fields: their ids stay theirs)
+            lp = self._launchers[key] = runtime.Launcher(self._k_accel_rows, 0.0, 0, indptr, col, weights, out, out,
+                                                         u_out is not None, *also, out, 0, keep=fields)
         lp(self.t, self.state.parity, out, out if u_out is None else u_out, out if also_out is None else also_out, ns)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
