@@ -5,6 +5,7 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
+from tibrick import diskcache
 from tibrick.operators import contact
 from tibrick.operators.rbsm import pair_operators
 from tibrick.geometry.builder import (build_hex_circle, build_wall, build_wall_size, find_contacts,
@@ -175,7 +176,7 @@ def test_contacts_kept_between_runs_are_the_searched_ones(tmp_path, monkeypatch)
     from tibrick.geometry import builder as bld
 
     monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(bld, "CONTACTS_CACHE_MIN", 10)
+    monkeypatch.setattr(diskcache, "BODIES_MIN", 10)
     kw = dict(a=(0.03, 0.015, 0.02), density=1850.0, k=5.12e11, h=2.22e11)
     calls = []
     search = bld._search_contacts

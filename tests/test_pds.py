@@ -8,7 +8,7 @@ the dynamics' energy conservation.
 import numpy as np
 import pytest
 
-from tibrick import runtime
+from tibrick import diskcache, runtime
 from tibrick.errors import InputError
 from tibrick.geometry import builder, tessellation as tess
 from tibrick.geometry.box import build_box
@@ -319,7 +319,7 @@ def test_pds_kept_between_runs_is_the_built_one(tmp_path, monkeypatch):
     computed (the same arrays and dtypes, the same operator), and other tensors or
     another packing do not hit it."""
     monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(pds, "CACHE_MIN", 10)
+    monkeypatch.setattr(diskcache, "BODIES_MIN", 10)
     calls = []
     grad = pds.gradient_operators
     monkeypatch.setattr(pds, "gradient_operators", lambda *a: calls.append(1) or grad(*a))

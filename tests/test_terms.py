@@ -238,6 +238,30 @@ def test_block_sparse_operator_equals_its_scipy_form(wall):
                                rtol=1e-11, atol=1e-12 * abs(many.to_scipy()).max())
 
 
+def test_block_sparse_operator_kept_between_runs_is_the_built_one(wall, tmp_path, monkeypatch):
+    """from_pairs' disk cache: a second call loads what the first built (the same arrays
+    and dtypes), and other operators or pairs do not hit it."""
+    from tibrick import diskcache
+    from tibrick.operators import blocksparse
+    from tibrick.operators.rbsm import pair_operators
+
+    monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(diskcache, "BODIES_MIN", 10)
+    calls = []
+    build = blocksparse._from_pairs
+    monkeypatch.setattr(blocksparse, "_from_pairs", lambda *a: calls.append(1) or build(*a))
+    n, a, b, t = wall.n_bodies, wall.contact_a, wall.contact_b, wall.contact_type
+    ops = pair_operators(wall, wall.k, wall.h)
+    first, second = from_pairs(n, a, b, t, ops), from_pairs(n, a, b, t, ops)
+    assert len(calls) == 1 and len(list((tmp_path / "blocksparse").glob("*.npz"))) == 1
+    for f in blocksparse._FIELDS:
+        x, y = getattr(first, f), getattr(second, f)
+        assert np.array_equal(x, y) and x.dtype == y.dtype, f
+    from_pairs(n, a, b, t, 2.0 * ops)
+    from_pairs(n, b, a, t, ops)
+    assert len(calls) == 3
+
+
 def test_state_round_trip_continues_bit_identically(wall):
     """State.to_numpy / from_numpy (what checkpoints read and write): a second integrator
     loaded mid-run continues exactly as the first, pulses and dashpots included."""

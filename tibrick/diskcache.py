@@ -3,8 +3,10 @@
 Used for dt_crit (a Lanczos run of 1 to 20 s on large walls): the second run of the
 same scene finds it by a hash of what determines it (the contacts and their operators,
 or the assembled stiffness and damping matrices, the masses and the free DOFs), so a
-warm run pays the hash only; and for a packing's contacts (:func:`get_arrays`,
-:func:`put_arrays`: .npz entries; :func:`tibrick.geometry.builder.find_contacts`).
+warm run pays the hash only; and for a packing's contacts, its block-sparse operators
+and its PDS discretisation (:func:`get_arrays`, :func:`put_arrays`: .npz entries;
+:func:`tibrick.geometry.builder.find_contacts`,
+:func:`tibrick.operators.blocksparse.from_pairs`, :func:`tibrick.operators.pds.build`).
 
 Where: ``$TIBRICK_CACHE_DIR``, else ``~/.cache/tibrick``; ``TIBRICK_CACHE_DIR=off``
 (or an empty value) turns the cache off.  Entries are small JSON files named by the
@@ -22,6 +24,16 @@ import sys
 import numpy as np
 
 VERSION = 1
+
+#: packings of BODIES_MIN to BODIES_MAX bodies keep their costly set-up here (contacts,
+#: block-sparse operators, PDS discretisations): smaller ones rebuild it in a few tens of
+#: milliseconds, larger entries would pass 50 MB to 0.3 GB each
+BODIES_MIN, BODIES_MAX = 20_000, 1_000_000
+
+
+def sized(n: int) -> bool:
+    """Whether a packing of n bodies keeps its set-up in the cache (BODIES_MIN to BODIES_MAX)."""
+    return BODIES_MIN <= n <= BODIES_MAX
 
 
 def cache_dir() -> Path | None:

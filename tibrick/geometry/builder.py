@@ -21,6 +21,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
+from .. import diskcache
 from ..errors import InputError
 from ..operators import contact as _contact
 from ..vocab import BRICK_PATTERNS as WALL_PATTERNS, EDGE_STYLES as EDGE_KINDS, EDGES as EDGE_NAMES
@@ -44,14 +45,6 @@ def _dedupe_key(*mats: np.ndarray) -> bytes:
     return b"".join(p.tobytes() for p in parts)
 
 
-#: packings of this many bodies or more keep their contacts in tibrick.diskcache (a warm
-#: run of the ch. 4 wall, 146,570 bricks, loads 4 MB in 0.02 s instead of a 0.4 s search
-#: and the 0.1 to 0.3 s import of scipy.spatial); above CONTACTS_CACHE_MAX they are
-#: searched again (an entry would pass ~50 MB)
-CONTACTS_CACHE_MIN = 20_000
-CONTACTS_CACHE_MAX = 1_000_000
-
-
 def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray,
                   rtol: float = 1e-9):
     """All contacts of a packing.
@@ -64,18 +57,18 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
       a < b, their type ids (C,), and per type its representative contact and
       in-plane operators for (kn, kt) = (1, 0) and (0, 1), each (T, 6, 6).
 
-    Between CONTACTS_CACHE_MIN and CONTACTS_CACHE_MAX bodies the endpoints and types
-    are kept in :mod:`tibrick.diskcache`, keyed by the centres, the shapes, rtol and the
-    source of the code that finds them; a hit recomputes each type's contact from the
-    pair that made it, as the search does (the same bits).
+    Packings of :func:`tibrick.diskcache.sized` (20,000 to 1,000,000 bodies) keep the
+    endpoints and types in :mod:`tibrick.diskcache` (a warm run of the ch. 4 wall,
+    146,570 bricks, loads 4 MB in 0.02 s instead of a 0.4 s search and the 0.1 to 0.3 s
+    import of scipy.spatial; larger entries would pass ~50 MB), keyed by the centres,
+    the shapes, rtol and the source of the code that finds them; a hit recomputes each
+    type's contact from the pair that made it, as the search does (the same bits).
     """
-    from .. import diskcache
-
     x = np.asarray(x, dtype=float)
     shape_id = np.asarray(shape_id)
     n = len(x)
     k = None
-    if CONTACTS_CACHE_MIN <= n <= CONTACTS_CACHE_MAX:
+    if diskcache.sized(n):
         from . import lattice, model as _model
 
         k = diskcache.key("contacts", float(rtol), repr(tuple(shapes)), x, shape_id.astype(np.int64),
@@ -105,7 +98,7 @@ def find_contacts(x: np.ndarray, shapes: tuple[Shape, ...], shape_id: np.ndarray
 #: below this many bodies candidate pairs come from :func:`pairs_within` (numpy, no
 #: scipy.spatial: its import, 0.12 to 0.19 s on this project's machine, is most of a
 #: small wall's build), from scipy's k-d tree at and above it
-KDTREE_MIN = CONTACTS_CACHE_MIN
+KDTREE_MIN = diskcache.BODIES_MIN
 
 
 def pairs_within(x: np.ndarray, reach: float) -> np.ndarray:

@@ -104,10 +104,37 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
     order); slot s of a pair where i is side A holds P_AB (cross id 2 t), side B
     P_BA (2 t + 1).  Diagonal blocks are the sums of P_AA / P_BB over the row's
     slots, in slot order, one per distinct slot signature.
+
+    Packings of :func:`tibrick.diskcache.sized` keep the result in
+    :mod:`tibrick.diskcache`, keyed by the arguments and this module's source: the
+    ch. 4 wall's springs (146,570 bodies, 438,169 pairs) load in 15 to 20 ms with the
+    key instead of 36 to 96 ms, the same arrays (``tests/test_blocksparse.py``).
     """
+    from .. import diskcache
+
     a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
     ptype = np.asarray(ptype, np.int64)
     ops = np.asarray(ops, float).reshape(-1, 6, 6)
+    k = None
+    if diskcache.sized(n):
+        k = diskcache.key("pairs", int(n), a, b, ptype, ops, diskcache.source_digest(__name__))
+        hit = diskcache.get_arrays("blocksparse", k)
+        if hit is not None and set(_FIELDS) <= set(hit):
+            return BlockSparse(hit["col"].astype(np.int64), hit["cross_id"], hit["cross"], hit["diag_id"],
+                               hit["diag"])
+    out = _from_pairs(n, a, b, ptype, ops)
+    if k is not None:
+        small = np.int32 if n < 2**31 else np.int64
+        diskcache.put_arrays("blocksparse", k, {f: getattr(out, f) for f in _FIELDS} | {"col": out.col.astype(small)})
+    return out
+
+
+#: the arrays of a BlockSparse (what from_pairs keeps in the disk cache)
+_FIELDS = ("col", "cross_id", "cross", "diag_id", "diag")
+
+
+def _from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.ndarray) -> BlockSparse:
+    """:func:`from_pairs` computed (a, b, ptype int64; ops (T, 6, 6) float)."""
     body, slot, order, ns = pair_slots(n, a, b)
     col = np.full((n, ns), -1, np.int64)
     cross_id = np.full((n, ns), -1, np.int32)

@@ -258,16 +258,18 @@ def v_scale(A: np.ndarray, w: np.ndarray, v: np.ndarray, d: float) -> np.ndarray
     return np.minimum(1.0, smax)
 
 
-#: discretisations of this many bodies (up to CACHE_MAX) and their assembled operators are
+#: discretisations of 20,000 to 1,000,000 bodies and their assembled operators are
 #: kept in tibrick.diskcache: a warm run of the ch. 4 wall (146,570 bricks) loads them
 #: instead of 1.0 s of triangles, gradients and weights and 1.2 s of assembly (measured
 #: in docs/performance.md); smaller ones take under 0.2 s, larger entries would pass ~0.3 GB
-CACHE_MIN, CACHE_MAX = 20000, 1_000_000
+#: (the bounds: tibrick.diskcache.sized)
 _FIELDS = ("corners", "rel", "A", "w", "vol", "Dm", "vscale")
 
 
 def _cached(n: int) -> bool:
-    return CACHE_MIN <= n <= CACHE_MAX
+    from .. import diskcache
+
+    return diskcache.sized(n)
 
 
 def _sources() -> tuple:
@@ -283,7 +285,7 @@ def _sources() -> tuple:
 def build(model: Model, tensors, thickness: float) -> PDS:
     """The PDS of a model with the lattice's continuum tensors (per cell volume) and
     the cell thickness t (m): triangles, A, w and t Psi.  Kept in :mod:`tibrick.diskcache`
-    (CACHE_MIN to CACHE_MAX bodies), keyed by the packing (centres, shapes, fixed
+    (:func:`tibrick.diskcache.sized` bodies), keyed by the packing (centres, shapes, fixed
     bodies, contacts), the tensors, t and the source of the code that builds it."""
     from .. import diskcache
 
