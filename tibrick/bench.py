@@ -123,10 +123,12 @@ def _copy_kernel(n: int):
     a = ti.Vector.field(3, ft, shape=n)
     b = ti.Vector.field(3, ft, shape=n)
 
-    @ti.kernel
-    def copy():
-        for i in range(n):
-            b[i] = a[i]
+    with runtime.fast_frame_lines():        # (the decoration's frame read: upload._kernel)
+
+        @ti.kernel
+        def copy():
+            for i in range(n):
+                b[i] = a[i]
 
     copy()
     ti.sync()

@@ -26,6 +26,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from .. import runtime
+
 # the field types a table may have, each with one host buffer of its numpy type
 _TYPES = ((ti.i32, np.int32), (ti.f32, np.float32), (ti.f64, np.float64))
 
@@ -110,19 +112,22 @@ def _kernel(plan: tuple, n: int):
     number of field indices (then the element's); a new kernel object per plan (Taichi
     keeps a template argument's compiled kernel by the object's id, which a later plan
     could reuse).  Few statements per table and no helper ti.func: Taichi transforms the
-    AST of each unrolled table in every process (about 64 us a node here)."""
+    AST of each unrolled table in every process (about 64 us a node here).  Decorated
+    under :func:`tibrick.runtime.fast_frame_lines`: ``@ti.kernel`` reads the line of the
+    frame that defines it, by a search of ``sys.modules`` (30 ms in a run, measured)."""
+    with runtime.fast_frame_lines():
 
-    @ti.kernel
-    def _k_put(b0: ti.types.ndarray(), b1: ti.types.ndarray(), b2: ti.types.ndarray()):
-        for j in range(n):
-            for kind in ti.static(range(3)):
-                buf = ti.static((b0, b1, b2)[kind])
-                for f, off, size, nf, strides, dims in ti.static(plan[kind]):
-                    if j < size:
-                        ix = [(j // st) % d for st, d in ti.static(zip(strides, dims))]
-                        if ti.static(nf == 0):
-                            f[ix] = buf[off + j]
-                        else:
-                            f[ix[:nf]][ix[nf:]] = buf[off + j]
+        @ti.kernel
+        def _k_put(b0: ti.types.ndarray(), b1: ti.types.ndarray(), b2: ti.types.ndarray()):
+            for j in range(n):
+                for kind in ti.static(range(3)):
+                    buf = ti.static((b0, b1, b2)[kind])
+                    for f, off, size, nf, strides, dims in ti.static(plan[kind]):
+                        if j < size:
+                            ix = [(j // st) % d for st, d in ti.static(zip(strides, dims))]
+                            if ti.static(nf == 0):
+                                f[ix] = buf[off + j]
+                            else:
+                                f[ix[:nf]][ix[nf:]] = buf[off + j]
 
     return _k_put
