@@ -240,3 +240,24 @@ def test_straight_wall_half_bricks_against_the_energy():
             um[body, d] -= hstep
             fd = -(energy(up) - energy(um)) / (2 * hstep)
             assert (-K @ q)[3 * body + d] == pytest.approx(fd, rel=1e-6, abs=1e-9 * np.abs(K @ q).max())
+
+
+def test_snapped_offsets_give_mirror_contacts_exactly():
+    """touching rounds the centre offset to 12 decimals of the size (lattice.snap_offset):
+    odd, within 5e-13 of the size, and the running bond's mirror-image neighbours, whose
+    offsets carry different round-off, get exactly mirrored geometry and pair operators
+    (equal magnitudes entry for entry: what terms.factorise shares products on)."""
+    rng = np.random.default_rng(4)
+    d = rng.standard_normal((50, 3)) * 0.05
+    s = L.snap_offset(d, 0.03)
+    assert np.array_equal(L.snap_offset(-d, 0.03), -s)
+    assert np.abs(s - d).max() <= 5.0001e-13 * 0.03
+    shape = L.box(0.03, 0.015, 0.02)
+    eps = 3e-17                                      # the round-off of absolute positions
+    bl = L.touching(shape, np.zeros(2), shape, np.array([-0.03 + eps, -0.03 - eps]))
+    br = L.touching(shape, np.zeros(2), shape, np.array([0.03 - 2 * eps, -0.03]))
+    assert bl.half_t == br.half_t == 0.015
+    assert np.array_equal(bl.arm_a * [-1, 1, 1], br.arm_a) and np.array_equal(bl.arm_b * [-1, 1, 1], br.arm_b)
+    for kn, kt in ((1.0, 0.0), (0.0, 1.0)):          # the model's two basis operators (in plane)
+        pa, pb = C.pair_matrix(bl, kn, kt, plane=True), C.pair_matrix(br, kn, kt, plane=True)
+        assert np.array_equal(np.abs(pa), np.abs(pb))

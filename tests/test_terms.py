@@ -262,6 +262,34 @@ def test_block_sparse_operator_kept_between_runs_is_the_built_one(wall, tmp_path
     assert len(calls) == 3
 
 
+def test_factorised_force_is_the_linear_form():
+    """terms.factorise: the products shared by entries of equal magnitude give the linear
+    form they replace (to round-off), every entry is used once, and a running-bond brick's
+    six neighbours and diagonal (41 nonzeros) take 15 products."""
+    from tibrick.sim.terms import factorise
+
+    rng = np.random.default_rng(8)
+    mags = [1.5, 2.25, 7.0]
+    blocks = [[(r, k, float(rng.choice([-1, 1]) * rng.choice(mags))) for r in range(3) for k in range(3)
+               if rng.random() < 0.7] for _ in range(6)]
+    sums, rows = factorise(blocks)
+    for _ in range(5):
+        q = rng.standard_normal((len(blocks), 3))
+        direct = [sum(v * q[b, k] for b, e in enumerate(blocks) for r2, k, v in e if r2 == r) for r in range(3)]
+        S = [q[b0, k] + sum(sg * q[b, k] for b, sg in rest) for k, b0, rest in sums]
+        fact = [sum(cf * S[j] for cf, j in rows[r]) for r in range(3)]
+        np.testing.assert_allclose(fact, direct, rtol=1e-13, atol=1e-13)
+    used = sorted((r, b, k) for r in range(3) for cf, j in rows[r]
+                  for b, k in [(sums[j][1], sums[j][0])] + [(bb, sums[j][0]) for bb, _ in sums[j][2]])
+    assert used == sorted((r, b, k) for b, e in enumerate(blocks) for r, k, _ in e)
+    runtime.init("cpu", "f64")
+    m = build_wall("running_bond", 40, 30, **BRICK)
+    sim = Integrator(System(m, rbsm_terms(m)), 1e-7)
+    t = sim.stiff[0]
+    assert sum(map(len, [t.fast_S] + t.fast_C)) == 41
+    assert sum(map(len, t.fast_rows)) == 15 and len(t.fast_sums) == 15
+
+
 def test_state_round_trip_continues_bit_identically(wall):
     """State.to_numpy / from_numpy (what checkpoints read and write): a second integrator
     loaded mid-run continues exactly as the first, pulses and dashpots included."""

@@ -100,15 +100,42 @@ def frame_from_normal(n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return n, t, s
 
 
+#: a contact's centre offset is rounded to this many decimals of the bodies' size
+#: (:func:`snap_offset`)
+SNAP_DECIMALS = 12
+
+
+def snap_offset(d: np.ndarray, scale: float) -> np.ndarray:
+    """``d`` rounded to :data:`SNAP_DECIMALS` decimals of ``scale`` (the bodies' size):
+    ``round(d / scale, 12) * scale``, a change of at most 5e-13 ``scale``.  Neighbours'
+    centre offsets carry the round-off of their absolute positions (about 1e-16 m on a
+    10 m wall), different for each pair; rounded, a box lattice's offsets are the sums
+    of its half sizes again (0.03 m, not 0.030000000000000027), and mirror-image
+    neighbours (the left and the right one, the four half-brick ones of a running bond)
+    have exactly mirrored offsets, hence exactly mirrored contacts and pair operators,
+    entry for entry in magnitude (the compiled-in blocks of the dominant class share
+    their products then: :meth:`tibrick.sim.terms.BlockSparseTerm.force_plan`).  The
+    rounding is odd (``snap_offset(-d) = -snap_offset(d)``)."""
+    scale = float(scale)
+    return np.round(np.asarray(d, float) / scale, SNAP_DECIMALS) * scale
+
+
 def touching(shape_a: Shape, xa, shape_b: Shape, xb, rtol: float = 1e-9) -> Contact | None:
     """The contact between two bodies with centres ``xa``, ``xb`` (2,) or (3,), or None.
 
     Boxes touch when two faces coincide over a segment of positive length;
-    spheres touch when the centre distance equals the sum of the radii.
+    spheres touch when the centre distance equals the sum of the radii.  The geometry is
+    that of the centre offset ``xb - xa``, in the frame of A; between boxes the offset
+    is rounded first (:func:`snap_offset`: a box lattice's offsets are sums of the half
+    sizes, which the rounding gives back exactly; a sphere lattice's are irrational,
+    which it would move).
     """
     xa = np.pad(np.asarray(xa, float), (0, 3 - len(xa)))
     xb = np.pad(np.asarray(xb, float), (0, 3 - len(xb)))
     d = xb - xa
+    if shape_a.kind == "box" and shape_b.kind == "box":
+        d = snap_offset(d, max(max(shape_a.half), max(shape_b.half)))
+    xa, xb = np.zeros(3), d
     if shape_a.kind == "sphere" and shape_b.kind == "sphere":
         ra, rb = shape_a.radius, shape_b.radius
         dist = float(np.linalg.norm(d))

@@ -72,6 +72,34 @@ def _nonzeros(m: np.ndarray) -> list[tuple[int, int, float]]:
             if scale > 0 and abs(m[r, k]) > 1e-14 * scale]
 
 
+def factorise(blocks: list) -> tuple[list, list]:
+    """The linear form f_r = sum_b sum_{(r, k, v) in blocks[b]} v q_b[k] (rows r < 3) with
+    the entries of one row and column that are equal in magnitude sharing one product:
+
+        f_r = sum_j c_rj S_j,    S_j = sum_{(b, s) in members_j} s q_b[k_j],  s = +-1.
+
+    Returns (sums, rows): sums [(k_j, b_j, rest_j)], S_j = q_{b_j}[k_j] + sum_{(b, s) in
+    rest_j} s q_b[k_j] (the members in block order, the first one's sign +1); rows
+    [[(c_rj, j), ...] for r in 0, 1, 2].  Exact in
+    exact arithmetic; in floating point each S_j adds before it multiplies.  The
+    mirror-image neighbours of a lattice have equal magnitudes exactly
+    (:func:`tibrick.geometry.lattice.snap_offset`): the running bond's 41 products of a
+    brick's force are 15 products and 26 additions then."""
+    groups: dict = {}
+    for b, entries in enumerate(blocks):
+        for r, k, v in entries:
+            groups.setdefault((r, k, abs(float(v))), []).append((b, 1.0 if v > 0 else -1.0))
+    sums, index, rows = [], {}, [[], [], []]
+    for (r, k, mag), members in groups.items():
+        s0 = members[0][1]
+        key = (k, tuple((b, s * s0) for b, s in members))
+        if key not in index:
+            index[key] = len(sums)
+            sums.append((k, key[1][0][0], key[1][1:]))
+        rows[r].append((mag * s0, index[key]))
+    return sums, rows
+
+
 @runtime.data_oriented
 class BlockSparseTerm:
     """f = -A q for a :class:`~tibrick.operators.blocksparse.BlockSparse` A.
@@ -144,6 +172,15 @@ class BlockSparseTerm:
             self.static_off = bool(ctx.static_off)
             if ctx.static_off:
                 self.fast_off = [int(op.col[r, s] - r) if o >= 0 else 0 for s, o in enumerate(op.cross_id[r])]
+        # the dominant class's blocks with nonzeros (the diagonal: slot -1), factorised
+        self.fast_blocks = ([-1] if self.fast_S else []) + [s for s, has in enumerate(self.fast_has)
+                                                            if has and self.fast_C[s]]
+        self.fast_sums, self.fast_rows = factorise([self.fast_S if b < 0 else self.fast_C[b]
+                                                    for b in self.fast_blocks])
+        self.fast_boff = [0 if b < 0 else self.fast_off[b] for b in self.fast_blocks] if self.static_off else []
+        # per block (offset known at compile time, that offset, the slot of coff to read otherwise)
+        self.fast_nbrs = [(b < 0 or self.static_off, 0 if b < 0 or not self.static_off else self.fast_off[b], max(b, 0))
+                          for b in self.fast_blocks]
 
     # ---------------------------------------------------------------- Taichi side
     @ti.func
@@ -166,33 +203,22 @@ class BlockSparseTerm:
     @ti.func
     def force_fast(self, i, c, src: ti.template(), p):
         """``force`` with the dominant class's nonzeros (and, when one class dominates,
-        its neighbour offsets) as compile-time constants."""
-        ui = src[i, p]
-        f = ti.Vector.zero(self.ft, 3)
-        for r, q, val in ti.static(self.fast_S):
-            f[r] -= val * ui[q]
-        for s in ti.static(range(len(self.fast_has))):
-            if ti.static(self.fast_has[s]):
-                j = i
-                if ti.static(self.static_off):
-                    j = i + ti.static(self.fast_off[s])
+        its neighbour offsets) as compile-time constants, factorised (:func:`factorise`:
+        the entries of equal magnitude share a product)."""
+        q = [src[i + (ti.static(off) if ti.static(known) else self.coff[c, slot]), p]
+             for known, off, slot in ti.static(self.fast_nbrs)]
+        S = [q[b0][k] for k, b0, _ in ti.static(self.fast_sums)]
+        for j in ti.static(range(len(self.fast_sums))):
+            for b, sgn in ti.static(self.fast_sums[j][2]):
+                if ti.static(sgn > 0):
+                    S[j] = S[j] + q[b][ti.static(self.fast_sums[j][0])]
                 else:
-                    j = i + self.coff[c, s]
-                uj = src[j, p]
-                for r, q, val in ti.static(self.fast_C[s]):
-                    f[r] -= val * uj[q]
+                    S[j] = S[j] - q[b][ti.static(self.fast_sums[j][0])]
+        f = ti.Vector.zero(self.ft, 3)
+        for r in ti.static(range(3)):
+            for cf, j in ti.static(self.fast_rows[r]):
+                f[r] -= cf * S[j]
         return f
-
-    def lane_plan(self, lanes: int) -> list:
-        """The dominant class's blocks for :meth:`force_lanes` with ``lanes`` lanes: per
-        block with nonzeros (the diagonal first, then the neighbours), (q, r, entries)
-        with the neighbour's offset q lanes + r and its (row, col, value) entries."""
-        out = [(0, 0, self.fast_S)] if self.fast_S else []
-        for s, has in enumerate(self.fast_has):
-            if has and self.fast_C[s]:
-                q, r = divmod(self.fast_off[s], lanes)
-                out.append((q, r, self.fast_C[s]))
-        return out
 
     @ti.func
     def force_lanes(self, g, src: ti.template(), p):
@@ -201,19 +227,28 @@ class BlockSparseTerm:
         Only with static offsets (the integrator checks :attr:`static_off`).  A
         neighbour at offset q L + r is bodies g L + q L + r + l: L consecutive scalars
         from group g + q (lane l + r < L) and g + q + 1, one unaligned vector load
-        (compile-time indices).  Each entry is one L-vector statement, one vector
-        instruction under :func:`tibrick.runtime.vector_codegen`; written as ``x = x -
-        ...`` (a vector ``-=`` does not compile there).  Taichi transforms a kernel's
-        Python AST in every process, so the code is written for few statements and no
-        helper ti.func (about 3 ms a use)."""
+        (compile-time indices).  Each sum and product of :func:`factorise` is one
+        L-vector statement, one vector instruction under
+        :func:`tibrick.runtime.vector_codegen`; written as ``x = x - ...`` (a vector
+        ``-=`` does not compile there).  Taichi transforms a kernel's Python AST in every
+        process, so the code is written for few statements and no helper ti.func (about 3
+        ms a use)."""
         L = ti.static(src.L)
         pp = p * ti.static(int(src.two))
+        q = [[ti.Vector([src.comps[k][g + ti.static((off + lane) // L), pp, ti.static((off + lane) % L)]
+                         for lane in ti.static(range(L))]) for k in ti.static(range(3))]
+             for off in ti.static(self.fast_boff)]
+        S = [q[b0][k] for k, b0, _ in ti.static(self.fast_sums)]
+        for j in ti.static(range(len(self.fast_sums))):
+            for b, sgn in ti.static(self.fast_sums[j][2]):
+                if ti.static(sgn > 0):
+                    S[j] = S[j] + q[b][ti.static(self.fast_sums[j][0])]
+                else:
+                    S[j] = S[j] - q[b][ti.static(self.fast_sums[j][0])]
         f = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
-        for q, r, entries in ti.static(self.lane_plan(src.L)):
-            u = [ti.Vector([src.comps[k][g + q + ti.static(int(lane + r >= L)), pp, ti.static((lane + r) % L)]
-                            for lane in ti.static(range(L))]) for k in ti.static(range(3))]
-            for row, k, val in ti.static(entries):
-                f[row] = f[row] - val * u[k]
+        for r in ti.static(range(3)):
+            for cf, j in ti.static(self.fast_rows[r]):
+                f[r] = f[r] - cf * S[j]
         return ti.Matrix.rows([f[0], f[1], f[2]])
 
 
