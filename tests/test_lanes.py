@@ -116,7 +116,7 @@ def test_lanes_fall_back_to_the_per_body_path_without_static_offsets():
 def test_default_block_is_one_step_a_launch_for_short_runs():
     """``work`` also picks the steps per launch: DEFAULT_BLOCK from BLOCK_MIN_WORK on
     (and when the work is not known), 1 below; a given block is kept."""
-    from tibrick.sim.integrator import BLOCK_MIN_WORK, DEFAULT_BLOCK, default_block
+    from tibrick.sim.plan import BLOCK_MIN_WORK, DEFAULT_BLOCK, default_block
     assert default_block(None) == default_block(BLOCK_MIN_WORK) == DEFAULT_BLOCK
     assert default_block(BLOCK_MIN_WORK / 2) == 1
     runtime.init("cpu", "f64")
@@ -132,7 +132,7 @@ def test_default_layout_takes_lanes_only_for_long_runs():
     """``work`` (bodies x steps) picks the layout when none is given: "lanes" from
     LANES_MIN_WORK on (and when the work is not known), "aos" below it, and never
     where the group path cannot run (the serial path)."""
-    from tibrick.sim.integrator import LANES_MIN_WORK, default_layout
+    from tibrick.sim.plan import LANES_MIN_WORK, default_layout
 
     runtime.init("cpu", "f64")
     model = _model("springs")

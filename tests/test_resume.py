@@ -373,9 +373,9 @@ DETERMINISM = """
 import sys
 from tibrick import runtime
 runtime.init(arch="cpu", threads=int(sys.argv[2]))
-from tibrick.sim import integrator, run
+from tibrick.sim import integrator, plan, run
 from tibrick.sim.system import from_scene
-integrator.SERIAL_BELOW = 0                    # the parallel step kernels, not the serial one
+plan.SERIAL_BELOW = 0                          # the parallel step kernels, not the serial one
 for out in sys.argv[3].split(","):             # one run per directory: "run twice" in one process
     run.run(sys.argv[1], out, quiet=True, render=False)
 # the energy sums of a 1,620-body wall (the ch.4 bricks), 30 times: an atomic sum over 2 threads gave two

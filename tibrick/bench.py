@@ -28,7 +28,7 @@ bricks, 146,570 bodies) unless told otherwise:
   the rate from the difference of a long and a short run (so that the fixed costs
   cancel: both on the layout and steps per launch the long run takes by itself,
   ``scene.layout = "lanes"``, ``scene.steps_per_launch = 3``, where the short one alone
-  would take "aos" and 1, :data:`~tibrick.sim.integrator.LANES_MIN_WORK`), beside the
+  would take "aos" and 1, :data:`~tibrick.sim.plan.LANES_MIN_WORK`), beside the
   kernel rate and scipy.sparse; and the fixed costs of a first run (empty Taichi and
   tibrick caches) and a warm one (the same scene again): build, dt_crit, compilation,
   output writing and the rest (imports, process start), from each run's
@@ -219,7 +219,7 @@ def bandwidth_probe(n_bodies, precision, repeat=5, threads=None) -> dict:
 
 E2E_SCENE = Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml"
 # both runs of a pair on one layout and one number of steps per launch (the long run's own,
-# integrator.DEFAULT_BLOCK): "auto" would give the short run "aos" and 1, and their fixed
+# plan.DEFAULT_BLOCK): "auto" would give the short run "aos" and 1, and their fixed
 # costs would not cancel
 E2E_LAYOUT = "lanes"
 
@@ -264,7 +264,7 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
     a run's wall time less its steps at that rate, split into build, dt_crit, compile
     (warm-up), write and other (process start, imports, sampling set-up, exit) from
     summary.json; "warm" holds the medians over the pairs' short runs."""
-    from .sim.integrator import DEFAULT_BLOCK
+    from .sim.plan import DEFAULT_BLOCK
 
     scene = Path(scene or E2E_SCENE)
     out = {}

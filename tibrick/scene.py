@@ -152,8 +152,8 @@ class SceneInfo:
     name: str = "scene"
     method: str = "rbsm"
     precision: str = "f64"
-    layout: str = "auto"         # the state's device storage (tibrick.sim.integrator.default_layout)
-    steps_per_launch: int | str = "auto"   # steps per kernel launch (tibrick.sim.integrator.default_block)
+    layout: str = "auto"         # the state's device storage (tibrick.sim.plan.default_layout)
+    steps_per_launch: int | str = "auto"   # steps per kernel launch (tibrick.sim.plan.default_block)
 
 
 @dataclass(frozen=True)

@@ -154,7 +154,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="default layout only; no serial/full run")
     ap.add_argument("--json", default=None, help="write all results to this file")
     args = ap.parse_args(argv)
-    from tibrick.sim.integrator import DEFAULT_BLOCK, default_layout
+    from tibrick.sim.plan import DEFAULT_BLOCK, default_layout
     from tibrick.vocab import LAYOUTS
 
     block = args.block or DEFAULT_BLOCK

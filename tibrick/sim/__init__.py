@@ -3,8 +3,10 @@
 * :mod:`~tibrick.sim.system`: :class:`System` (bodies + terms + pulses), the RBSM
   terms, and the one scene -> system path;
 * :mod:`~tibrick.sim.terms`: force terms (block-sparse, diagonal damping);
-* :mod:`~tibrick.sim.state`, :mod:`~tibrick.sim.classes`, :mod:`~tibrick.sim.integrator`:
-  the device state, body classes and velocity Verlet;
+* :mod:`~tibrick.sim.classes`, :mod:`~tibrick.sim.plan`: body classes, and what an
+  integrator compiles for a system (decided on the host);
+* :mod:`~tibrick.sim.state`, :mod:`~tibrick.sim.integrator`: the device state and
+  velocity Verlet;
 * :mod:`~tibrick.sim.excite`, :mod:`~tibrick.sim.sampling`: pulses and initial
   states; strips and probes gathered on the device;
 * :mod:`~tibrick.sim.run`: a scene in, a run directory out.

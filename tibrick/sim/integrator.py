@@ -35,7 +35,10 @@ input and output of :mod:`tibrick.sim.stateio`: set_state, checkpoint, restore, 
 read-outs of u, v and a, and the forces at a given u).
 
 Bodies are compressed into classes (:mod:`tibrick.sim.classes`); the dominant
-class's blocks are compiled in as constants.  Prescribed DOFs
+class's blocks are compiled in as constants.  Those choices, the state's layout and the
+steps per launch are made on the host first (:func:`tibrick.sim.plan.plan`, the
+integrator's :attr:`Integrator.plan`); the integrator allocates and compiles what they
+ask for.  Prescribed DOFs
 (:class:`tibrick.sim.excite.PulseTable`) are set to f(t) every step; fixed
 bodies are never updated and stay at zero.
 
@@ -52,7 +55,6 @@ E(t) - E(0) + dissipated = work_base (docs/ground.md derives it).
 """
 
 import contextlib
-import copy
 import math
 import time
 
@@ -61,60 +63,17 @@ import taichi as ti
 
 from .. import runtime
 from ..errors import InputError, NumericalError
-from .classes import FAST, FIXED, PRESCRIBED, body_classes, dominant
+from .classes import FAST, FIXED, PRESCRIBED
 from .energy import EnergyAccounting
 from .excite import GroundTable, PulseTable
 from .lanes import LanesPath, fast_groups
+from .plan import (BLOCK_MIN_WORK, DEFAULT_BLOCK, DEFAULT_LAYOUT, LANES_MIN_WORK, SERIAL_BELOW,  # noqa: F401
+                   default_block, default_layout, plan)
 from .state import State
 from .stateio import StateIO
 from .terms import Context
 from .upload import Upload
 
-# the state's layout: "lanes" on the CPU's parallel path (groups of the dominant class
-# stepped 4 (f64) or 8 (f32) bodies wide, tibrick.sim.state.LANES: docs/performance.md,
-# "Vector codegen"), this elsewhere
-DEFAULT_LAYOUT = "aos"
-
-
-# "lanes" is chosen for runs of at least this many body-steps: its kernels take longer to
-# transform (0.3 s more in every process on the Zen 3, 0.12 s on the Zen 5) and to compile
-# (the README main job's first run 16.1 s against 11.2 s on "aos"), which 1.2 to 1.3 x faster
-# steps repay after about 1.5 s of stepping on "aos" (7e7 to 2.5e8 body-steps/s)
-LANES_MIN_WORK = 1.5e8
-
-
-def default_layout(arch: str, lanes_ok: bool, work: float | None = None) -> str:
-    """The layout an integrator takes when none is given (DEFAULT_LAYOUT): "lanes" on
-    the CPU when its group path can run (``lanes_ok``: the parallel path, one dominant
-    class with static offsets, every force term with ``force_lanes``) and the run is
-    long enough to repay its compilation (``work``, bodies x steps, at least
-    :data:`LANES_MIN_WORK`; None: unknown, taken as long)."""
-    long_enough = work is None or work >= LANES_MIN_WORK
-    return "lanes" if arch == "cpu" and lanes_ok and long_enough else DEFAULT_LAYOUT
-
-
-# steps per launch of the parallel kernel: each costs its AST transform in every process
-# (0.14 s a step); measured against 4 (50 interleaved repetitions, ch. 4 wall): plain
-# stepping 0.994 x, the default outputs' 10-step chunks 0.977 x (an energy step and three
-# launches of 3, no odd step), the warm-up 0.46 s against 0.66 s; 2 cost 7 % more stepping
-DEFAULT_BLOCK = 3
-# ... but a short run is better off with one step a launch: its step kernels are then two
-# copies of the step (the launch of one step and the energy step) instead of four, 0.3 to
-# 0.6 s less transform and cache load in every warm process (Zen 3, ch. 4 wall, 200-step
-# runs), for 1 % slower stepping on "aos" (0.99 x, quartiles 0.91 to 1.06: the default
-# outputs' 10-step chunks, interleaved in one process) and 7 to 10 % on "lanes"; measured,
-# it pays up to about the work where "lanes" starts to (one threshold for both)
-BLOCK_MIN_WORK = LANES_MIN_WORK
-
-
-def default_block(work: float | None = None) -> int:
-    """Steps per launch of the parallel kernel for a run of ``work`` body-steps
-    (bodies x steps; None: unknown, taken as long): :data:`DEFAULT_BLOCK` from
-    :data:`BLOCK_MIN_WORK` on, 1 below."""
-    return DEFAULT_BLOCK if work is None or work >= BLOCK_MIN_WORK else 1
-
-
-SERIAL_BELOW = 10000       # bodies (CPU): below this, one serial kernel runs all the steps
 @runtime.data_oriented
 class Integrator(StateIO, LanesPath, EnergyAccounting):
     """One simulation of a system: its state, and velocity Verlet over its terms.
@@ -145,65 +104,33 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
                  block: int | None = None, serial: bool | None = None, threads: int | None = None,
                  fast: bool = True, block_dim: int = 0, t_max: float | None = None,
                  fuse_energy: bool | None = None, work: float | None = None):
-        if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
-            raise InputError(f"dt must be a positive number, got {dt!r}")
-        if block is not None and (not isinstance(block, (int, np.integer)) or block < 1):
-            raise InputError(f"block must be an integer >= 1 or None, got {block!r}")
         self.settings = runtime.ensure(arch, precision, threads)
         self._gen = runtime.generation()
+        # the compile-time choices, on the host (tibrick.sim.plan): what the kernels read of them
+        pl = self.plan = plan(system, dt, self.settings["arch"], layout=layout, block=block, serial=serial,
+                              fast=fast, fuse_energy=fuse_energy, work=work)
         self.system = system
         self.model = model = system.model
-        self.dt = float(dt)
+        self.dt = pl.dt
         self.dt_crit = None if dt_crit is None else float(dt_crit)
         if self.dt_crit is not None and self.dt > self.dt_crit and not allow_unstable:
             raise NumericalError(f"dt = {self.dt:.6g} s is above dt_crit = {self.dt_crit:.6g} s: "
                                  "velocity Verlet would be unstable")
-        self.block = default_block(work) if block is None else int(block)
-        self.block_dim = int(block_dim)
-        self.N = n = model.n_bodies
-        on_cpu = self.settings["arch"] == "cpu"
+        self.block, self.block_dim = pl.block, int(block_dim)
+        self.N = n = pl.n
         # the norm's reduction runs in one thread on the CPU, body 0 first: an atomic sum over
         # threads adds in a different order each time (docs/simulator.md, determinism); the
         # energies use fixed-order block partial sums instead (eparts)
-        self.serial_reduce = on_cpu
-        self.serial = (on_cpu and n < SERIAL_BELOW) if serial is None else bool(serial)
+        self.serial_reduce, self.serial = pl.serial_reduce, pl.serial
         self.ft = runtime.float_type()
         self.npf = runtime.np_float()
-
-        terms = tuple(copy.copy(t) for t in system.terms)     # set up per integrator: a system may serve several
-        self.stiff = [t for t in terms if t.kind == "stiffness"]
-        self.damp = [t for t in terms if t.kind == "damping"]
-        self.diag = [t for t in terms if t.kind == "diagonal"]
-        self.dissipative = self.damp + self.diag
+        self.stiff, self.damp, self.diag, self.dissipative = pl.stiff, pl.damp, pl.diag, pl.dissipative
         self.pre = []                                    # stiffness terms with a pass 1 (after setup)
-        names = [t.name for t in self.dissipative]
-        if len(set(names)) != len(names):
-            raise InputError(f"dissipative terms need distinct names, got {names}")
-        self.diag_beta = [tuple(0.5 * r * self.dt for r in t.rate) for t in self.diag]
-        self.beta = tuple(sum(b[k] for b in self.diag_beta) for k in range(3))
+        self.diag_beta, self.beta = pl.diag_beta, pl.beta
+        tab = pl.classes
+        self.has_fast, self.fast_invm, self.n_classes = pl.has_fast, pl.fast_invm, pl.n_classes
 
-        flags = model.fixed.astype(np.int32) * FIXED
-        for p in system.pulses:
-            flags[p.body] |= PRESCRIBED
-        classed = [t for t in terms if hasattr(t, "signature")]
-        tab = body_classes(flags, model.mass_diag(), [t.signature() for t in classed])
-        dom = dominant(tab, [t.op_signature for t in classed], n) if fast else None
-        self.has_fast = dom is not None
-        fast_rep, static_off = None, False
-        if self.has_fast:
-            fast_classes, fast_rep, static_off = dom
-            tab["flags"][fast_classes] |= FAST
-            self.fast_invm = [float(1.0 / v) for v in model.mass_diag()[fast_rep]]
-        self.n_classes = len(tab["flags"])
-
-        # the "lanes" state's group path: groups of L bodies all of the one dominant class
-        # (static offsets) step with L-wide arithmetic (_kick_drift_lanes), the others body
-        # by body; every force term must have force_lanes
-        lanes_ok = bool(self.has_fast and static_off and not self.serial
-                        and all(hasattr(t, "force_lanes") for t in self.stiff + self.damp))
-        if layout is None:
-            layout = default_layout(self.settings["arch"], lanes_ok, work)
-        self.state = State(n, self.dt, self.ft, self.npf, two_w=bool(self.damp), layout=layout)
+        self.state = State(n, self.dt, self.ft, self.npf, two_w=bool(self.damp), layout=pl.layout)
         # the set-up tables of the integrator, its terms, pulses and ground table (and of
         # samplers given it), written by one kernel at the first launch (tibrick.sim.upload)
         self.upload = Upload()
@@ -213,14 +140,11 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         self.ground = None if ground is None else GroundTable(ground, self.dt, self.ft, t_max, self.upload)
         self.has_ground = self.ground is not None
         if self.has_ground:
-            if system.pulses:
-                raise InputError("ground motion and pulses together are not supported: a pulse's DOF "
-                                 "would be prescribed relative to the moving base")
             self.base = ground.base_bodies(model)
             self.m_total = float(model.mass_diag()[:, 0].sum())
-        ctx = Context(n=n, ft=self.ft, npf=self.npf, cls=tab["cls"], rep=tab["rep"], fast_rep=fast_rep,
-                      static_off=static_off, upload=self.upload)
-        for t in terms:
+        ctx = Context(n=n, ft=self.ft, npf=self.npf, cls=tab["cls"], rep=tab["rep"], fast_rep=pl.fast_rep,
+                      static_off=pl.static_off, upload=self.upload)
+        for t in pl.terms:
             t.setup(ctx)
         self.pre = [t for t in self.stiff if getattr(t, "n_pre", 0) > 0]
         self.Q = None                                    # forces(u) input, made on first use
@@ -235,29 +159,26 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         self._init_energy(n)
         # on the CPU the energy of step n is summed in the launch that steps n -> n + 1
         # (advance(..., energy=True)): the forces are computed once for both
-        self.fuse_energy = (on_cpu and not self.serial) if fuse_energy is None else \
-            (bool(fuse_energy) and not self.serial)
+        self.fuse_energy = pl.fuse_energy
         self._fused = None
-        mass = model.mass_diag()[tab["rep"]]
-        invm = np.where(tab["flags"][:, None] & FIXED, 0.0, 1.0 / mass)
-        self.lanes_path = bool(layout == "lanes" and lanes_ok and not self.pre)
+        self.lanes_path = bool(pl.layout == "lanes" and pl.lanes_ok and not self.pre)
         # the step kernels of the group path compile with Taichi's vectors kept as LLVM
         # vectors (one AVX2 instruction per L-vector statement); everything else scalarised
         self._codegen = runtime.vector_codegen if self.lanes_path else contextlib.nullcontext
-        self.n_groups = self.state.groups if layout == "lanes" else 0
+        self.n_groups = self.state.groups if pl.layout == "lanes" else 0
         self.n_items = self.n_groups if self.lanes_path else n      # what a step kernel's loop runs over
         gfast = np.zeros(1, np.int32)
         if self.lanes_path:
             gfast = fast_groups(tab["flags"][tab["cls"]] == FAST, self.state.lanes, self.n_groups)
-            self.fast_mass = [float(self.npf(v)) for v in model.mass_diag()[fast_rep]]   # as cmass holds it
+            self.fast_mass = [float(self.npf(v)) for v in model.mass_diag()[pl.fast_rep]]   # as cmass holds it
         self.gfast = ti.field(ti.i32, shape=len(gfast))
         self.fast_groups = int(gfast.sum()) if self.lanes_path else 0
         up = self.upload                     # written at the first launch (_check_live)
         up.put(self.state.tag, tab["cls"])
         up.put(self.X, model.x)
         up.put(self.cflag, tab["flags"])
-        up.put(self.cinvm, invm)
-        up.put(self.cmass, mass)
+        up.put(self.cinvm, pl.invm)
+        up.put(self.cmass, pl.mass)
         up.put(self.gfast, gfast)
         self.wall_s = 0.0
         self.body_steps = 0
