@@ -114,8 +114,8 @@ def snap_offset(d: np.ndarray, scale: float) -> np.ndarray:
     neighbours (the left and the right one, the four half-brick ones of a running bond)
     have exactly mirrored offsets, hence exactly mirrored contacts and pair operators,
     entry for entry in magnitude (the compiled-in blocks of the dominant class share
-    their products then: :meth:`tibrick.sim.terms.BlockSparseTerm.force_plan`).  The
-    rounding is odd (``snap_offset(-d) = -snap_offset(d)``)."""
+    their products then: :func:`tibrick.sim.terms.factorise`).  The rounding is odd
+    (``snap_offset(-d) = -snap_offset(d)``)."""
     scale = float(scale)
     return np.round(np.asarray(d, float) / scale, SNAP_DECIMALS) * scale
 

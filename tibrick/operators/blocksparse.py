@@ -107,8 +107,8 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
 
     Packings of :func:`tibrick.diskcache.sized` keep the result in
     :mod:`tibrick.diskcache`, keyed by the arguments and this module's source: the
-    ch. 4 wall's springs (146,570 bodies, 438,169 pairs) load in 15 to 20 ms with the
-    key instead of 36 to 96 ms, the same arrays (``tests/test_blocksparse.py``).
+    ch. 4 wall's springs (146,570 bodies, 438,169 pairs) take about 25 ms with the key
+    instead of 36 to 96 ms, the same arrays (``tests/test_terms.py``).
     """
     from .. import diskcache
 

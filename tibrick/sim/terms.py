@@ -80,11 +80,11 @@ def factorise(blocks: list) -> tuple[list, list]:
 
     Returns (sums, rows): sums [(k_j, b_j, rest_j)], S_j = q_{b_j}[k_j] + sum_{(b, s) in
     rest_j} s q_b[k_j] (the members in block order, the first one's sign +1); rows
-    [[(c_rj, j), ...] for r in 0, 1, 2].  Exact in
-    exact arithmetic; in floating point each S_j adds before it multiplies.  The
-    mirror-image neighbours of a lattice have equal magnitudes exactly
-    (:func:`tibrick.geometry.lattice.snap_offset`): the running bond's 41 products of a
-    brick's force are 15 products and 26 additions then."""
+    [[(c_rj, j), ...] for r in 0, 1, 2].  Exact in exact arithmetic; in floating point
+    each S_j adds before it multiplies.  The mirror-image neighbours of a box lattice
+    have equal magnitudes exactly (:func:`tibrick.geometry.lattice.snap_offset`): the
+    running bond's 41 products of a brick's force are 15 products and 26 additions then
+    (the lanes step in f64 0.79x to 0.88x the time, docs/performance.md)."""
     groups: dict = {}
     for b, entries in enumerate(blocks):
         for r, k, v in entries:
@@ -205,6 +205,7 @@ class BlockSparseTerm:
         """``force`` with the dominant class's nonzeros (and, when one class dominates,
         its neighbour offsets) as compile-time constants, factorised (:func:`factorise`:
         the entries of equal magnitude share a product)."""
+        # (a static conditional expression: Taichi builds both sides and keeps one)
         q = [src[i + (ti.static(off) if ti.static(known) else self.coff[c, slot]), p]
              for known, off, slot in ti.static(self.fast_nbrs)]
         S = [q[b0][k] for k, b0, _ in ti.static(self.fast_sums)]
