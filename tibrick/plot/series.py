@@ -61,7 +61,7 @@ def prepare(n_panels: int, width: float = 10.0, height: float = ENERGY_PANEL_H, 
     each on the project's machine, at the drawing's first layout otherwise).  The drawing
     that takes it gives the same bytes as with a new figure: the ticks it does not use
     are not drawn, and every tick takes the later tick settings (``grid``, the shared
-    axis's hidden labels) as the first one does (``tests/test_plot_worker.py``)."""
+    axis's hidden labels) as the first one does (``tests/test_timeseries.py``)."""
     made = _new_figure(n_panels, width, height, dpi)
     for ax in made[2]:
         ax.xaxis.get_major_ticks(READY_TICKS)
