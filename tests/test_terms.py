@@ -213,6 +213,57 @@ def test_strips_sampled_beside_the_probes_in_their_launch(wall):
         probes.sample(sim.state, sim, also=strips)        # (full)
 
 
+def _same_energies(a, b):
+    """The same energies to round-off (another kernel: on "lanes" LLVM packs them otherwise)."""
+    scale = max(abs(a["total"]), abs(a["potential"]), 1e-300)
+    for k in ("kinetic_u", "kinetic_theta", "potential", "total", "dissipated", "angular_momentum"):
+        assert a[k] == pytest.approx(b[k], rel=1e-12, abs=1e-12 * scale), k
+
+
+@pytest.mark.parametrize("layout", ["aos", "lanes"])
+def test_samples_taken_in_the_energy_steps_launch(layout):
+    """``Integrator.attach_samples`` and ``advance(..., energy=True, sample=)`` /
+    ``energy(sample=)``: the probes' u and a_n and the strips' u of the starting step, in
+    the energy step's launch, equal those of their own launch (to round-off: another
+    kernel), a reserved row not taken yet holds nothing, and the per-probe kernel is
+    never launched; the energies are the same."""
+    runtime.init("cpu", "f64")
+    m = build_wall("running_bond", 40, 30, **BRICK)
+    rng = np.random.default_rng(9)
+    u0 = 1e-6 * rng.standard_normal((m.n_bodies, 3))
+    pw = sp.csr_matrix((np.ones(2), ([0, 1], [3, 611])), shape=(2, m.n_bodies))
+    sw = sp.random(5, m.n_bodies, density=0.05, random_state=4, format="csr")
+    fused = Integrator(System(m, rbsm_terms(m)), 1e-7, serial=False, layout=layout)
+    alone = Integrator(System(m, rbsm_terms(m)), 1e-7, serial=False, layout=layout)
+    probes, strips = DeviceSampler(pw, 4, accelerations=True), DeviceSampler(sw, 4)
+    p_ref, s_ref = DeviceSampler(pw, 4, accelerations=True), DeviceSampler(sw, 4)
+    fused.attach_samples(probes, strips)
+    for sim in (fused, alone):
+        sim.set_state(u0)
+        sim.warm_up()
+    launched = []
+    fused._k_accel_rows = lambda *a: launched.append(a)
+    for due in (True, False, True):
+        rows = probes.reserve(also=strips, also_due=due)
+        assert not np.any(rows[0]) and not np.any(rows[1])
+        fused.advance(7, energy=True, sample=rows)
+        p_ref.sample(alone.state, alone, also=s_ref, also_due=due)
+        alone.advance(7, energy=True)
+        _same_energies(fused.energy_before(), alone.energy_before())
+    e = fused.energy(sample=probes.reserve(also=strips))
+    p_ref.sample(alone.state, alone, also=s_ref)
+    _same_energies(e, alone.energy())
+    assert not launched and probes.count == p_ref.count == 4 and strips.count == s_ref.count == 3
+    scale = np.abs(p_ref.accelerations()).max()
+    np.testing.assert_allclose(probes.accelerations(), p_ref.accelerations(), rtol=1e-12, atol=1e-13 * scale)
+    np.testing.assert_allclose(probes.to_numpy(), p_ref.to_numpy(), rtol=1e-12, atol=1e-24)
+    np.testing.assert_allclose(strips.to_numpy(), s_ref.to_numpy(), rtol=1e-12, atol=1e-24)
+    with pytest.raises(ValueError):
+        fused.attach_samples(strips, probes)                # probes with accelerations, strips without
+    with pytest.raises(ValueError):
+        fused.advance(3, sample=DeviceSampler(pw, 1, accelerations=True).reserve())   # it needs the energy step
+
+
 def test_block_sparse_operator_equals_its_scipy_form(wall):
     """from_pairs of the contact springs = the reference assembly contact by contact;
     matvec = the CSR product."""

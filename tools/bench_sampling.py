@@ -35,13 +35,14 @@ clock = time.process_time if args.threads == 1 else time.perf_counter
 sc = load("scenes/thesis_ch4_wall.toml", ["wall.nx=338", "wall.ny=433"])
 setup = from_scene(sc)
 sim = Integrator(setup.system, 1e-6, **({"layout": args.layout} if args.layout else {}))
-sim.set_state(setup.u0)
-sim.warm_up()
 ti = runtime.taichi()
 w_p = Rows.from_coo(np.ones(2), np.arange(2), [5, 77], (2, sim.N))
-probes = DeviceSampler(w_p, 100000, accelerations=True)
+probes = DeviceSampler(w_p, 1000000, accelerations=True)
 mats = [strip_weights(setup.model, setup.lattice, setup.source, d, 3)[1] for d in ("horizontal", "vertical")]
-strips = DeviceSampler(Rows.vstack(mats), 100000)
+strips = DeviceSampler(Rows.vstack(mats), 1000000)
+sim.attach_samples(probes, strips)           # as tibrick run: the samples in the energy step's launch
+sim.set_state(setup.u0)
+sim.warm_up()
 
 
 def plain():
@@ -60,10 +61,20 @@ def energy():
 
 
 def default():
+    rows = probes.reserve(also=strips)            # as tibrick run: taken in the next energy step's launch
+    for _ in range(4):
+        sim.advance(10, check=False, energy=True, sample=rows)
+        sim.energy_before()
+        rows = probes.reserve(also=strips)
+    probes.count -= 1                             # (the last reservation: not taken)
+    strips.count -= 1
+
+
+def own_launch():
     for _ in range(4):
         sim.advance(10, check=False, energy=True)
         sim.energy_before()
-        probes.sample(sim.state, sim, also=strips)    # as tibrick run: the strips in the probes' launch
+        probes.sample(sim.state, sim, also=strips)    # the strips in the probes' launch
 
 
 def two_launches():
@@ -76,6 +87,7 @@ def two_launches():
 
 loops = {"plain stepping (40 steps a call)": plain, "10-step chunks, nothing sampled": chunks,
          "10-step chunks, fused energy": energy, "default outputs (energy, probes, strips)": default,
+         "the same, probes and strips in a launch of their own": own_launch,
          "the same, probes and strips in two launches": two_launches}
 for f in loops.values():
     f()

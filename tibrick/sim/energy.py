@@ -214,7 +214,7 @@ class EnergyAccounting:
         out["work_base"] = w_rel + cross - self._gref
         out["work_inertial_relative"] = w_rel
 
-    def energy(self) -> dict:
+    def energy(self, sample=None) -> dict:
         """Energies (J) and momenta at the current step.
 
         Keys: kinetic_u, kinetic_theta, potential (of every stiffness term), total
@@ -224,8 +224,14 @@ class EnergyAccounting:
 
         Reduced without atomics: per-block partial sums in a fixed order, so the
         same state gives the same bits with any number of threads.
+
+        ``sample``: also the attached samplers' sample of this step into these record
+        rows, in the same launch (:meth:`Integrator.attach_samples`; only where the
+        energy is fused, :attr:`fuse_energy`).
         """
         if not self.fuse_energy:
+            if sample is not None:
+                raise ValueError("energy(sample=) needs the fused energy step (fuse_energy)")
             return self.energy_by_kernel()
         self._check_live()
         # a step that commits nothing (its u, w go to the buffer the state does not read,
@@ -233,7 +239,7 @@ class EnergyAccounting:
         # compiles no energy kernel of its own
         st = self.state
         with self._codegen():
-            self._step1()(st.t0 + st.step * self.dt, st.parity, 2, self._eout, self.n_eblk)
+            self._step1(st.t0 + st.step * self.dt, st.parity, 2, self.n_eblk, sample)
         return self._energy_dict(self._energy_sums(), self.t)
 
     def energy_by_kernel(self) -> dict:

@@ -157,6 +157,10 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         self.cmass = ti.field(self.ft, shape=(self.n_classes, 3))
         self.norm = ti.field(ti.f64, shape=())              # |u|^2 + |w|^2 (check_finite)
         self._init_energy(n)
+        # the rows the energy step gathers a sample of (attach_samples): none yet, a CSR of no rows
+        self._no_rows = (ti.field(ti.i32, shape=1), ti.field(ti.i32, shape=1), ti.field(self.ft, shape=1))
+        self._rows = self._no_rows + self._no_rows
+        self._no_out = np.zeros((1, 3), self.npf)
         # on the CPU the energy of step n is summed in the launch that steps n -> n + 1
         # (advance(..., energy=True)): the forces are computed once for both
         self.fuse_energy = pl.fuse_energy
@@ -356,7 +360,10 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
                     self._step_body(i, (p0 + s) % 2, t0 + (s + 1) * self.dt, False)
 
     @ti.kernel
-    def _k_step1(self, t0: ti.f64, p0: ti.i32, want: ti.i32, eout: ti.types.ndarray(), nb: ti.i32):
+    def _k_step1(self, t0: ti.f64, p0: ti.i32, want: ti.i32, eout: ti.types.ndarray(), nb: ti.i32,
+                 indptr: ti.template(), col: ti.template(), wt: ti.template(), sptr: ti.template(),
+                 scol: ti.template(), swt: ti.template(), aout: ti.types.ndarray(), uout: ti.types.ndarray(),
+                 sout: ti.types.ndarray(), na_on: ti.i32, ns: ti.i32):
         """One step, over blocks of :attr:`eblock` bodies; when ``want`` != 0 it also
         writes the energies of its starting step into :attr:`eparts` (each block summed
         in body order by one thread, from the forces the step computes anyway:
@@ -365,8 +372,14 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         odd step of a chunk, one less kernel to compile than a one-step :meth:`_k_par`,
         though slower: 0.70x a :meth:`_k_par` step's rate on ``aos``, 0.80x on ``lanes``
         (ch. 4 wall, measured); a default 2000-step run has 55 odd steps.  ``nb``: the
-        blocks stepped, all (:attr:`n_eblk`) or none for :meth:`warm_up`."""
+        blocks stepped, all (:attr:`n_eblk`) or none for :meth:`warm_up`.
+
+        First, the sample of the starting step (:meth:`attach_samples`' rows, the
+        template arguments): the probes' a_n and u_n into ``aout``, ``uout`` when ``na_on``
+        = 1, and ``ns`` rows of the strips' u_n into ``sout`` (:meth:`_gather_rows`, as
+        :meth:`sample_accelerations` gathers them in a launch of their own)."""
         self._prepass(self.state.U, p0)
+        self._gather_rows(t0, p0, indptr, col, wt, aout, uout, True, sptr, scol, swt, sout, na_on, ns)
         for b in range(nb):
             acc = ti.Vector.zero(ti.f64, self.n_e)
             if ti.static(self.lanes_path):      # blocks of whole groups: eblock is a multiple of L
@@ -421,13 +434,38 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
             lp = self._launchers[("par", nsub)] = runtime.Launcher(self._k_par, 0.0, 0, nsub, 0)
         return lp
 
-    def _step1(self) -> "runtime.Launcher":
-        """:meth:`_k_step1` as a :class:`~tibrick.runtime.Launcher`: called (t0, p0, want,
-        eout, nb)."""
-        lp = self._launchers.get("step1")
+    def attach_samples(self, probes=None, strips=None) -> None:
+        """The :class:`~tibrick.sim.sampling.DeviceSampler` s whose rows the energy step
+        gathers when a launch asks for a sample (``advance(..., sample=)``,
+        ``energy(sample=)``): ``probes`` with accelerations, ``strips`` of u only (None:
+        none).  Their tables are the energy step's template arguments: attach before
+        :meth:`warm_up` (after it, the next energy step compiles once more)."""
+        if probes is not None and not probes.with_accel:
+            raise ValueError("attach_samples: the probes' sampler records accelerations")
+        if strips is not None and strips.with_accel:
+            raise ValueError("attach_samples: the strips' sampler records u only")
+        no = self._no_rows
+        self._rows = ((probes.indptr, probes.col, probes.w) if probes is not None else no) + \
+                     ((strips.indptr, strips.col, strips.w) if strips is not None and strips.n_rows else no)
+
+    def _step1(self, t0: float, p0: int, want: int, nb: int, sample=None) -> None:
+        """A launch of :meth:`_k_step1` (a :class:`~tibrick.runtime.Launcher`, made at its
+        first use, inside the codegen context, for the attached rows); ``sample``: (aout,
+        uout, sout) record rows of the attached samplers to fill (sout None: no strips
+        this time), or None."""
+        rows = self._rows
+        key = ("step1", *map(id, rows))
+        lp = self._launchers.get(key)
+        no = self._no_out
         if lp is None:
-            lp = self._launchers["step1"] = runtime.Launcher(self._k_step1, 0.0, 0, 0, self._eout, 0)
-        return lp
+            lp = self._launchers[key] = runtime.Launcher(self._k_step1, 0.0, 0, 0, self._eout, 0, *rows, no, no, no,
+                                                         0, 0, keep=rows)
+        if sample is None:
+            lp(t0, p0, want, self._eout, nb, no, no, no, 0, 0)
+        else:
+            aout, uout, sout = sample
+            lp(t0, p0, want, self._eout, nb, aout, uout, no if sout is None else sout, 1,
+               0 if sout is None else rows[3].shape[0] - 1)
 
     def warm_up(self) -> float:
         """Compile and load the step kernels before the clock starts, so that
@@ -446,7 +484,7 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         else:
             with self._codegen():
                 if self.fuse_energy:
-                    self._step1()(self.t, st.parity, 0, self._eout, 0)
+                    self._step1(self.t, st.parity, 0, 0)
                 self._par(self.block)(self.t, st.parity, 0)
                 if not self.fuse_energy and self.block != 1:
                     self._par(1)(self.t, st.parity, 0)
@@ -455,19 +493,23 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         self.body_steps = 0
         return time.perf_counter() - t0
 
-    def advance(self, n_steps: int, check: bool = True, energy: bool = False) -> None:
+    def advance(self, n_steps: int, check: bool = True, energy: bool = False, sample=None) -> None:
         """Advance ``n_steps`` steps; then (``check``) raise NumericalError if any
         displacement or velocity is not finite (one reduction).
 
         ``energy``: also take the energies of the starting step, for
         :meth:`energy_before` (on the CPU's parallel path they are summed in the first
         step's launch, from the forces that step computes anyway; otherwise
-        :meth:`energy` runs first)."""
+        :meth:`energy` runs first).  ``sample``: with them, the attached samplers'
+        sample of the starting step into these record rows, in the same launch
+        (:meth:`_step1`; only where the energy is fused, :attr:`fuse_energy`)."""
         self._check_live()
         n_steps = int(n_steps)
         if n_steps < 0:
             raise InputError(f"n_steps must be >= 0, got {n_steps}")
         fused = bool(energy) and self.fuse_energy and n_steps > 0
+        if sample is not None and not fused:
+            raise ValueError("advance(sample=) needs the fused energy step (energy=True, fuse_energy, n_steps > 0)")
         if energy and not fused:
             self._fused = self.energy()
         st = self.state
@@ -485,7 +527,7 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
             done = 0
             with self._codegen():
                 if fused:
-                    self._step1()(st.t0 + st.step * self.dt, st.parity, 1, self._eout, self.n_eblk)
+                    self._step1(st.t0 + st.step * self.dt, st.parity, 1, self.n_eblk, sample)
                     done = 1
                 par = self._par(b) if n_steps - done >= b else None
                 while n_steps - done >= b:
@@ -493,8 +535,7 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
                     done += b
                 while done < n_steps:              # (on a GPU the block loop is the slower one)
                     if self.fuse_energy:
-                        self._step1()(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self._eout,
-                                      self.n_eblk)
+                        self._step1(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, 0, self.n_eblk)
                     else:
                         self._par(1)(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, self.n_items)
                     done += 1

@@ -424,6 +424,11 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
             mats.append(mat)
         strip_sampler = DeviceSampler(Rows.vstack(mats), sum(1 for ev in events if ev % s_every == 0),
                                       upload=sim.upload)
+    # the probes' and strips' samples are taken in the energy step's launch where it is fused
+    # (one launch fewer a sample; the per-probe kernel is then never loaded in a run)
+    fuse_samples = sim.fuse_energy and probe_sampler is not None
+    if fuse_samples:
+        sim.attach_samples(probe_sampler, strip_sampler)
     # the samplers' tables are queued with the integrator's: set_state's launch writes them all
     sim.set_state(setup.u0)
     warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
@@ -547,11 +552,15 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     # the step, Integrator.advance(energy=True)), except at the last step and at checkpoints;
     # a run stopped by a signal leaves it due, and its resumed run takes it the same way
     energy_due = bool(ck_meta.get("energy_due", False)) if ck_meta is not None else False
+    # the probes' (and strips') sample of a step whose energy is taken later goes with it: the
+    # record rows reserved at that step, filled by the energy step's launch (fuse_samples)
+    pending = None
     for ev in events:
         if ev < start or (ev == start and ck_meta is not None):
             continue                                 # done before the checkpoint
         if ev > step:
-            sim.advance(ev - step, check=False, energy=energy_due)
+            sim.advance(ev - step, check=False, energy=energy_due, sample=pending)
+            pending = None
             if energy_due:
                 take_energy(sim.energy_before())
                 energy_due = False
@@ -562,20 +571,24 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         stop = ctx.stop is not None and ctx.stop.signum is not None and ev < n_steps
         if ev % watchdog.EVERY == 0 or ev == n_steps or due_ck or stop:
             guard()
-        if ev % e_every == 0 or ev == n_steps:
-            if ev < n_steps and not due_ck:
-                energy_due = True
-            else:
-                take_energy(sim.energy())
         strip_due = strip_sampler is not None and ev % s_every == 0
         if strip_due:
             strip_t.append(sim.t)
+        rows = None
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
-            # u_n and a_n of the probe bodies, and the strips when due, in one launch
-            probe_sampler.sample(sim.state, sim, also=strip_sampler, also_due=strip_due)
+            if fuse_samples and not stop:        # in the energy step's launch (now or the next one)
+                rows = probe_sampler.reserve(also=strip_sampler, also_due=strip_due)
+            else:                                # u_n and a_n of the probes, and the strips when due, in one launch
+                probe_sampler.sample(sim.state, sim, also=strip_sampler, also_due=strip_due)
         elif strip_due:
             strip_sampler.sample(sim.state)
+        if ev % e_every == 0 or ev == n_steps:
+            if ev < n_steps and not due_ck:
+                energy_due = True
+                pending = rows
+            else:
+                take_energy(sim.energy(sample=rows))
         if ev in snap_steps or ev in anim_steps or (full_field and ev % s_every == 0):
             if ev in snap_steps:
                 u, v = sim.snapshot()

@@ -154,6 +154,27 @@ class DeviceSampler:
             for d in ti.static(range(3)):
                 out[r, d] = acc[d]
 
+    def reserve(self, also: "DeviceSampler | None" = None, also_due: bool = True) -> tuple:
+        """The record rows of the next sample, counted now, for a launch of the
+        integrator's energy step to fill (:meth:`Integrator.attach_samples
+        <tibrick.sim.integrator.Integrator.attach_samples>` with this sampler, and
+        ``also`` as its strips): (aout, uout, sout), sout None when ``also`` is not due
+        (or has no rows).  Until that launch the rows hold nothing."""
+        if not self.with_accel:
+            raise ValueError("reserve: a sampler with accelerations (the probes)")
+        if self.count >= self.n_samples:
+            raise IndexError(f"sampler full ({self.n_samples} samples)")
+        sout = None
+        if also is not None and also_due:
+            if also.count >= also.n_samples:
+                raise IndexError(f"sampler full ({also.n_samples} samples)")
+            if also.n_rows:
+                sout = also._u[also.count]
+            also.count += 1
+        rows = (self._a[self.count], self._u[self.count], sout)
+        self.count += 1
+        return rows
+
     def sample(self, state, integrator=None, also: "DeviceSampler | None" = None, also_due: bool = True) -> None:
         """Record W @ u of the state's current step (its few rows only reach the host), and W @ a_n with
         ``accelerations`` (``integrator``: the :class:`~tibrick.sim.integrator.Integrator`

@@ -48,7 +48,7 @@ class StateIO:
         a = ti.Vector.zero(self.ft, 3)
         if fl & FIXED == 0:
             a, fk = self._accel_tables(i, c, p)
-            a -= self._ground_acc(t)
+            a = a - self._ground_acc(t)            # (x = x - y: a vector -= aborts under vector_codegen)
             w = self.state.w(i, p)
             for k in ti.static(range(3)):
                 if ti.static(self.beta[k] != 0.0):
@@ -78,26 +78,38 @@ class StateIO:
         only (sptr, scol, swt: the strips; ns = 0: none this time): sout[r] = sum_e swt[e]
         u_n(scol[e])."""
         self._prepass(self.state.U, p)
+        self._gather_rows(t, p, indptr, col, wt, out, uout, with_u, sptr, scol, swt, sout, 1, ns)
+
+    @ti.func
+    def _gather_rows(self, t, p, indptr: ti.template(), col: ti.template(), wt: ti.template(), out: ti.template(),
+                     uout: ti.template(), with_u: ti.template(), sptr: ti.template(), scol: ti.template(),
+                     swt: ti.template(), sout: ti.template(), na_on, ns):
+        """:meth:`_k_accel_rows`'s loop (after pass 1), in the kernel that inlines it: the
+        probes' rows when ``na_on`` = 1 (none for 0), then ``ns`` rows of the strips; one
+        thread on the CPU (a few hundred rows: Taichi's parallel dispatch costs more).
+        Inlined in the energy step too, which compiles under
+        :func:`tibrick.runtime.vector_codegen` on the lanes path: its sums are written
+        ``x = x + y`` (a vector ``+=`` aborts there)."""
         na = ti.static(indptr.shape[0] - 1)
         if ti.static(self.serial_reduce):               # the CPU: a few rows, one thread
             ti.loop_config(serialize=True)
-        for r in range(na + ns):
-            if r < na:
+        for r in range(na * na_on + ns):
+            if r < na * na_on:
                 acc = ti.Vector.zero(self.ft, 3)
                 uacc = ti.Vector.zero(self.ft, 3)
                 for e in range(indptr[r], indptr[r + 1]):
-                    acc += wt[e] * self._accel_body(col[e], p, t)
+                    acc = acc + wt[e] * self._accel_body(col[e], p, t)
                     if ti.static(with_u):
-                        uacc += wt[e] * self.state.U[col[e], p]
+                        uacc = uacc + wt[e] * self.state.U[col[e], p]
                 for d in ti.static(range(3)):
                     out[r, d] = acc[d]
                     if ti.static(with_u):
                         uout[r, d] = uacc[d]
             else:
-                q = r - na
+                q = r - na * na_on
                 uacc = ti.Vector.zero(self.ft, 3)
                 for e in range(sptr[q], sptr[q + 1]):
-                    uacc += swt[e] * self.state.U[scol[e], p]
+                    uacc = uacc + swt[e] * self.state.U[scol[e], p]
                 for d in ti.static(range(3)):
                     sout[q, d] = uacc[d]
 
@@ -133,7 +145,7 @@ class StateIO:
             w = ti.Vector.zero(self.ft, 3)
             if fl & FIXED == 0:
                 a, fk = self._accel_tables(i, c, 0)
-                a -= self._ground_acc(t)
+                a = a - self._ground_acc(t)            # (x = x - y: a vector -= aborts under vector_codegen)
                 v = self.state.w(i, 0)
                 for k in ti.static(range(3)):
                     if ti.static(self.beta[k] != 0.0):
