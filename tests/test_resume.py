@@ -195,6 +195,39 @@ def test_sigint_sigterm_stop_with_a_checkpoint_and_resume(tmp_path, reference, s
     assert_same_files(reference, run)
 
 
+def test_sigterm_on_the_parallel_path_resumes_the_same_files(tmp_path, monkeypatch):
+    """The parallel step kernels, where the probes' and strips' samples are taken in the
+    energy step's launch (reserved rows, filled by the next launch): SIGTERM while the
+    first checkpoint is written, resumed, and the same files as the run never stopped
+    (no checkpoint holds a reserved row)."""
+    from tibrick.errors import Interrupted
+    from tibrick.sim import plan
+    from tibrick.sim import run as simulate
+
+    monkeypatch.setattr(plan, "SERIAL_BELOW", 0)
+    f = scene_file(tmp_path, t_end=0.004, ck=100, t_snap=0.003)
+    ref = simulate.run(str(f), tmp_path / "ref", quiet=True, render=False)
+    assert ref.summary["status"] == "complete"
+    stopped = tmp_path / "stopped"
+    real = rundir.write_checkpoint
+    calls = []
+
+    def term_at_first(run_dir, arrays, meta):
+        real(run_dir, arrays, meta)
+        calls.append(meta["step"])
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    monkeypatch.setattr(rundir, "write_checkpoint", term_at_first)
+    with pytest.raises(Interrupted):
+        simulate.run(str(f), stopped, quiet=True, render=False, handle_signals=True)
+    monkeypatch.setattr(rundir, "write_checkpoint", real)
+    assert calls[0] == 100 and 100 < calls[1] < 200
+    res = simulate.resume(stopped, render=False)
+    assert res.summary["resumed_from"] == [calls[1]]
+    assert_same_files(tmp_path / "ref", stopped)
+
+
 @pytest.mark.slow
 def test_resume_pds(tmp_path, monkeypatch):
     """PDS-FEM: SIGTERM in-process, resumed, and the same files as the run never stopped."""

@@ -577,8 +577,11 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         rows = None
         if probe_sampler is not None and ev % e_every == 0:
             probe_t.append(sim.t)
-            if fuse_samples and not stop:        # in the energy step's launch (now or the next one)
+            if fuse_samples:                     # in the energy step's launch (now or the next one)
                 rows = probe_sampler.reserve(also=strip_sampler, also_due=strip_due)
+                if stop:                         # now, by the same kernel: no checkpoint holds a reserved row
+                    sim.energy(sample=rows)
+                    rows = None
             else:                                # u_n and a_n of the probes, and the strips when due, in one launch
                 probe_sampler.sample(sim.state, sim, also=strip_sampler, also_due=strip_due)
         elif strip_due:
