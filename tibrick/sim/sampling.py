@@ -162,6 +162,8 @@ class DeviceSampler:
         (or has no rows).  Until that launch the rows hold nothing."""
         if not self.with_accel:
             raise ValueError("reserve: a sampler with accelerations (the probes)")
+        if also is not None and also.with_accel:
+            raise ValueError("also: a sampler without accelerations, beside one with them")
         if self.count >= self.n_samples:
             raise IndexError(f"sampler full ({self.n_samples} samples)")
         sout = None
@@ -184,27 +186,26 @@ class DeviceSampler:
         beside the probes), that records its sample in the same launch when ``also_due``
         (a launch fewer per sample; ``also`` given every time, due or not, so that the
         launches share one kernel)."""
-        if self.count >= self.n_samples:
-            raise IndexError(f"sampler full ({self.n_samples} samples)")
         if self.with_accel and (integrator is None or integrator.state is not state):
             raise ValueError("an acceleration sampler needs the integrator of the state it samples")
+        if self.with_accel:                       # u and a_n (and also's u) in one launch, into reserved rows
+            aout, uout, sout = self.reserve(also, also_due)
+            for smp in (self, also):
+                if smp is not None:
+                    smp.upload.flush()            # (queued tables: the first launch writes them)
+            if self.n_rows or also is not None:
+                shared = None if also is None or not also.n_rows else (also.indptr, also.col, also.w)
+                integrator.sample_accelerations(self.indptr, self.col, self.w, aout, u_out=uout, also=shared,
+                                                also_out=sout)
+            return
         if also is not None:
-            if not self.with_accel or also.with_accel:
-                raise ValueError("also: a sampler without accelerations, beside one with them")
-            if also_due and also.count >= also.n_samples:
-                raise IndexError(f"sampler full ({also.n_samples} samples)")
-            also.upload.flush()
-        self.upload.flush()                       # (queued tables: the first launch writes them)
-        if self.with_accel and (self.n_rows or also is not None):    # u and a_n (and also's u) in one launch
-            shared = None if also is None or not also.n_rows else (also.indptr, also.col, also.w)
-            integrator.sample_accelerations(self.indptr, self.col, self.w, self._a[self.count],
-                                            u_out=self._u[self.count], also=shared,
-                                            also_out=also._u[also.count] if shared and also_due else None)
-        elif self.n_rows:
+            raise ValueError("also: a sampler without accelerations, beside one with them")
+        if self.count >= self.n_samples:
+            raise IndexError(f"sampler full ({self.n_samples} samples)")
+        self.upload.flush()
+        if self.n_rows:
             self._gather(state.u_field(), state.parity, self._u[self.count])
         self.count += 1
-        if also is not None and also_due:
-            also.count += 1
 
     def records(self) -> dict:
         """The samples so far in the record's own precision (a checkpoint: :meth:`restore`):
