@@ -340,3 +340,84 @@ def good(x: ti.types.ndarray()):
     x = np.array([1.0])
     mod.good(x)
     assert x[0] == 3.0
+
+
+DIRECT = '''
+import taichi as ti
+
+@ti.kernel
+def ops(x: ti.types.ndarray(), y: ti.types.ndarray(), out: ti.types.ndarray()):
+    for i in range(x.shape[0]):
+        a = ti.Vector([x[i, 0], x[i, 1], x[i, 2]])
+        b = ti.Vector([y[i, 0], y[i, 1], y[i, 2]])
+        z = ti.Vector.zero({ft}, 3)
+        m = ti.Matrix.zero({ft}, 2, 3)
+        m[1, 2] = a[0]
+        c = ti.Vector([x[i, 0], x[i, 1], x[i, 2], y[i, 0]])
+        out[i, 0] = (a + z).sum()
+        out[i, 1] = a.norm_sqr()
+        out[i, 2] = a.dot(b)
+        out[i, 3] = (a * b + z).sum() + c.sum()
+        out[i, 4] = m[1, 2] + m[0, 0] + (a - b).norm_sqr()
+        out[i, 5] = b.dot(a)
+'''
+DIRECT_NAMES = ("_filled_vector", "_filled_matrix", "sum", "norm_sqr", "dot")
+
+
+@pytest.mark.parametrize("precision", ["f32", "f64"])
+def test_the_direct_matrix_ops_give_taichis_bits_without_a_function_transform(tmp_path, monkeypatch, precision):
+    """``_direct_matrix_ops``: zero vectors and matrices, and a vector's sum, norm_sqr and
+    dot in a kernel are built without transforming Taichi's pyfunc, and give the bits of
+    Taichi's own functions (the same additions in the same order); near numpy's values."""
+    import taichi.lang.kernel_impl as ki
+    from taichi.lang import matrix_ops
+
+    runtime.init("cpu", precision)
+    ft = "ti.f32" if precision == "f32" else "ti.f64"
+    npf = np.float32 if precision == "f32" else np.float64
+    rng = np.random.default_rng(3)
+    x, y = rng.standard_normal((64, 3)).astype(npf), rng.standard_normal((64, 3)).astype(npf)
+    for n in DIRECT_NAMES:
+        assert getattr(getattr(matrix_ops, n), "_tibrick_direct", False), n
+    seen = []
+    real_call = ki.Func.__call__
+
+    def counting(self, *a, **kw):
+        seen.append(self.func.__name__)
+        return real_call(self, *a, **kw)
+
+    monkeypatch.setattr(ki.Func, "__call__", counting)
+    fast, _ = _module(tmp_path, f"tb_direct_{precision}", DIRECT.format(ft=ft))
+    got = np.zeros((64, 6), npf)
+    fast.ops(x, y, got)
+    assert not set(seen) & set(DIRECT_NAMES), seen
+    for n in DIRECT_NAMES:                  # Taichi's own functions, for a second copy of the kernel
+        monkeypatch.setattr(matrix_ops, n, getattr(matrix_ops, n)._tibrick_real)
+    slow, _ = _module(tmp_path, f"tb_direct_real_{precision}", DIRECT.format(ft=ft))
+    want = np.zeros((64, 6), npf)
+    slow.ops(x, y, want)
+    assert set(seen) & set(DIRECT_NAMES)    # (the originals did transform their functions)
+    np.testing.assert_array_equal(got, want)
+    x64, y64 = x.astype(float), y.astype(float)
+    ref = np.column_stack([x64.sum(1), (x64 ** 2).sum(1), (x64 * y64).sum(1), (x64 * y64).sum(1) + x64.sum(1) + y64[:, 0],
+                           x64[:, 0] + ((x64 - y64) ** 2).sum(1), (x64 * y64).sum(1)])
+    np.testing.assert_allclose(got, ref, rtol=1e-5 if precision == "f32" else 1e-13, atol=1e-5 if precision == "f32" else 1e-13)
+
+
+def test_the_direct_matrix_ops_leave_python_scope_and_errors_to_taichi(tmp_path):
+    """Outside a kernel, the same functions answer as Taichi's; a dot of vectors of
+    different sizes in a kernel still gives Taichi's error."""
+    runtime.init("cpu", "f64")
+    ti = runtime.taichi()
+    v = ti.Vector([1.0, 2.0, 3.0])
+    assert v.sum() == 6.0 and v.norm_sqr() == 14.0 and v.dot(ti.Vector([1.0, 0.0, 1.0])) == 4.0
+    text = '''
+import taichi as ti
+
+@ti.kernel
+def bad(x: ti.types.ndarray()):
+    x[0] = ti.Vector([1.0, 2.0]).dot(ti.Vector([1.0, 2.0, 3.0]))
+'''
+    mod, _ = _module(tmp_path, "tb_direct_bad", text)
+    with pytest.raises(ti.TaichiCompilationError):
+        mod.bad(np.zeros(1))

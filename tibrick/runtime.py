@@ -144,6 +144,80 @@ def _short_source_info() -> None:
     ctx.get_pos_info = get_pos_info
     _cached_source()
     _fast_builder()
+    _direct_matrix_ops()
+
+
+def _direct_matrix_ops() -> None:
+    """Build ``ti.Vector.zero`` / ``Matrix.zero`` and a vector's ``sum()``, ``norm_sqr()``
+    and ``dot()`` in a kernel without transforming a function.
+
+    Taichi 1.7 writes these as ``pyfunc`` s (``taichi.lang.matrix_ops``), so each use in a
+    kernel parses and transforms a small function's AST, about 0.8 ms a use here (a
+    warm run of the ch. 4 wall has 49 zero vectors and 16 reductions: 0.05 s).  Inside a
+    kernel, these wrappers make the same statements directly:
+    - the matrix expression of the zeros;
+    - for a reduction, the copy of each argument that a function call makes, then
+      ``result = v[0]`` and ``result = result + v[i]`` in index order (the same
+      additions in the same order, so the same bits).
+
+    Anything else (Python scope, a matrix's reduction, an argument that is not a tensor)
+    goes to Taichi's own function, with its checks and messages.  Idempotent; a Taichi
+    without these names keeps its own."""
+    try:
+        from taichi.lang import impl, matrix, matrix_ops
+        from taichi.lang import ops as ops_mod
+        from taichi.lang.expr import Expr
+    except ImportError:
+        return
+    names = ("_filled_vector", "_filled_matrix", "sum", "norm_sqr", "dot")
+    if not all(hasattr(matrix_ops, n) for n in names) or getattr(matrix_ops.sum, "_tibrick_direct", False) \
+            or not all(hasattr(impl, n) for n in ("inside_kernel", "expr_init", "expr_init_func", "subscript")):
+        return
+    real = {n: getattr(matrix_ops, n) for n in names}
+
+    def vector(x) -> bool:
+        return isinstance(x, Expr) and x.is_tensor() and len(x.get_shape()) == 1
+
+    def reduce_add(v):
+        """matrix_ops.sum's body on the copy ``v``: result = v[0]; result = result + v[i]."""
+        result = impl.expr_init(impl.subscript(None, v, 0))
+        for i in range(1, v.get_shape()[0]):
+            result._assign(ops_mod.add(result, impl.subscript(None, v, i)))
+        return result
+
+    def _filled_vector(n, dtype, val):
+        if not impl.inside_kernel():
+            return real["_filled_vector"](n, dtype, val)
+        return matrix.make_matrix([val for _ in range(n)], dtype)
+
+    def _filled_matrix(n, m, dtype, val):
+        if not impl.inside_kernel():
+            return real["_filled_matrix"](n, m, dtype, val)
+        return matrix.make_matrix([[val for _ in range(m)] for _ in range(n)], dtype)
+
+    def sum(mat):  # noqa: A001 - matrix_ops' name
+        if not (impl.inside_kernel() and vector(mat)):
+            return real["sum"](mat)
+        return reduce_add(impl.expr_init_func(mat))
+
+    def norm_sqr(mat):
+        if not (impl.inside_kernel() and vector(mat)):
+            return real["norm_sqr"](mat)
+        m = impl.expr_init_func(mat)
+        return reduce_add(impl.expr_init_func(m * m))
+
+    def dot(vec_x, vec_y):
+        if not (impl.inside_kernel() and vector(vec_x) and vector(vec_y) and vec_x.get_shape() == vec_y.get_shape()):
+            return real["dot"](vec_x, vec_y)
+        x, y = impl.expr_init_func(vec_x), impl.expr_init_func(vec_y)
+        return reduce_add(impl.expr_init_func(x * y))
+
+    for name, f in (("_filled_vector", _filled_vector), ("_filled_matrix", _filled_matrix), ("sum", sum),
+                    ("norm_sqr", norm_sqr), ("dot", dot)):
+        f._tibrick_direct = True
+        f._tibrick_real = real[name]            # Taichi's own (tests compare the two)
+        f.__doc__ = real[name].__doc__
+        setattr(matrix_ops, name, f)
 
 
 def _fast_builder() -> None:

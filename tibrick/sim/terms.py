@@ -146,6 +146,8 @@ class BlockSparseTerm:
     def setup(self, ctx: Context) -> None:
         op = self.op
         self.ns, self.ft = op.ns, ctx.ft
+        # force's slots unrolled at compile time only when the tables are the main path
+        self.unroll = ctx.fast_rep is None
         rep = ctx.rep
         ncl = len(rep)
         col, cid = op.col[rep], op.cross_id[rep]
@@ -185,6 +187,14 @@ class BlockSparseTerm:
     # ---------------------------------------------------------------- Taichi side
     @ti.func
     def force(self, i, c, src: ti.template(), p):
+        """f_i by the class tables (the class docstring's gather).  The slots are unrolled
+        (:attr:`unroll`) only where these tables step most bodies (no dominant class).
+        Otherwise they step the few bodies outside it (edges, prescribed bodies) and the
+        slot loop runs at run time: Taichi then transforms its body once, not ``ns`` times.
+        This function is inlined in three places of a warm run (the step, the energy step
+        and the probes' accelerations).  Measured on the ch. 4 wall (ns = 6): the kernels'
+        transform 0.12 to 0.14 s less, their first launches 0.03 to 0.05 s less.  The same
+        bits either way, because the sums are added in the same order."""
         # the 3x3 products written out: Taichi's ``@`` transforms a helper function per
         # use, 10 ms each, and this function is inlined in every kernel that steps
         # whole-vector statements (under runtime.vector_codegen: the lanes path's edge groups)
@@ -192,12 +202,20 @@ class BlockSparseTerm:
         qi = src[i, p]
         for k in ti.static(range(3)):
             f = f - ti.Vector([self.Ssum[c, r, k] for r in ti.static(range(3))]) * qi[k]
-        for s in ti.static(range(self.ns)):
-            o = self.cop[c, s]
-            if o >= 0:
-                qj = src[i + self.coff[c, s], p]
-                for k in ti.static(range(3)):
-                    f = f - ti.Vector([self.Cop[o, r, k] for r in ti.static(range(3))]) * qj[k]
+        if ti.static(self.unroll):
+            for s in ti.static(range(self.ns)):
+                o = self.cop[c, s]
+                if o >= 0:
+                    qj = src[i + self.coff[c, s], p]
+                    for k in ti.static(range(3)):
+                        f = f - ti.Vector([self.Cop[o, r, k] for r in ti.static(range(3))]) * qj[k]
+        else:
+            for s in range(self.ns):
+                o = self.cop[c, s]
+                if o >= 0:
+                    qj = src[i + self.coff[c, s], p]
+                    for k in ti.static(range(3)):
+                        f = f - ti.Vector([self.Cop[o, r, k] for r in ti.static(range(3))]) * qj[k]
         return f
 
     @ti.func
