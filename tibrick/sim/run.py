@@ -429,6 +429,10 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     fuse_samples = sim.fuse_energy and probe_sampler is not None
     if fuse_samples:
         sim.attach_samples(probe_sampler, strip_sampler)
+    # the watchdog's buffers before any launch: every field of the run is then in one Taichi
+    # tree, materialised at the first launch (a field made after a launch starts a tree of its
+    # own, compiled at the next one: 0.06 s more in a warm run, measured)
+    wd = watchdog.Watchdog(sim, dtc)
     # the samplers' tables are queued with the integrator's: set_state's launch writes them all
     sim.set_state(setup.u0)
     warmup_s = sim.warm_up()                 # compile before the clock starts (body_steps_per_s)
@@ -439,7 +443,6 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     strip_t = []
     snaps, frames = {}, []
     anim_field = out_cfg.fields[0] if out_cfg.fields else "umag"
-    wd = watchdog.Watchdog(sim, dtc)
     # the energy put in is known once every pulse has ended and the ground record is over
     t_input_end = max(t_pulse_end, float(ground.t_last) if ground is not None else 0.0)
     resumed_from = []

@@ -57,7 +57,6 @@ class Watchdog:
     def __init__(self, sim, dt_crit: float):
         self.sim = sim
         self.dt_crit = float(dt_crit)
-        sim.upload.flush()                         # the body tables its kernels read (cmass, tag)
         n, ft = sim.N, sim.ft
         self.Ug = ti.Vector.field(3, ft, shape=n)
         self.Wg = ti.Vector.field(3, ft, shape=n)
@@ -114,7 +113,11 @@ class Watchdog:
                 self.Wg[i] = st.w(i, p)
 
     def _launch(self, bound: float, save: int) -> None:
-        """:meth:`_k_check` of the current state, its sums into :attr:`_res`."""
+        """:meth:`_k_check` of the current state, its sums into :attr:`_res`.  The body
+        tables it reads (cmass, tag) are written first if they still wait: a watchdog can be
+        made before the integrator's first launch, so that its buffers join the run's
+        other fields (``tibrick.sim.run``), and this is the first of its kernels to run."""
+        self.sim.upload.flush()
         self._res[:] = 0.0
         self._k_check(self.sim.state.parity, bound, save, self._res)
 
