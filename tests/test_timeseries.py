@@ -10,6 +10,7 @@ from tibrick import rundir
 from tibrick.plot import series
 from tibrick.scene import from_dict
 from tibrick.sim import run as simulate
+from tibrick.vocab import DOFS
 
 
 def _ink(png) -> float:
@@ -73,8 +74,9 @@ def test_a_prepared_figure_draws_the_same_bytes(tmp_path, case, monkeypatch):
     _, draw = _drawings()[case]
     fresh = (tmp_path / "fresh.png").read_bytes() if draw(tmp_path / "fresh.png") else None
     series.prepare_run_series()
+    assert sum(map(len, series._READY.values())) == 2                   # energy.png's, probes.png's
+    series.prepare(len(DOFS) + 1, height=series.PROBES_PANEL_H)           # (the acceleration panel's)
     ready = sum(map(len, series._READY.values()))
-    assert ready == 3
     prepared = (tmp_path / "prepared.png").read_bytes() if draw(tmp_path / "prepared.png") else None
     assert sum(map(len, series._READY.values())) == ready - 1           # it took one
     assert prepared == fresh

@@ -35,6 +35,10 @@ ENERGY_PANEL_H = 2.4
 PROBES_PANEL_H = 2.0
 #: tick marks made on each axis of a prepared figure (more than a panel of these draws)
 READY_TICKS = 12
+#: zlib level of the PNG files: 1 encodes probes.png (1100 x 957) in 30 ms, PIL's default 6
+#: in 50 ms, for a file 25 % larger (81 against 65 kB; measured).  The drawing at a run's end
+#: is what the run waits for last
+PNG_COMPRESS_LEVEL = 1
 #: figures made before their data (:func:`prepare`): {(n_panels, width, height, dpi): [figure]}
 _READY: dict[tuple, list] = {}
 
@@ -71,13 +75,15 @@ def prepare(n_panels: int, width: float = 10.0, height: float = ENERGY_PANEL_H, 
 
 def prepare_run_series() -> None:
     """One empty figure for each drawing of :func:`render_run_series`: ``energy.png`` and
-    ``probes.png`` with and without the acceleration panel.  The drawing workers make
-    them after their warm-up, while the run steps (:mod:`tibrick.plot.worker`); the
-    drawing of the larger ``probes.png`` at the run's end then takes about 0.1 s less
-    (0.37 to 0.49 s -> 0.24 to 0.37 s, warm, the ch. 4 wall's two probes)."""
+    ``probes.png`` (its three panels: a run's probes.png draws no acceleration panel).  The
+    drawing workers make them after their warm-up, while the run steps
+    (:mod:`tibrick.plot.worker`); the drawing of the larger ``probes.png`` at the run's end
+    then takes about 0.1 s less (0.37 to 0.49 s -> 0.24 to 0.37 s, warm, the ch. 4 wall's
+    two probes).  Only those two: a short run can end before its workers are ready (their
+    warm-up and these figures take about 1 s of CPU at nice 19), and a third figure, of the
+    acceleration panel no run draws, cost 0.07 s more of it."""
     prepare(2)
-    for n in (len(DOFS), len(DOFS) + 1):
-        prepare(n, height=PROBES_PANEL_H)
+    prepare(len(DOFS), height=PROBES_PANEL_H)
 
 
 def _legend(ax) -> None:
@@ -96,7 +102,9 @@ def _save(fig, path, record: bool = True) -> str:
     # figure once more before the draw it encodes (a third of the save, measured); the
     # layout is done, so there is no engine to run: the same pixels, one draw fewer
     fig.set_layout_engine(None)
-    return str(rundir.write_figure(path, lambda f: fig.savefig(f, format="png"), record=record))
+    return str(rundir.write_figure(path, lambda f: fig.savefig(f, format="png",
+                                                                pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL}),
+                                   record=record))
 
 
 def render_energy(path_png, energy: Mapping[str, np.ndarray], *, pulse_end: float | None = None,
