@@ -344,9 +344,26 @@ def good(x: ti.types.ndarray()):
 
 DIRECT = '''
 import taichi as ti
+from taichi.lang import impl
+
+comps = [ti.field({ft}, shape=64) for _ in range(3)]
+
+
+class View:
+    """As a "lanes" state's LaneView: a ti.Vector built by Python code during the transform."""
+
+    def __getitem__(self, i):
+        return ti.Vector([impl.subscript(None, c, i) for c in comps])
+
+
+view = View()
+
 
 @ti.kernel
 def ops(x: ti.types.ndarray(), y: ti.types.ndarray(), out: ti.types.ndarray()):
+    for i in range(x.shape[0]):
+        for k in ti.static(range(3)):
+            comps[k][i] = x[i, k]
     for i in range(x.shape[0]):
         a = ti.Vector([x[i, 0], x[i, 1], x[i, 2]])
         b = ti.Vector([y[i, 0], y[i, 1], y[i, 2]])
@@ -360,6 +377,8 @@ def ops(x: ti.types.ndarray(), y: ti.types.ndarray(), out: ti.types.ndarray()):
         out[i, 3] = (a * b + z).sum() + c.sum()
         out[i, 4] = m[1, 2] + m[0, 0] + (a - b).norm_sqr()
         out[i, 5] = b.dot(a)
+        out[i, 6] = view[i].norm_sqr() + view[i].sum()
+        out[i, 7] = view[i].dot(b) + m.norm_sqr()
 '''
 DIRECT_NAMES = ("_filled_vector", "_filled_matrix", "sum", "norm_sqr", "dot")
 
@@ -367,8 +386,12 @@ DIRECT_NAMES = ("_filled_vector", "_filled_matrix", "sum", "norm_sqr", "dot")
 @pytest.mark.parametrize("precision", ["f32", "f64"])
 def test_the_direct_matrix_ops_give_taichis_bits_without_a_function_transform(tmp_path, monkeypatch, precision):
     """``_direct_matrix_ops``: zero vectors and matrices, and a vector's sum, norm_sqr and
-    dot in a kernel are built without transforming Taichi's pyfunc, and give the bits of
-    Taichi's own functions (the same additions in the same order); near numpy's values."""
+    dot in a kernel (a vector expression, or a ti.Vector that Python code built during the
+    transform) are built without transforming Taichi's pyfunc, and give the bits of Taichi's
+    own functions (the same additions in the same order); near numpy's values; a matrix's
+    norm_sqr takes Taichi's own; no warning of a foreign function."""
+    import warnings
+
     import taichi.lang.kernel_impl as ki
     from taichi.lang import matrix_ops
 
@@ -388,19 +411,24 @@ def test_the_direct_matrix_ops_give_taichis_bits_without_a_function_transform(tm
 
     monkeypatch.setattr(ki.Func, "__call__", counting)
     fast, _ = _module(tmp_path, f"tb_direct_{precision}", DIRECT.format(ft=ft))
-    got = np.zeros((64, 6), npf)
-    fast.ops(x, y, got)
-    assert not set(seen) & set(DIRECT_NAMES), seen
+    got = np.zeros((64, 8), npf)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fast.ops(x, y, got)
+    assert not [w for w in caught if issubclass(w.category, SyntaxWarning)], [str(w.message) for w in caught]
+    assert set(seen) & set(DIRECT_NAMES) <= {"norm_sqr", "sum"}, seen      # the matrix's norm_sqr only
+    assert seen.count("norm_sqr") == 1, seen
     for n in DIRECT_NAMES:                  # Taichi's own functions, for a second copy of the kernel
         monkeypatch.setattr(matrix_ops, n, getattr(matrix_ops, n)._tibrick_real)
     slow, _ = _module(tmp_path, f"tb_direct_real_{precision}", DIRECT.format(ft=ft))
-    want = np.zeros((64, 6), npf)
+    want = np.zeros((64, 8), npf)
     slow.ops(x, y, want)
     assert set(seen) & set(DIRECT_NAMES)    # (the originals did transform their functions)
     np.testing.assert_array_equal(got, want)
     x64, y64 = x.astype(float), y.astype(float)
     ref = np.column_stack([x64.sum(1), (x64 ** 2).sum(1), (x64 * y64).sum(1), (x64 * y64).sum(1) + x64.sum(1) + y64[:, 0],
-                           x64[:, 0] + ((x64 - y64) ** 2).sum(1), (x64 * y64).sum(1)])
+                           x64[:, 0] + ((x64 - y64) ** 2).sum(1), (x64 * y64).sum(1),
+                           (x64 ** 2).sum(1) + x64.sum(1), (x64 * y64).sum(1) + x64[:, 0] ** 2])
     np.testing.assert_allclose(got, ref, rtol=1e-5 if precision == "f32" else 1e-13, atol=1e-5 if precision == "f32" else 1e-13)
 
 

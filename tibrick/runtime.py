@@ -160,9 +160,13 @@ def _direct_matrix_ops() -> None:
       ``result = v[0]`` and ``result = result + v[i]`` in index order (the same
       additions in the same order, so the same bits).
 
-    Anything else (Python scope, a matrix's reduction, an argument that is not a tensor)
-    goes to Taichi's own function, with its checks and messages.  Idempotent; a Taichi
-    without these names keeps its own."""
+    A vector is a 1-D tensor expression or a ``ti.Vector`` that Python code built during the
+    transform (a "lanes" state's ``U[i, p]``, :class:`~tibrick.sim.state.LaneView`), copied as
+    the function's argument would be.  Anything else (Python scope, a matrix's reduction, an
+    argument that is not a tensor) goes to Taichi's own function, with its checks and
+    messages.  The wrappers take ``matrix_ops``' module name, as the functions they replace
+    had: Taichi's own functions call ``sum`` by name, and the transform warns of a call to
+    a function from outside Taichi.  Idempotent; a Taichi without these names keeps its own."""
     try:
         from taichi.lang import impl, matrix, matrix_ops
         from taichi.lang import ops as ops_mod
@@ -177,6 +181,13 @@ def _direct_matrix_ops() -> None:
 
     def vector(x) -> bool:
         return isinstance(x, Expr) and x.is_tensor() and len(x.get_shape()) == 1
+
+    def as_vector(x):
+        """The copy of ``x`` that a function's argument gets, when x is a vector; else None."""
+        if not (vector(x) or isinstance(x, matrix.Matrix) and x.ndim == 1):
+            return None
+        copy = impl.expr_init_func(x)
+        return copy if vector(copy) else None
 
     def reduce_add(v):
         """matrix_ops.sum's body on the copy ``v``: result = v[0]; result = result + v[i]."""
@@ -196,20 +207,18 @@ def _direct_matrix_ops() -> None:
         return matrix.make_matrix([[val for _ in range(m)] for _ in range(n)], dtype)
 
     def sum(mat):  # noqa: A001 - matrix_ops' name
-        if not (impl.inside_kernel() and vector(mat)):
-            return real["sum"](mat)
-        return reduce_add(impl.expr_init_func(mat))
+        m = as_vector(mat) if impl.inside_kernel() else None
+        return real["sum"](mat) if m is None else reduce_add(m)
 
     def norm_sqr(mat):
-        if not (impl.inside_kernel() and vector(mat)):
-            return real["norm_sqr"](mat)
-        m = impl.expr_init_func(mat)
-        return reduce_add(impl.expr_init_func(m * m))
+        m = as_vector(mat) if impl.inside_kernel() else None
+        return real["norm_sqr"](mat) if m is None else reduce_add(impl.expr_init_func(m * m))
 
     def dot(vec_x, vec_y):
-        if not (impl.inside_kernel() and vector(vec_x) and vector(vec_y) and vec_x.get_shape() == vec_y.get_shape()):
+        x = as_vector(vec_x) if impl.inside_kernel() else None
+        y = as_vector(vec_y) if x is not None else None
+        if y is None or x.get_shape() != y.get_shape():
             return real["dot"](vec_x, vec_y)
-        x, y = impl.expr_init_func(vec_x), impl.expr_init_func(vec_y)
         return reduce_add(impl.expr_init_func(x * y))
 
     for name, f in (("_filled_vector", _filled_vector), ("_filled_matrix", _filled_matrix), ("sum", sum),
@@ -217,6 +226,7 @@ def _direct_matrix_ops() -> None:
         f._tibrick_direct = True
         f._tibrick_real = real[name]            # Taichi's own (tests compare the two)
         f.__doc__ = real[name].__doc__
+        f.__module__ = matrix_ops.__name__      # (not a foreign function to Taichi's transform)
         setattr(matrix_ops, name, f)
 
 
