@@ -103,3 +103,49 @@ def test_a_start_at_rest_skips_kernels_that_would_give_zeros():
     e = sim.energy_by_kernel()
     assert e["dissipated"] == 0.0 and e["total"] == 0.0
     assert not sim._half0.any()
+
+
+@pytest.mark.parametrize("layout", ["aos", "lanes"])
+def test_energies_without_the_momenta_are_the_same_and_leave_them_out(layout):
+    """``advance(n, energy=True, momenta=False)`` (what ``tibrick run`` asks between its
+    last samples): the energies of the starting step are those with the momenta, the
+    momenta are None, the state steps the same, and ``energy()`` still gives them."""
+    a, b = _sim(DAMPING, layout=layout), _sim(DAMPING, layout=layout)
+    for n in (10, 3, 1):
+        a.advance(n, energy=True)
+        b.advance(n, energy=True, momenta=False)
+        ea, eb = a.energy_before(), b.energy_before()
+        assert ea["momentum"] is not None and eb["momentum"] is None and eb["angular_momentum"] is None
+        for k in KEYS[:-1] + tuple(k for k in ea if k.startswith("dissipated_")):
+            assert eb[k] == pytest.approx(ea[k], rel=1e-13, abs=1e-15 * abs(ea["total"])), k
+        assert eb["finite"] and eb["t"] == ea["t"]
+    ua, va = a.snapshot()
+    ub, vb = b.snapshot()
+    assert np.array_equal(ua, ub) and np.array_equal(va, vb)
+    fa, fb = a.energy(), b.energy()
+    assert fb["momentum"] == fa["momentum"] and fb["angular_momentum"] == fa["angular_momentum"]
+
+
+def test_ground_motion_keeps_the_momenta_its_energies_need(tmp_path):
+    """With ground motion the total frame's kinetic energy needs the relative momentum
+    (``EnergyAccounting._ground_energy``): ``momenta=False`` keeps them."""
+    from test_ground import make_scene
+
+    from tibrick.sim.system import from_scene
+
+    runtime.init("cpu", "f64")
+    t = np.linspace(0.0, 0.01, 201)
+    setup = from_scene(make_scene(tmp_path, t, 3.0 * np.sin(900.0 * t)))
+    sims = [Integrator(setup.system, 1e-6, serial=False) for _ in range(2)]
+    for sim in sims:
+        assert sim.fuse_energy and sim.has_ground
+        sim.set_state(setup.u0)
+        sim.advance(40)
+    sims[0].advance(10, energy=True)
+    sims[1].advance(10, energy=True, momenta=False)
+    ea, eb = (s.energy_before() for s in sims)
+    scale = max(abs(v) for v in ea["momentum"])              # (two integrators differ in the last bits)
+    assert eb["momentum"] == pytest.approx(ea["momentum"], abs=1e-12 * scale)
+    assert eb["angular_momentum"] == pytest.approx(ea["angular_momentum"], rel=1e-12)
+    for k in ("kinetic_u", "total", "work_base", "balance"):
+        assert eb[k] == pytest.approx(ea[k], rel=1e-12), k

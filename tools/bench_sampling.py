@@ -63,7 +63,7 @@ def energy():
 def default():
     rows = probes.reserve(also=strips)            # as tibrick run: taken in the next energy step's launch
     for _ in range(4):
-        sim.advance(10, check=False, energy=True, sample=rows)
+        sim.advance(10, check=False, energy=True, sample=rows, momenta=False)
         sim.energy_before()
         rows = probes.reserve(also=strips)
     probes.count -= 1                             # (the last reservation: not taken)

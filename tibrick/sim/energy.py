@@ -82,11 +82,12 @@ class EnergyAccounting:
         self._half0 = np.zeros(len(self.dissipative))                       # its value at set_state
 
     @ti.func
-    def _energy_body(self, i, c, p, t, a, fk, fd: ti.template(), w, fast: ti.template() = False):
+    def _energy_body(self, i, c, p, t, a, fk, fd: ti.template(), w, fast: ti.template() = False, with_mom=1):
         """Body i's share of the energies and momenta of step n (time t, buffer p),
         given its acceleration a_n (all explicit terms, as the kick uses it), its
         stiffness force fk, the explicit damping forces fd and w_n: the columns of
-        :attr:`eparts` (module docstring), in f64."""
+        :attr:`eparts` (module docstring), in f64.  ``with_mom`` = 0 (at run time): the
+        momenta left out (zeros; :meth:`Integrator.advance`'s ``momenta``)."""
         e = ti.Vector.zero(ti.f64, self.n_e)
         u = self.state.U[i, p]
         v = self._velocity(i, c, p, t, a, fast)
@@ -111,15 +112,16 @@ class EnergyAccounting:
                     ti.cast(g[0] * wv[0], ti.f64) + ti.cast(g[1] * wv[1], ti.f64))
             e[ti.static(self._ng + 1)] = self.WG[i]
         m = ti.Vector([self.cmass[c, k] for k in ti.static(range(3))])
-        x = ti.Vector([self.X[i, d] for d in ti.static(range(2))])
         m0 = ti.cast(m[0], ti.f64)
         v0, v1, v2 = ti.cast(v[0], ti.f64), ti.cast(v[1], ti.f64), ti.cast(v[2], ti.f64)
         e[0] = 0.5 * m0 * (v0 * v0 + v1 * v1)
         e[1] = 0.5 * ti.cast(m[2], ti.f64) * v2 * v2
         e[2] = -0.5 * ti.cast(u.dot(fk), ti.f64)
-        e[3] = m0 * v0
-        e[4] = m0 * v1
-        e[5] = m0 * (ti.cast(x[0], ti.f64) * v1 - ti.cast(x[1], ti.f64) * v0) + ti.cast(m[2], ti.f64) * v2
+        if with_mom != 0:                       # (a run's samples between its last leave them out)
+            x = ti.Vector([self.X[i, d] for d in ti.static(range(2))])
+            e[3] = m0 * v0
+            e[4] = m0 * v1
+            e[5] = m0 * (ti.cast(x[0], ti.f64) * v1 - ti.cast(x[1], ti.f64) * v0) + ti.cast(m[2], ti.f64) * v2
         e[6] = ti.cast(u.norm_sqr() + w.norm_sqr(), ti.f64)
         return e
 
@@ -173,7 +175,7 @@ class EnergyAccounting:
         last :meth:`_k_energy` or energy step wrote into :attr:`_eout` (a copy)."""
         return self._eout.copy()
 
-    def _energy_dict(self, acc: np.ndarray, t: float) -> dict:
+    def _energy_dict(self, acc: np.ndarray, t: float, momenta: bool = True) -> dict:
         nd = len(self.D)
         diss = acc[7 + nd:7 + 2 * nd] + acc[7:7 + nd] - self._half0
         ku, kth, pot = float(acc[0]), float(acc[1]), float(acc[2])
@@ -181,7 +183,8 @@ class EnergyAccounting:
         dis = float(diss.sum())
         out = dict(t=t, kinetic_u=ku, kinetic_theta=kth, potential=pot, total=total,
                    dissipated=dis, balance=total + dis,
-                   momentum=(float(acc[3]), float(acc[4])), angular_momentum=float(acc[5]),
+                   momentum=(float(acc[3]), float(acc[4])) if momenta else None,
+                   angular_momentum=float(acc[5]) if momenta else None,
                    finite=bool(math.isfinite(acc[6])))
         for term, d in zip(self.dissipative, diss):
             out[f"dissipated_{term.name}"] = float(d)

@@ -207,6 +207,17 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         return f
 
     @ti.func
+    def _add_eparts(self, b, e):
+        """eparts[b] += e (one thread steps block b), inside the energy step's branch.  The
+        shares went into a register sum in the caller before.  With that sum, the energy
+        step's plain steps (``want`` = 0) ran at 1.67x a :meth:`_k_par` step on ``aos``
+        and 1.37x on ``lanes``.  They run at 1.36x and 1.15x now (ch. 4 wall, in one
+        process; the energy steps themselves 2.04x -> 1.95x on ``aos``).  The sums are
+        added in the same order, so they give the same bits."""
+        for k in ti.static(range(self.n_e)):
+            self.eparts[b, k] = self.eparts[b, k] + e[k]
+
+    @ti.func
     def _prepass(self, src: ti.template(), p):
         """Pass 1 of the terms that have one (``prepass(src, p)``: top-level parallel
         loops, e.g. PDS's triangle stresses), before any body gathers from it."""
@@ -258,30 +269,35 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         return v
 
     @ti.func
-    def _step_body(self, i, p, t_new, energy: ti.template(), want=0, fast: ti.template() = True):
+    def _step_body(self, i, p, t_new, energy: ti.template(), want=0, fast: ti.template() = True, eb=0,
+                   direct: ti.template() = True):
         """One leapfrog step of body i: reads buffer p, writes buffer 1 - p.  One branch
         picks the compiled-in blocks (FAST classes) or the tables (the others; all of
         them without ``fast``: the bodies of "lanes" groups not all FAST).  With
-        ``energy`` (compiled in) and ``want`` != 0 (at run time) it also returns body
-        i's share of the energies of step n (:meth:`_energy_body`), from the same
-        forces; zeros otherwise."""
+        ``energy`` (compiled in) and ``want`` != 0 (at run time) it also takes body i's
+        share of the energies of step n (:meth:`_energy_body`), from the same forces:
+        it adds the share to block ``eb``'s partial sums (``direct``), or returns it (else
+        zeros are returned; the lanes path's groups of the tables sum their bodies first)."""
         c = self.state.tag[i]
         fl = self.cflag[c]
         e = ti.Vector.zero(ti.f64, self.n_e)
         if fl & FIXED == 0:
             if ti.static(self.has_fast and fast):
                 if fl == FAST:
-                    e = self._kick_drift(i, c, fl, p, t_new, True, energy, want)
+                    e = self._kick_drift(i, c, fl, p, t_new, True, energy, want, eb, direct)
                 else:
-                    e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
+                    e = self._kick_drift(i, c, fl, p, t_new, False, energy, want, eb, direct)
             else:
-                e = self._kick_drift(i, c, fl, p, t_new, False, energy, want)
+                e = self._kick_drift(i, c, fl, p, t_new, False, energy, want, eb, direct)
         return e
 
     @ti.func
-    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template(), want):
+    def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template(), want, eb=0,
+                    direct: ti.template() = True):
         """Kick and drift of a free body of class c (``fast``: a FAST class); with
-        ``energy`` and ``want`` != 0 its share of step n's energies (else zeros); with
+        ``energy`` and ``want`` != 0 its share of step n's energies, added to block ``eb``'s
+        partial sums (``direct``) or returned (else zeros; ``want`` = 3: without the
+        momenta, :meth:`advance`'s ``momenta``); with
         ``want`` = 2 the dissipated-energy and base-work records are left as they are, and
         so is w when the state keeps one w buffer (the step's u, and w with two buffers,
         go to the buffer the state does not read: :meth:`energy`)."""
@@ -300,7 +316,9 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         e = ti.Vector.zero(ti.f64, self.n_e)
         if ti.static(energy):                   # a of the terms alone, as _k_energy's (_velocity adds -a_g)
             if want != 0:
-                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi, fast)
+                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi, fast, want != 3)
+                if ti.static(direct):
+                    self._add_eparts(eb, e)
         if ti.static(self.has_ground):
             a = a - self.ground.at(t_new - dt)
         wn = wi + dt * a
@@ -340,7 +358,10 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         elif commit != 0:                       # one w buffer: it is the state's own
             self.state.set_w(i, q, wq)
         self.state.set_u(i, q, un)
-        return e
+        r = ti.Vector.zero(ti.f64, self.n_e)
+        if ti.static(not direct):
+            r = e
+        return r
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -368,10 +389,11 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         writes the energies of its starting step into :attr:`eparts` (each block summed
         in body order by one thread, from the forces the step computes anyway:
         :attr:`fuse_energy`), and their sum into ``eout`` (:meth:`_sum_blocks`); ``want``
-        = 2: the energies only (:meth:`_kick_drift`).  With ``want`` = 0 it is also the
-        odd step of a chunk, one less kernel to compile than a one-step :meth:`_k_par`,
-        though slower: 0.70x a :meth:`_k_par` step's rate on ``aos``, 0.80x on ``lanes``
-        (ch. 4 wall, measured); a default 2000-step run has 55 odd steps.  ``nb``: the
+        = 2: the energies only (:meth:`_kick_drift`); 3: without the momenta.  With
+        ``want`` = 0 it is also the odd step of a chunk, one less kernel to compile than a
+        one-step :meth:`_k_par`, though slower: 0.74x a :meth:`_k_par` step's rate on
+        ``aos``, 0.87x on ``lanes`` (ch. 4 wall, measured); a default 2000-step run has 55
+        odd steps.  ``nb``: the
         blocks stepped, all (:attr:`n_eblk`) or none for :meth:`warm_up`.
 
         First, the sample of the starting step (:meth:`attach_samples`' rows, the
@@ -381,17 +403,16 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         self._prepass(self.state.U, p0)
         self._gather_rows(t0, p0, indptr, col, wt, aout, uout, True, sptr, scol, swt, sout, na_on, ns)
         for b in range(nb):
-            acc = ti.Vector.zero(ti.f64, self.n_e)
+            if want != 0:
+                for k in ti.static(range(self.n_e)):
+                    self.eparts[b, k] = 0.0
             if ti.static(self.lanes_path):      # blocks of whole groups: eblock is a multiple of L
                 gb = ti.static(self.eblock // self.state.lanes)
                 for g in range(b * gb, ti.min(b * gb + gb, self.n_groups)):
-                    acc += self._step_group(g, p0, t0 + self.dt, True, want)
+                    self._step_group(g, p0, t0 + self.dt, True, want, b)
             else:
                 for i in range(b * self.eblock, ti.min(b * self.eblock + self.eblock, self.N)):
-                    acc += self._step_body(i, p0, t0 + self.dt, True, want)
-            if want != 0:
-                for k in ti.static(range(self.n_e)):
-                    self.eparts[b, k] = acc[k]
+                    self._step_body(i, p0, t0 + self.dt, True, want, True, b)
         if want != 0:
             self._sum_blocks(eout)
 
@@ -493,7 +514,8 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         self.body_steps = 0
         return time.perf_counter() - t0
 
-    def advance(self, n_steps: int, check: bool = True, energy: bool = False, sample=None) -> None:
+    def advance(self, n_steps: int, check: bool = True, energy: bool = False, sample=None,
+                momenta: bool = True) -> None:
         """Advance ``n_steps`` steps; then (``check``) raise NumericalError if any
         displacement or velocity is not finite (one reduction).
 
@@ -502,12 +524,16 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         step's launch, from the forces that step computes anyway; otherwise
         :meth:`energy` runs first).  ``sample``: with them, the attached samplers'
         sample of the starting step into these record rows, in the same launch
-        (:meth:`_step1`; only where the energy is fused, :attr:`fuse_energy`)."""
+        (:meth:`_step1`; only where the energy is fused, :attr:`fuse_energy`).  ``momenta``
+        False: the fused energies leave the momenta out (``momentum`` and
+        ``angular_momentum`` None in :meth:`energy_before`; about 0.1 to 0.2 of a step less
+        on that step), where the energies do not need them (no ground motion)."""
         self._check_live()
         n_steps = int(n_steps)
         if n_steps < 0:
             raise InputError(f"n_steps must be >= 0, got {n_steps}")
         fused = bool(energy) and self.fuse_energy and n_steps > 0
+        keep_mom = bool(momenta) or self.has_ground    # (the total frame's kinetic energy needs them)
         if sample is not None and not fused:
             raise ValueError("advance(sample=) needs the fused energy step (energy=True, fuse_energy, n_steps > 0)")
         if energy and not fused:
@@ -527,7 +553,7 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
             done = 0
             with self._codegen():
                 if fused:
-                    self._step1(st.t0 + st.step * self.dt, st.parity, 1, self.n_eblk, sample)
+                    self._step1(st.t0 + st.step * self.dt, st.parity, 1 if keep_mom else 3, self.n_eblk, sample)
                     done = 1
                 par = self._par(b) if n_steps - done >= b else None
                 while n_steps - done >= b:
@@ -540,7 +566,7 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
                         self._par(1)(st.t0 + (st.step + done) * self.dt, (st.parity + done) % 2, self.n_items)
                     done += 1
         if fused:
-            self._fused = self._energy_dict(self._energy_sums(), t_start)
+            self._fused = self._energy_dict(self._energy_sums(), t_start, keep_mom)
         st.advanced(n_steps)
         ti.sync()
         self.wall_s += time.perf_counter() - t0

@@ -61,29 +61,31 @@ class LanesPath:
     """The group step of a "lanes" state (module docstring): :meth:`_step_group`."""
 
     @ti.func
-    def _step_group(self, g, p, t_new, energy: ti.template(), want=0):
+    def _step_group(self, g, p, t_new, energy: ti.template(), want=0, eb=0):
         """One step of group g's L bodies ("lanes" state): all of the dominant class ->
         :meth:`_kick_drift_lanes`, else body by body by the tables (:meth:`_step_body`);
-        with ``energy`` and ``want`` != 0 the group's share of the energies (the
-        bodies' shares added in body order), zeros otherwise."""
+        with ``energy`` and ``want`` != 0 the group's share of the energies is added to
+        the block ``eb``'s partial sums (:meth:`Integrator._add_eparts`; the bodies'
+        shares of a group of the tables summed first, in body order)."""
         L = ti.static(self.state.lanes)
         e = ti.Vector.zero(ti.f64, self.n_e)
         if self.gfast[g] != 0:
-            e = self._kick_drift_lanes(g, p, t_new, energy, want)
+            self._kick_drift_lanes(g, p, t_new, energy, want, eb)
         else:
             for lane in range(L):                   # a run-time loop: one copy of the body code
                 i = g * L + lane
                 if i < self.N:
-                    e = e + self._step_body(i, p, t_new, energy, want, False)
-        return e
+                    e = e + self._step_body(i, p, t_new, energy, want, False, eb, False)
+            if ti.static(energy):
+                if want != 0:
+                    self._add_eparts(eb, e)
 
     @ti.func
-    def _kick_drift_lanes(self, g, p, t_new, energy: ti.template(), want):
+    def _kick_drift_lanes(self, g, p, t_new, energy: ti.template(), want, eb=0):
         """:meth:`_kick_drift` (``fast``) of the L bodies of group g, each quantity an
         L-vector per component: the same kick, drift and dissipation records; with
-        ``energy`` and ``want`` != 0 the group's share of step n's energies
-        (:meth:`_energy_body` per body, in a run-time loop over the lanes: one copy of
-        its code, from the forces of the step)."""
+        ``energy`` and ``want`` != 0 the group's share of step n's energies added to block
+        ``eb``'s partial sums (:meth:`_energy_lanes`, from the forces of the step)."""
         L = ti.static(self.state.lanes)
         st = self.state
         q = 1 - p
@@ -103,10 +105,9 @@ class LanesPath:
         wi = [st.Wr[k][g, pw_] for k in ti.static(range(3))]
         a = [ti.Vector([f[k, lane] for lane in ti.static(range(L))]) * ti.static(self.fast_invm[k])
              for k in ti.static(range(3))]
-        e = ti.Vector.zero(ti.f64, self.n_e)
         if ti.static(energy):                   # a of the terms alone, as in _kick_drift
             if want != 0:
-                e = self._energy_lanes(g, p, t_new - dt, a, fk, fdm, wi)
+                self._add_eparts(eb, self._energy_lanes(g, p, t_new - dt, a, fk, fdm, wi, want != 3))
         wn = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
         for k in ti.static(range(3)):
             ak = a[k]
@@ -151,15 +152,15 @@ class LanesPath:
             if store_w != 0:
                 for lane in ti.static(range(L)):
                     st.Wc[k][g, qw_, lane] = wn[k][lane]
-        return e
 
     @ti.func
-    def _energy_lanes(self, g, p, t, a, fk, fdm: ti.template(), wi: ti.template()):
+    def _energy_lanes(self, g, p, t, a, fk, fdm: ti.template(), wi: ti.template(), with_mom=1):
         """:meth:`_energy_body` of the L bodies of group g, all of the dominant class (free,
         never prescribed), summed over the lanes: a, wi (3 L-vectors each) the terms'
         acceleration and w_n, fk and fdm[m] (3, L) the stiffness and damping forces.
         Computed per component as L-vectors (f64 for the sums), so that the energy step
-        of a "lanes" state costs about what its plain step does."""
+        of a "lanes" state costs about what its plain step does.  ``with_mom`` = 0 (at run
+        time): the momenta left out (zeros; :meth:`Integrator.advance`'s ``momenta``)."""
         L = ti.static(self.state.lanes)
         st = self.state
         dt = ti.static(self.dt)
@@ -167,14 +168,11 @@ class LanesPath:
         gacc = ti.Vector.zero(self.ft, 3)
         if ti.static(self.has_ground):
             gacc = self.ground.at(t)
-        x = [ti.Vector([ti.cast(self.X[g * L + lane, d], ti.f64) for lane in ti.static(range(L))])
-             for d in ti.static(range(2))]
         kin_u = ti.Vector.zero(ti.f64, L)
         kin_t = ti.Vector.zero(ti.f64, L)
         pot = ti.Vector.zero(ti.f64, L)
         nrm = ti.Vector.zero(ti.f64, L)
-        ang = ti.Vector.zero(ti.f64, L)
-        mom = [ti.Vector.zero(ti.f64, L) for _ in ti.static(range(2))]
+        vs = [ti.Vector.zero(ti.f64, L) for _ in ti.static(range(3))]
         half = [ti.Vector.zero(ti.f64, L) for _ in ti.static(range(len(self.damp) + len(self.diag)))]
         gh = ti.Vector.zero(ti.f64, L)
         for k in ti.static(range(3)):
@@ -185,15 +183,13 @@ class LanesPath:
                 acc = acc - ti.static(2.0 * self.beta[k] / self.dt) * wi[k]
             vk = wi[k] + ti.static(0.5 * self.dt) * acc
             v64 = F64[vk, L]
+            vs[k] = v64
             uk = st.Ur[k][g, p]
             fkk = ti.Vector([fk[k, lane] for lane in ti.static(range(L))])
             if ti.static(k < 2):
                 kin_u = kin_u + ti.static(0.5 * m0) * v64 * v64
-                mom[k] = mom[k] + m0 * v64
-                ang = ang + ((m0 * x[0] * v64) if ti.static(k == 1) else (-m0 * x[1] * v64))
             else:
                 kin_t = kin_t + ti.static(0.5 * m2) * v64 * v64
-                ang = ang + m2 * v64
             pot = pot - 0.5 * F64[uk * fkk, L]
             nrm = nrm + F64[uk * uk + wi[k] * wi[k], L]
             wv = wi[k] + vk
@@ -208,7 +204,13 @@ class LanesPath:
                 gh = gh + ti.static(-0.25 * self.dt * m0) * F64[gacc[k] * wv, L]
         e = ti.Vector.zero(ti.f64, self.n_e)
         e[0], e[1], e[2] = kin_u.sum(), kin_t.sum(), pot.sum()
-        e[3], e[4], e[5], e[6] = mom[0].sum(), mom[1].sum(), ang.sum(), nrm.sum()
+        e[6] = nrm.sum()
+        if with_mom != 0:                       # (a run's samples between its last leave them out)
+            x = [ti.Vector([ti.cast(self.X[g * L + lane, d], ti.f64) for lane in ti.static(range(L))])
+                 for d in ti.static(range(2))]
+            zero = ti.Vector.zero(ti.f64, L)
+            ang = ((zero + (-m0 * x[1] * vs[0])) + (m0 * x[0] * vs[1])) + m2 * vs[2]
+            e[3], e[4], e[5] = (zero + m0 * vs[0]).sum(), (zero + m0 * vs[1]).sum(), ang.sum()
         for j in ti.static(range(len(self.D))):
             e[ti.static(7 + j)] = half[j].sum()
             for lane in ti.static(range(L)):

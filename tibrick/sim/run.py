@@ -562,7 +562,8 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         if ev < start or (ev == start and ck_meta is not None):
             continue                                 # done before the checkpoint
         if ev > step:
-            sim.advance(ev - step, check=False, energy=energy_due, sample=pending)
+            # (momenta: the summary's come from the last sample, taken by sim.energy())
+            sim.advance(ev - step, check=False, energy=energy_due, sample=pending, momenta=False)
             pending = None
             if energy_due:
                 take_energy(sim.energy_before())
