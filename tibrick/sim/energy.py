@@ -253,7 +253,9 @@ class EnergyAccounting:
         return self._energy_dict(self._energy_sums(), self.t)
 
     def energy_before(self) -> dict:
-        """:meth:`energy` of the step the last ``advance(..., energy=True)`` started from."""
+        """:meth:`energy` of the step the last ``advance(..., energy=True)`` started from
+        (``momentum`` and ``angular_momentum`` None where it was asked with
+        ``momenta=False`` and the energies were fused)."""
         if self._fused is None:
             raise RuntimeError("no energy was taken: call advance(n, energy=True) first")
         return self._fused

@@ -393,8 +393,8 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         ``want`` = 0 it is also the odd step of a chunk, one less kernel to compile than a
         one-step :meth:`_k_par`, though slower: 0.74x a :meth:`_k_par` step's rate on
         ``aos``, 0.87x on ``lanes`` (ch. 4 wall, measured); a default 2000-step run has 55
-        odd steps.  ``nb``: the
-        blocks stepped, all (:attr:`n_eblk`) or none for :meth:`warm_up`.
+        odd steps.  ``nb``: the blocks stepped, all (:attr:`n_eblk`) or none for
+        :meth:`warm_up`.
 
         First, the sample of the starting step (:meth:`attach_samples`' rows, the
         template arguments): the probes' a_n and u_n into ``aout``, ``uout`` when ``na_on``
@@ -526,8 +526,9 @@ class Integrator(StateIO, LanesPath, EnergyAccounting):
         sample of the starting step into these record rows, in the same launch
         (:meth:`_step1`; only where the energy is fused, :attr:`fuse_energy`).  ``momenta``
         False: the fused energies leave the momenta out (``momentum`` and
-        ``angular_momentum`` None in :meth:`energy_before`; about 0.1 to 0.2 of a step less
-        on that step), where the energies do not need them (no ground motion)."""
+        ``angular_momentum`` None in :meth:`energy_before`; on the ch. 4 wall that step
+        costs 0.05 of a plain step less on ``aos`` and 0.1 to 0.2 less on ``lanes``), where
+        the energies do not need them (no ground motion)."""
         self._check_live()
         n_steps = int(n_steps)
         if n_steps < 0:
