@@ -56,7 +56,7 @@ def chunks():
 
 def energy():
     for _ in range(4):
-        sim.advance(10, check=False, energy=True)
+        sim.advance(10, check=False, energy=True, momenta=False)
         sim.energy_before()
 
 
@@ -72,14 +72,14 @@ def default():
 
 def own_launch():
     for _ in range(4):
-        sim.advance(10, check=False, energy=True)
+        sim.advance(10, check=False, energy=True, momenta=False)
         sim.energy_before()
         probes.sample(sim.state, sim, also=strips)    # the strips in the probes' launch
 
 
 def two_launches():
     for _ in range(4):
-        sim.advance(10, check=False, energy=True)
+        sim.advance(10, check=False, energy=True, momenta=False)
         sim.energy_before()
         probes.sample(sim.state, sim)
         strips.sample(sim.state)
