@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import taichi as ti
+from taichi.lang import impl as _ti_impl
 
 from .. import runtime
 from ..geometry.model import unique_rows
@@ -218,6 +219,23 @@ class BlockSparseTerm:
                         f = f - ti.Vector([self.Cop[o, r, k] for r in ti.static(range(3))]) * qj[k]
         return f
 
+    def _factorised_sums(self, q: list, vectors: bool) -> list:
+        """The signed sums S_j of :func:`factorise` (``fast_sums``) of the neighbours'
+        values ``q[b]`` (per block of ``fast_blocks``), built while Taichi transforms the
+        caller (``ti.static(self._factorised_sums(q, ...))`` in :meth:`force_fast` and
+        :meth:`force_lanes`: one piece of Python for both, and no function to transform).
+        ``vectors``: each ``q[b]`` is a Taichi 3-vector (component k its subscript), else
+        a list of 3 components (L-vectors of a "lanes" state).  Each sum is written
+        ``x = x + y`` / ``x - y``: the statements the vector codegen compiles."""
+        def part(qb, k):
+            return _ti_impl.subscript(None, qb, k) if vectors else qb[k]
+
+        S = [part(q[b0], k) for k, b0, _ in self.fast_sums]
+        for j, (k, _, rest) in enumerate(self.fast_sums):
+            for b, sgn in rest:
+                S[j] = (S[j] + part(q[b], k)) if sgn > 0 else (S[j] - part(q[b], k))
+        return S
+
     @ti.func
     def force_fast(self, i, c, src: ti.template(), p):
         """``force`` with the dominant class's nonzeros (and, when one class dominates,
@@ -226,13 +244,7 @@ class BlockSparseTerm:
         # (a static conditional expression: Taichi builds both sides and keeps one)
         q = [src[i + (ti.static(off) if ti.static(known) else self.coff[c, slot]), p]
              for known, off, slot in ti.static(self.fast_nbrs)]
-        S = [q[b0][k] for k, b0, _ in ti.static(self.fast_sums)]
-        for j in ti.static(range(len(self.fast_sums))):
-            for b, sgn in ti.static(self.fast_sums[j][2]):
-                if ti.static(sgn > 0):
-                    S[j] = S[j] + q[b][ti.static(self.fast_sums[j][0])]
-                else:
-                    S[j] = S[j] - q[b][ti.static(self.fast_sums[j][0])]
+        S = ti.static(self._factorised_sums(q, True))
         f = ti.Vector.zero(self.ft, 3)
         for r in ti.static(range(3)):
             for cf, j in ti.static(self.fast_rows[r]):
@@ -257,13 +269,7 @@ class BlockSparseTerm:
         q = [[ti.Vector([src.comps[k][g + ti.static((off + lane) // L), pp, ti.static((off + lane) % L)]
                          for lane in ti.static(range(L))]) for k in ti.static(range(3))]
              for off in ti.static(self.fast_boff)]
-        S = [q[b0][k] for k, b0, _ in ti.static(self.fast_sums)]
-        for j in ti.static(range(len(self.fast_sums))):
-            for b, sgn in ti.static(self.fast_sums[j][2]):
-                if ti.static(sgn > 0):
-                    S[j] = S[j] + q[b][ti.static(self.fast_sums[j][0])]
-                else:
-                    S[j] = S[j] - q[b][ti.static(self.fast_sums[j][0])]
+        S = ti.static(self._factorised_sums(q, False))
         f = [ti.Vector.zero(self.ft, L) for _ in ti.static(range(3))]
         for r in ti.static(range(3)):
             for cf, j in ti.static(self.fast_rows[r]):
