@@ -73,4 +73,6 @@ def test_bench_end_to_end_rows():
         assert auto["steps_per_launch"] == 1 and auto["layout"] == "aos"
         assert 0 < auto["fixed_s"] < auto["wall_s"]
         assert auto["other_s"] == pytest.approx(auto["fixed_s"] - sum(auto[k] for k in parts[:4]))
+        runs = res["fixed_costs"][method]["warm_auto_runs_fixed_s"]     # the measured runs, after an unmeasured one
+        assert len(runs) == 2 and auto["fixed_s"] == pytest.approx(float(np.median(runs)))
     assert res["f32_over_f64"] > 0 and res["bandwidth_probe_f32"]["bytes_per_body_step"] == 48

@@ -33,8 +33,10 @@ bricks, 146,570 bodies) unless told otherwise:
   tibrick caches) and a warm one (the same scene again): build, dt_crit, compilation,
   output writing and the rest (imports, process start), from each run's
   ``summary.json``; and ``warm_auto``, the warm short run as a user runs it (the
-  scene's own "auto" layout and steps per launch), its fixed cost its wall time less
-  its own stepping (``step_wall_s``).
+  scene's own "auto" layout and steps per launch; after one unmeasured run of it, which
+  compiles its kernels into the caches), its fixed cost its wall time less its own
+  stepping (``step_wall_s``), the median of ``repeats`` runs (each in
+  ``warm_auto_runs_fixed_s``).
 
 Figures are ratios taken in one run (the machine's absolute speed varies);
 the first call of each kernel (compilation) is not timed.
@@ -255,11 +257,14 @@ def _run_child(scene: Path, out: Path, sets: list, env: dict) -> tuple[float, di
 def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long: int = 2200,
                dt: float = 1.0e-6, scene: Path | None = None, first: bool = True, repeats: int = 3) -> dict:
     """``tibrick run`` end to end (see the module docstring) for each method: a first
-    run of ``short`` steps with empty caches, then ``repeats`` pairs of a ``short`` and a
-    ``long`` run, warm (``first=False``: no first run, and the caches in force).
+    run of ``short`` steps with empty caches, an unmeasured ``short`` run as a user runs it
+    (the scene's "auto" layout: its kernels compiled), then ``repeats`` pairs of a ``short``
+    and a ``long`` run, warm, each followed by a ``short`` run as a user runs it
+    (``first=False``: no first run, and the caches in force).
 
     Returns {method: {"body_steps_per_s", "n_bodies", "steps", "walls_s", "pairs",
-    "fixed_costs": {"first": {...}, "warm": {...}}}}: the rate is the median over the
+    "fixed_costs": {"first": {...}, "warm": {...}, "warm_auto": {...},
+    "warm_auto_runs_fixed_s": [...]}}}: the rate is the median over the
     pairs of (long - short) steps x bodies / (wall_long - wall_short); a fixed cost is
     a run's wall time less its steps at that rate, split into build, dt_crit, compile
     (warm-up), write and other (process start, imports, sampling set-up, exit) from
@@ -284,6 +289,10 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
                 return _run_child(scene, tmp / f"{method}-{label}", sets, env)
 
             first_run = child("first", short) if first else None
+            # the user's configuration once, unmeasured: with the fresh caches of ``first`` its
+            # kernels ("aos", 1 step a launch) were never compiled, and a cold run among the
+            # three would make their median the slower of the two warm ones
+            child("auto-first", short, pinned=False)
             pairs, autos = [], []
             for k in range(max(1, int(repeats))):
                 pairs.append((child(f"warm{k}", short), child(f"long{k}", long)))
@@ -303,7 +312,8 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
                      "steps_per_launch": summ.get("steps_per_launch")} for w, summ in autos]
             fixed_costs = {"warm": {kk: float(np.median([c[kk] for c in warm])) for kk in warm[0]},
                            "warm_auto": {kk: (float(np.median([c[kk] for c in auto])) if kk.endswith("_s")
-                                              else auto[0][kk]) for kk in auto[0]}}
+                                              else auto[0][kk]) for kk in auto[0]},
+                           "warm_auto_runs_fixed_s": [c["fixed_s"] for c in auto]}
             if first_run is not None:
                 fixed_costs = {"first": costs(first_run[0], first_run[1], short * nb / rate), **fixed_costs}
             out[method] = {"n_bodies": nb, "body_steps_per_s": rate, "steps": [short, long],
