@@ -10,7 +10,7 @@ are sums over the bodies of
 and the dissipated energy of each dissipative term, the work of its force over each
 kick at the kick's mid velocity, ``D_i += -dt f_d . (w_n + w_{n+1}) / 2`` (the
 diagonal terms: ``2 b_k m_k ((w_n + w_{n+1}) / 2)^2``), accumulated per body in f64
-by the step itself (:meth:`Integrator._kick_drift`); the first half of kick n has
+by the step itself (:meth:`~tibrick.sim.kick.BodyStep._kick_drift`); the first half of kick n has
 dissipated ``dt/4 f_d . (w_n + v_n)`` more by t_n, added at the sample.  With ground
 motion, the work WG of the inertial load -m a_g is kept the same way and the energies
 are turned into the total frame (:meth:`EnergyAccounting._ground_energy`,

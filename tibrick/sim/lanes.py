@@ -14,10 +14,10 @@ statement per component,
 
     w_{n+1} = w_n + dt M^-1 f(u_n, w_n),    u_{n+1} = u_n + dt w_{n+1},
 
-exactly the arithmetic of :meth:`Integrator._kick_drift` body by body (the same
+exactly the arithmetic of :meth:`~tibrick.sim.kick.BodyStep._kick_drift` body by body (the same
 bits: ``tests/test_lanes.py``).  Any other group (a prescribed, fixed or edge
 body among its L) steps body by body by the class tables
-(:meth:`Integrator._step_body`, in a run-time loop: one copy of its code).
+(:meth:`~tibrick.sim.kick.BodyStep._step_body`, in a run-time loop: one copy of its code).
 
 :class:`LanesPath` is a mixin of the integrator: its ``ti.func`` methods read the
 integrator's state, terms and constants (``state``, ``stiff``, ``damp``, ``diag``,
@@ -65,7 +65,7 @@ class LanesPath:
         """One step of group g's L bodies ("lanes" state): all of the dominant class ->
         :meth:`_kick_drift_lanes`, else body by body by the tables (:meth:`_step_body`);
         with ``energy`` and ``want`` != 0 the group's share of the energies is added to
-        the block ``eb``'s partial sums (:meth:`Integrator._add_eparts`; the bodies'
+        the block ``eb``'s partial sums (:meth:`~tibrick.sim.kick.BodyStep._add_eparts`; the bodies'
         shares of a group of the tables summed first, in body order)."""
         L = ti.static(self.state.lanes)
         e = ti.Vector.zero(ti.f64, self.n_e)
