@@ -64,6 +64,8 @@ CASES = [
     ("scene.steps_per_launch", "wall", {"scene.steps_per_launch": 0}, R, "scene.steps_per_launch"),
     ("scene.steps_per_launch", "wall", {"scene.steps_per_launch": 17}, R, "scene.steps_per_launch"),
     ("scene.steps_per_launch", "wall", {"scene.steps_per_launch": "fast"}, R, "scene.steps_per_launch"),
+    ("scene.fast_math", "wall", {"scene.fast_math": False}, E, None),      # summary.json's fast_math
+    ("scene.fast_math", "wall", {"scene.fast_math": "no"}, R, "scene.fast_math"),
     ("damping.mortar_d", "wall", {"scene.method": "pds", "damping.mortar_d": 1e3}, R, "damping.mortar_d"),
     ("wall.pattern", "wall", {"wall.pattern": "stack_bond"}, E, None),
     ("wall.nx", "wall", {"wall.nx": 7}, E, None),
@@ -253,13 +255,14 @@ _RUNS: dict = {}
 
 @pytest.fixture(scope="module", autouse=True)
 def _restore_precision():
-    """The f32 case restarts Taichi in f32: give the later test modules f64 back."""
+    """The f32 case restarts Taichi in f32, the fast_math one without fast math: give the
+    later test modules the settings back."""
     from tibrick import runtime
 
-    before = runtime.settings()["precision"] if runtime.is_initialized() else "f64"
+    before = runtime.settings() if runtime.is_initialized() else {"precision": "f64", "fast_math": True}
     yield
-    if runtime.is_initialized() and runtime.precision() != before:
-        runtime.ensure(precision=before)
+    if runtime.is_initialized() and any(runtime.settings()[k] != before[k] for k in ("precision", "fast_math")):
+        runtime.ensure(precision=before["precision"], fast_math=before["fast_math"])
 
 
 def _fingerprint(d: dict, render: bool, root: Path) -> dict:

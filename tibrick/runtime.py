@@ -474,7 +474,7 @@ def _cuda_available() -> bool:
 
 
 def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
-         offline_cache: bool = True, debug: bool = False) -> dict:
+         offline_cache: bool = True, debug: bool = False, fast_math: bool = True) -> dict:
     """Initialise Taichi for tibrick; returns the settings in force.
 
     Args:
@@ -483,6 +483,11 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
       threads: CPU threads (default: all cores).
       offline_cache: keep compiled kernels on disk between runs.
       debug: Taichi's debug mode (bounds checks); slow.
+      fast_math: Taichi's ``fast_math`` (its default): LLVM may contract a * b + c into
+        one FMA and reassociate sums.  Off, every kernel computes what its code says in
+        IEEE order, and two integrators of one system in one process give the same bits
+        ("lanes" ones can differ in the last bits otherwise), at 4 to 21 % of the step
+        (docs/simulator.md, determinism).
     """
     global _settings, _generation
     if arch not in ARCHES:
@@ -498,7 +503,7 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
         raise InputError("arch 'cuda' is not available on this machine; use 'cpu' or 'auto'")
     want = dict(arch=arch, precision=precision,
                 threads=int(threads) if threads else (os.cpu_count() or 1),
-                offline_cache=bool(offline_cache), debug=bool(debug))
+                offline_cache=bool(offline_cache), debug=bool(debug), fast_math=bool(fast_math))
     if _settings == want:
         return dict(_settings)
     if _settings is not None:
@@ -506,7 +511,7 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
     kwargs = dict(arch=ti.cuda if arch == "cuda" else ti.cpu,
                   default_fp=ti.f64 if precision == "f64" else ti.f32,
                   default_ip=ti.i32, offline_cache=want["offline_cache"], debug=want["debug"],
-                  log_level=ti.WARN)
+                  fast_math=want["fast_math"], log_level=ti.WARN)
     if arch == "cpu":
         kwargs["cpu_max_num_threads"] = want["threads"]
     if want["offline_cache"]:
@@ -518,13 +523,15 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None,
     return dict(_settings)
 
 
-def ensure(arch: str | None = None, precision: str | None = None, threads: int | None = None) -> dict:
+def ensure(arch: str | None = None, precision: str | None = None, threads: int | None = None,
+           fast_math: bool | None = None) -> dict:
     """:func:`init` with the given settings, keeping the current ones (or the
-    defaults cpu / f64) for those left ``None``."""
+    defaults cpu / f64 / fast math) for those left ``None``."""
     cur = _settings or {}
     return init(arch=arch or cur.get("arch", "cpu"), precision=precision or cur.get("precision", "f64"),
                 threads=threads if threads is not None else cur.get("threads"),
-                offline_cache=cur.get("offline_cache", True), debug=cur.get("debug", False))
+                offline_cache=cur.get("offline_cache", True), debug=cur.get("debug", False),
+                fast_math=cur.get("fast_math", True) if fast_math is None else bool(fast_math))
 
 
 class _ClassKernel:

@@ -59,7 +59,7 @@ SECTIONS = ("scene", "wall", "brick", "particle", "mortar", "boundary", "excitat
             "damping", "analysis", "time", "output")
 
 _KEYS = {
-    "scene": ("name", "method", "precision", "layout", "steps_per_launch"),
+    "scene": ("name", "method", "precision", "layout", "steps_per_launch", "fast_math"),
     "wall": ("pattern", "nx", "ny", "width", "height", "edges", "shape", "radius", "opening"),
     "brick": ("length", "height", "thickness", "density"),
     "particle": ("radius", "density"),
@@ -154,6 +154,7 @@ class SceneInfo:
     precision: str = "f64"
     layout: str = "auto"         # the state's device storage (tibrick.sim.plan.default_layout)
     steps_per_launch: int | str = "auto"   # steps per kernel launch (tibrick.sim.plan.default_block)
+    fast_math: bool = True       # LLVM's fast floating-point math in the kernels (tibrick.runtime.init)
 
 
 @dataclass(frozen=True)
@@ -907,6 +908,7 @@ def _build(raw: dict, file: str, overridden: Iterable[str] = ()) -> Scene:
         precision=c.choice(t, "scene", "precision", PRECISIONS, "f64"),
         layout=c.choice(t, "scene", "layout", LAYOUT_CHOICES, "auto"),
         steps_per_launch=_steps_per_launch(c, t),
+        fast_math=c.boolean(t, "scene", "fast_math", True),
     )
 
     # [wall]: the pattern first, everything else depends on it

@@ -277,7 +277,8 @@ def _run_point(spec: dict) -> dict:
     try:
         with runtime.stdout_to_stderr():                 # the worker's stdout is the sweep's
             scene = loads_scene(spec["toml"], source=spec["source"])
-            runtime.ensure(spec["arch"], scene.precision, spec["threads"])     # one ti.init per process
+            runtime.ensure(spec["arch"], scene.precision, spec["threads"],       # one ti.init per process
+                           fast_math=scene.scene.fast_math)
             from .sim import run as simulate
 
             out["threads"] = runtime.settings()["threads"]

@@ -16,7 +16,7 @@ analytic p- and s-fronts overlaid, and an animation on request.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import errno
 import json
 import math
@@ -31,7 +31,7 @@ import numpy as np
 from .. import plausible, rundir, runtime
 from ..errors import InputError, Interrupted, NumericalError
 from ..geometry.model import Model, column_range
-from ..scene import Scene, load as load_scene
+from ..scene import Scene, SceneInfo, load as load_scene
 from ..theory.continuum import LatticeModel
 from ..vocab import ENERGY_COLUMNS, ENERGY_EXTRA, STRAIN_FIELDS
 from . import watchdog
@@ -238,7 +238,7 @@ def run(scene, out_dir=None, *, overrides=(), arch: str | None = None, precision
         if why:
             raise InputError(f'{scene.path}: output.animation = "mp4": {why}; use "gif" or install imageio-ffmpeg')
     prec = precision or scene.precision
-    settings = runtime.ensure(arch, prec)
+    settings = runtime.ensure(arch, prec, fast_math=scene.scene.fast_math)
     out = Path(out_dir if out_dir is not None else scene.output.dir)
     existed = out.exists()
     if write and _resume is None:
@@ -279,7 +279,7 @@ def resume(run_dir, *, arch: str | None = None, quiet: bool = True, render: bool
         raise InputError(f"--resume {run_dir}: the run is complete (summary.json); nothing to resume")
     scene = rundir.read_scene(run_dir)
     arrays, meta = rundir.read_checkpoint(run_dir)
-    if meta.get("scene") != _scene_key(scene):
+    if not _same_scene(meta.get("scene"), scene):
         raise InputError(f"--resume {run_dir}: {rundir.CHECKPOINT_FILE} was written for another scene than "
                          f"{rundir.SCENE_FILE}; start the run again with --overwrite")
     rundir.remove_stale_temps(run_dir)          # half files of a killed process, never renamed into place
@@ -294,6 +294,33 @@ def resume(run_dir, *, arch: str | None = None, quiet: bool = True, render: bool
 
 def _scene_key(scene) -> str:
     return json.dumps(scene.to_dict(), sort_keys=True, default=list)
+
+
+def _same_scene(key: str | None, scene) -> bool:
+    """Whether a checkpoint's scene (its :func:`_scene_key`) is ``scene``.  A ``[scene]``
+    key that a later tibrick added (``fast_math``) is missing from an older checkpoint's;
+    there it had its default, which it must still have."""
+    if key is None:
+        return False
+    if key == _scene_key(scene):
+        return True
+    try:
+        old = json.loads(key)
+    except ValueError:
+        return False
+    new = json.loads(_scene_key(scene))
+    if not isinstance(old, dict) or not isinstance(old.get("scene"), dict):
+        return False
+    defaults = _section_defaults()
+    for k, v in new.get("scene", {}).items():
+        if k not in old["scene"] and k in defaults and v == defaults[k]:
+            old["scene"][k] = v
+    return old == new
+
+
+def _section_defaults() -> dict:
+    """``[scene]``'s defaults as :meth:`Scene.to_dict` writes them."""
+    return {f.name: f.default for f in fields(SceneInfo)}
 
 
 def _write_failure(out: Path, exc: OSError) -> str:
@@ -681,7 +708,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
         "status": "complete",
         "scene": scene.name, "method": scene.method, "precision": settings["precision"],
         "arch": settings["arch"], "layout": sim.state.layout, "lanes_path": bool(sim.lanes_path),
-        "steps_per_launch": sim.block,
+        "steps_per_launch": sim.block, "fast_math": bool(settings["fast_math"]),
         "n_bodies": model.n_bodies, "n_contacts": model.n_contacts,
         "n_steps": n_steps, "dt": dt, "dt_crit": dtc, "t_end": float(scene.time.t_end),
         "dt_requested": dt_req, "dt_adjusted": bool(dt_adjusted),
