@@ -62,6 +62,10 @@ def test_bench_end_to_end_rows():
             assert r["body_steps_per_s"] == pytest.approx(float(np.nanmedian(rates)))
         assert r["vs_kernel"] == pytest.approx(r["body_steps_per_s"] / rows[
             "tibrick RBSM (f64)" if method == "rbsm" else "tibrick PDS assembled (f64)"]["body_steps_per_s"], nan_ok=True)
+    # PDS's step cost against RBSM's: per repeat (the methods' pairs are neighbours), then the median
+    per = [a["rate"] / b["rate"] for a, b in zip(res["end_to_end"]["rbsm"]["pairs"], res["end_to_end"]["pds"]["pairs"])]
+    assert e2e[1]["step_cost_vs_rbsm_f64_repeats"] == pytest.approx(per, nan_ok=True)
+    assert e2e[1]["step_cost_vs_rbsm_f64"] == pytest.approx(float(np.nanmedian(per)), nan_ok=True)
     for method in ("rbsm", "pds"):
         warm = res["fixed_costs"][method]["warm"]
         parts = ("build_s", "dt_crit_s", "warmup_s", "write_s", "other_s")

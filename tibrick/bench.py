@@ -259,8 +259,9 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
     """``tibrick run`` end to end (see the module docstring) for each method: a first
     run of ``short`` steps with empty caches, an unmeasured ``short`` run as a user runs it
     (the scene's "auto" layout: its kernels compiled), then ``repeats`` pairs of a ``short``
-    and a ``long`` run, warm, each followed by a ``short`` run as a user runs it
-    (``first=False``: no first run, and the caches in force).
+    and a ``long`` run, warm, each followed by a ``short`` run as a user runs it, the
+    methods in turn within each repeat (``first=False``: no first run, and the caches in
+    force).
 
     Returns {method: {"body_steps_per_s", "n_bodies", "steps", "walls_s", "pairs",
     "fixed_costs": {"first": {...}, "warm": {...}, "warm_auto": {...},
@@ -279,50 +280,55 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
         # a first run: empty Taichi and tibrick caches
         env = _child_env(**({"TI_OFFLINE_CACHE_FILE_PATH": str(tmp / "ticache"),
                              "TIBRICK_CACHE_DIR": str(tmp / "cache")} if first else {}))
-        for method in methods:
-            base = [f"wall.nx={nx}", f"wall.ny={ny}", f"time.dt={dt!r}", "output.snapshots=[]",
-                    f"scene.method={method}"]
-            pins = [f"scene.layout={E2E_LAYOUT}", f"scene.steps_per_launch={DEFAULT_BLOCK}"]
+        pins = [f"scene.layout={E2E_LAYOUT}", f"scene.steps_per_launch={DEFAULT_BLOCK}"]
 
-            def child(label, n, pinned=True):
-                sets = base + (pins if pinned else []) + [f"time.t_end={n * dt!r}"]
-                return _run_child(scene, tmp / f"{method}-{label}", sets, env)
+        def child(method, label, n, pinned=True):
+            sets = [f"wall.nx={nx}", f"wall.ny={ny}", f"time.dt={dt!r}", "output.snapshots=[]",
+                    f"scene.method={method}"] + (pins if pinned else []) + [f"time.t_end={n * dt!r}"]
+            return _run_child(scene, tmp / f"{method}-{label}", sets, env)
 
-            first_run = child("first", short) if first else None
+        first_runs = {m: child(m, "first", short) for m in methods} if first else {}
+        for m in methods:
             # the user's configuration once, unmeasured: with the fresh caches of ``first`` its
             # kernels ("aos", 1 step a launch) were never compiled, and a cold run among the
             # three would make their median the slower of the two warm ones
-            child("auto-first", short, pinned=False)
-            pairs, autos = [], []
-            for k in range(max(1, int(repeats))):
-                pairs.append((child(f"warm{k}", short), child(f"long{k}", long)))
-                autos.append(child(f"auto{k}", short, pinned=False))
-            nb = int(pairs[0][1][1]["n_bodies"])
+            child(m, "auto-first", short, pinned=False)
+        pairs = {m: [] for m in methods}
+        autos = {m: [] for m in methods}
+        # the methods in turn within each repeat: their pairs are neighbours, so that the
+        # ratio of their rates is taken in one phase of this VM's speed
+        for k in range(max(1, int(repeats))):
+            for m in methods:
+                pairs[m].append((child(m, f"warm{k}", short), child(m, f"long{k}", long)))
+                autos[m].append(child(m, f"auto{k}", short, pinned=False))
+
+        def costs(wall, summ, stepping_s):
+            parts = {f"{kk}_s": float(summ.get(f"{kk}_s") or 0.0) for kk in keys}
+            fixed = wall - stepping_s
+            return {"fixed_s": fixed, "wall_s": wall, **parts, "other_s": fixed - sum(parts.values())}
+
+        for method in methods:
+            mp = pairs[method]
+            nb = int(mp[0][1][1]["n_bodies"])
             rates = [(long - short) * nb / (w1 - w0) if w1 > w0 else float("nan")
-                     for (w0, _), (w1, _) in pairs]
+                     for (w0, _), (w1, _) in mp]
             rate = float(np.nanmedian(rates))
-
-            def costs(wall, summ, stepping_s):
-                parts = {f"{kk}_s": float(summ.get(f"{kk}_s") or 0.0) for kk in keys}
-                fixed = wall - stepping_s
-                return {"fixed_s": fixed, "wall_s": wall, **parts, "other_s": fixed - sum(parts.values())}
-
-            warm = [costs(w0, s0, short * nb / rate) for (w0, s0), _ in pairs]
+            warm = [costs(w0, s0, short * nb / rate) for (w0, s0), _ in mp]
             auto = [{**costs(w, summ, float(summ["step_wall_s"])), "layout": summ.get("layout"),
-                     "steps_per_launch": summ.get("steps_per_launch")} for w, summ in autos]
+                     "steps_per_launch": summ.get("steps_per_launch")} for w, summ in autos[method]]
             fixed_costs = {"warm": {kk: float(np.median([c[kk] for c in warm])) for kk in warm[0]},
                            "warm_auto": {kk: (float(np.median([c[kk] for c in auto])) if kk.endswith("_s")
                                               else auto[0][kk]) for kk in auto[0]},
                            "warm_auto_runs_fixed_s": [c["fixed_s"] for c in auto]}
-            if first_run is not None:
-                fixed_costs = {"first": costs(first_run[0], first_run[1], short * nb / rate), **fixed_costs}
+            if method in first_runs:
+                fixed_costs = {"first": costs(*first_runs[method], short * nb / rate), **fixed_costs}
             out[method] = {"n_bodies": nb, "body_steps_per_s": rate, "steps": [short, long],
                            "kernel_body_steps_per_s": float(np.median([s1["body_steps_per_s"]
-                                                                       for _, (_, s1) in pairs])),
-                           "walls_s": [float(np.median([p[0][0] for p in pairs])),
-                                       float(np.median([p[1][0] for p in pairs]))],
+                                                                       for _, (_, s1) in mp])),
+                           "walls_s": [float(np.median([p[0][0] for p in mp])),
+                                       float(np.median([p[1][0] for p in mp]))],
                            "pairs": [{"walls_s": [p[0][0], p[1][0]], "rate": r, "warm": c}
-                                     for p, r, c in zip(pairs, rates, warm)],
+                                     for p, r, c in zip(mp, rates, warm)],
                            "fixed_costs": fixed_costs}
     return out
 
@@ -421,8 +427,10 @@ def run_bench(nx: int = 338, ny: int = 433, steps: int = 200, e2e: bool = True, 
                              "steps": r["steps"]})
             fixed[method] = r["fixed_costs"]
         if "rbsm" in e2e_res and "pds" in e2e_res:
-            e2e_rows[-1]["step_cost_vs_rbsm_f64"] = e2e_res["rbsm"]["body_steps_per_s"] / \
-                e2e_res["pds"]["body_steps_per_s"]
+            # per repeat, RBSM's rate over PDS's (neighbours), then the median
+            per = [a["rate"] / b["rate"] for a, b in zip(e2e_res["rbsm"]["pairs"], e2e_res["pds"]["pairs"])]
+            e2e_rows[-1]["step_cost_vs_rbsm_f64"] = float(np.nanmedian(per)) if per else float("nan")
+            e2e_rows[-1]["step_cost_vs_rbsm_f64_repeats"] = per
     rows.extend(e2e_rows)
     dtc = 2.0 / lm.omega_max()
     tradeoff = []
