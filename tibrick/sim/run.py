@@ -311,14 +311,14 @@ def _same_scene(key: str | None, scene) -> bool:
     new = json.loads(_scene_key(scene))
     if not isinstance(old, dict) or not isinstance(old.get("scene"), dict):
         return False
-    defaults = _section_defaults()
+    defaults = _scene_info_defaults()
     for k, v in new.get("scene", {}).items():
         if k not in old["scene"] and k in defaults and v == defaults[k]:
             old["scene"][k] = v
     return old == new
 
 
-def _section_defaults() -> dict:
+def _scene_info_defaults() -> dict:
     """``[scene]``'s defaults as :meth:`Scene.to_dict` writes them."""
     return {f.name: f.default for f in fields(SceneInfo)}
 
