@@ -468,3 +468,22 @@ def test_ci_script_statuses(tmp_path, commands, status, says):
                        stdin=subprocess.DEVNULL)
     assert p.returncode == status, p.stdout + p.stderr
     assert says in p.stdout + p.stderr
+
+
+def test_console_pauses_the_garbage_collector_until_the_commands_imports(tmp_path):
+    """``tibrick`` (cli.console): no garbage collection while the command's modules load,
+    then what they made frozen and the collector on again (cli._import); main() alone, as
+    the tests call it, leaves the collector as it is."""
+    code = ("import gc, os, sys; n = []; from tibrick import cli; "
+            "gc.callbacks.append(lambda phase, info: n.append(gc.get_freeze_count()) if phase == 'start' else None); "
+            "os._exit = lambda rc: print(rc, gc.isenabled(), gc.get_freeze_count() > 0, sum(1 for f in n if f == 0)); "
+            "sys.argv = ['tibrick', 'speeds', %r, '--json']; cli.console()" % str(CH4))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    rc, enabled, frozen, unfrozen_collections = out.stdout.strip().splitlines()[-1].split()
+    assert (rc, enabled, frozen, unfrozen_collections) == ("0", "True", "True", "0")
+    import gc
+
+    assert gc.isenabled()
+    assert main(["speeds", str(CH4), "--json"]) == 0
+    assert gc.isenabled()

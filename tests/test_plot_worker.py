@@ -184,6 +184,18 @@ def test_the_warm_up_imports_scipy_spatial_only_for_maps(maps):
     assert out.stdout.split() == [str(maps), str(maps)]
 
 
+@pytest.mark.parametrize("pause", [False, True])
+def test_the_worker_collects_no_garbage_in_its_warm_up(pause):
+    """serve(pause_gc=True), the worker process's: no collection during the warm-up, then
+    its objects frozen and the collector on again; without it, the collector as it was."""
+    code = ("import gc, io, sys; from tibrick.plot import worker; n = []; "
+            "gc.callbacks.append(lambda phase, info: n.append(1) if phase == 'start' else None); "
+            "worker.serve(io.BytesIO(), io.BytesIO(), maps=False, pause_gc=%r); "
+            "print(len(n) > 0, gc.isenabled(), gc.get_freeze_count() > 0)" % pause)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.split() == ([str(not pause), "True", str(pause)])
+
+
 def test_split_keeps_the_order():
     assert worker._split([1, 2, 3, 4, 5], 2) == [[1, 2, 3], [4, 5]]
     assert worker._split([1], 2) == [[1]]

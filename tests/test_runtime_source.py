@@ -232,20 +232,29 @@ def test_fast_frame_lines_on_a_frame_without_source_answers_as_inspect_does():
     assert (got.filename, got.lineno, got.function, got.index) == (want.filename, want.lineno, want.function, None)
 
 
-@pytest.mark.parametrize("given, want", [(None, "ON"), ("OFF", "OFF")])
+@pytest.mark.parametrize("given, want", [(None, "ON"), ("ON", "ON"), ("OFF", "OFF")])
 def test_taichis_version_check_is_off_unless_the_environment_asks(given, want):
     """tibrick pins taichi 1.7.4: no thread posts to Taichi's version server at ti.init,
-    unless TI_SKIP_VERSION_CHECK says otherwise."""
+    unless TI_SKIP_VERSION_CHECK says otherwise.  With the check off, Taichi's module of it
+    (and its urllib.request) is never imported: tibrick's stand-in takes its place; with
+    the check on, Taichi's own runs."""
     import os
     import subprocess
 
     env = {k: v for k, v in os.environ.items() if k != "TI_SKIP_VERSION_CHECK"}
     if given is not None:
         env["TI_SKIP_VERSION_CHECK"] = given
-    code = ("import os; from tibrick import runtime; runtime.init('cpu', 'f64'); "
-            "print(os.environ.get('TI_SKIP_VERSION_CHECK'))")
+    code = ("import os, sys; from tibrick import runtime; runtime.init('cpu', 'f64'); "
+            "m = sys.modules['taichi._version_check']; "
+            "print(os.environ.get('TI_SKIP_VERSION_CHECK'), 'urllib.request' in sys.modules, "
+            "getattr(m, '__file__', None) is not None, callable(m.start_version_check_thread))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    assert out.stdout.strip().splitlines()[-1] == want
+    skip, urllib, taichis_own, callable_ = out.stdout.strip().splitlines()[-1].split()
+    assert skip == want
+    assert callable_ == "True"
+    assert taichis_own == ("True" if want == "OFF" else "False")
+    if want == "ON":
+        assert urllib == "False"
 
 
 KERNELS = '''

@@ -74,6 +74,7 @@ def taichi():
         _short_source_info()
         return mod
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+    _skip_version_check_import()
     with stdout_to_stderr(), fast_frame_lines():
         import taichi as ti
         # imported by Taichi at the first kernel transformed (the matrix built-ins): its
@@ -81,6 +82,25 @@ def taichi():
         import taichi.lang.matrix_ops  # noqa: F401
     _short_source_info()
     return ti
+
+
+def _skip_version_check_import() -> None:
+    """Taichi's daily check for a newer release is off in tibrick (:func:`_quiet_init`:
+    ``TI_SKIP_VERSION_CHECK=ON`` unless the environment sets it otherwise).  Its module,
+    ``taichi._version_check``, still imports ``urllib.request`` (``http.client``,
+    ``ssl``, ``socket``) with Taichi: 25 ms of every run's import on the project's
+    2-vCPU machine, measured, for a thread that is never started.  With the check off,
+    that module is this empty stand-in: its one function, which Taichi calls at
+    ``ti.init``, starts nothing, as Taichi's own does with the check off.  With the
+    check on (``TI_SKIP_VERSION_CHECK`` set to anything else) Taichi imports its own."""
+    if os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON") != "ON" or "taichi._version_check" in sys.modules:
+        return
+    import types
+
+    stub = types.ModuleType("taichi._version_check", "tibrick's stand-in: the version check is off")
+    stub.start_version_check_thread = lambda: None
+    stub.__all__ = []
+    sys.modules["taichi._version_check"] = stub
 
 
 @contextlib.contextmanager

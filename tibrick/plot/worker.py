@@ -30,6 +30,7 @@ answers nonsense is not an error of the run: the parent draws that figure in-pro
 """
 from __future__ import annotations
 
+import gc
 import os
 import pickle
 import select
@@ -381,16 +382,27 @@ def _close(fd: int) -> None:
         pass
 
 
-def serve(stdin=None, stdout=None, maps: bool = True, forks=()) -> None:
+def serve(stdin=None, stdout=None, maps: bool = True, forks=(), pause_gc: bool = False) -> None:
     """The worker's loop: jobs from stdin until it closes (``maps``: :func:`_warm_up`'s);
     ``forks``: the (jobs, answers) descriptors of the workers to fork after the warm-up
-    (:func:`_fork`), each of which then runs this loop on its own pipes."""
+    (:func:`_fork`), each of which then runs this loop on its own pipes.  ``pause_gc`` (the
+    worker process): no garbage collection during the warm-up, whose imports and figures
+    live as long as the worker, then those objects frozen (``gc.freeze``) and the collector
+    on again: the collections took 53 to 72 ms of its 0.85 to 1.0 s warm-up (measured)."""
     stdin = stdin or sys.stdin.buffer
     stdout = stdout or sys.stdout.buffer
-    from . import series
+    paused = pause_gc and gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        from . import series
 
-    _warm_up(maps)
-    series.prepare_run_series()     # before the fork: every worker has them
+        _warm_up(maps)
+        series.prepare_run_series()     # before the fork: every worker has them
+    finally:
+        if paused:
+            gc.freeze()
+            gc.enable()
     if forks:
         mine = _fork(list(forks))
         if mine is not None:
@@ -418,6 +430,6 @@ if __name__ == "__main__":
         pass
     spec = next((a[len(FORK_FLAG):] for a in sys.argv[1:] if a.startswith(FORK_FLAG)), "")
     serve(maps=MAPS_FLAG in sys.argv[1:],
-          forks=[tuple(int(fd) for fd in pair.split(",")) for pair in spec.split(";") if pair])
+          forks=[tuple(int(fd) for fd in pair.split(",")) for pair in spec.split(";") if pair], pause_gc=True)
     sys.stdout.flush()
     os._exit(0)             # no interpreter shutdown (0.2 s with matplotlib loaded): the parent waits on it
