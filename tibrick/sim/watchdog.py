@@ -43,6 +43,13 @@ EVERY = 64
 FACTOR = 10.0
 #: the least 1 - (dt / dt_crit)^2 the bound divides by
 MIN_MARGIN = 1e-3
+#: on the CPU, the check's two loops run in one thread below this many bodies: a serial
+#: task loads faster than a parallel one in every process (the warm ch. 4 run's first
+#: check and save: 56 to 90 ms -> 33 to 35 ms), and on that wall (146,570 bodies) the
+#: serial check itself takes 1.4 to 3 ms against 2.8 to 7 ms in parallel (its sums are
+#: then added in body order); above it, a check's share of 64 steps grows, and the two
+#: threads pay (measured on the project's 2-vCPU machine)
+SERIAL_BELOW = 1_000_000
 
 
 @runtime.data_oriented
@@ -58,6 +65,7 @@ class Watchdog:
         self.sim = sim
         self.dt_crit = float(dt_crit)
         n, ft = sim.N, sim.ft
+        self.serial = bool(getattr(sim, "serial_reduce", False)) and n < SERIAL_BELOW     # (the CPU)
         self.Ug = ti.Vector.field(3, ft, shape=n)
         self.Wg = ti.Vector.field(3, ft, shape=n)
         self.out = ti.field(ti.f64, shape=4)       # _k_where: (unused), max body K, first non-finite, argmax body
@@ -100,13 +108,18 @@ class Watchdog:
         finite, K_w <= ``bound``): the check and the save of a run's guard are one kernel
         of two loops and nothing else (each kernel costs 20 to 40 ms to load in every
         process, and each top-level task in it 7 to 10 ms more: a zeroing and a copy
-        between the loops were two more, docs/performance.md)."""
+        between the loops were two more, docs/performance.md).  Both loops run in one
+        thread on the CPU below :data:`SERIAL_BELOW` bodies (:attr:`serial`)."""
         st = self.sim.state
+        if ti.static(self.serial):
+            ti.loop_config(serialize=True)
         for i in range(ti.static(self.sim.N)):
             k = self._kinetic(i, p)
             ok = self._finite(i, p, k)
             res[0] += ti.select(ok, k, 0.0)
             res[1] += ti.select(ok, 0.0, 1.0)
+        if ti.static(self.serial):
+            ti.loop_config(serialize=True)
         for i in range(ti.static(self.sim.N)):
             if save == 2 or (save == 1 and res[1] == 0.0 and res[0] <= bound):
                 self.Ug[i] = st.U[i, p]
