@@ -150,3 +150,18 @@ def test_strip_weights_equal_the_one_point_at_a_time_form(scene, sets):
                 pos_ref, ref = _strip_weights_loop(model, lattice, source, direction, width)
                 np.testing.assert_array_equal(pos, pos_ref)
                 _same_csr(got, ref)
+
+
+def test_bodies_by_row_then_x_is_lexsorts_order():
+    """tibrick.sim.run._by_row_then_x: np.lexsort((x, row)) (ties in body order), by one
+    pass when the bodies are listed row by row from left to right, as builders list them."""
+    from tibrick.sim.run import _by_row_then_x
+
+    rng = np.random.default_rng(5)
+    row = np.repeat(np.arange(6), 7)
+    x = np.tile(np.round(rng.uniform(0, 1, 7), 1), 6)
+    x = np.concatenate([np.sort(x[k * 7:(k + 1) * 7]) for k in range(6)])     # rows, each left to right (ties)
+    assert np.array_equal(_by_row_then_x(row, x), np.arange(len(row)))
+    for perm in (rng.permutation(len(row)), np.arange(len(row))[::-1]):
+        assert np.array_equal(_by_row_then_x(row[perm], x[perm]), np.lexsort((x[perm], row[perm])))
+    assert np.array_equal(_by_row_then_x(np.zeros(1, np.int64), np.zeros(1)), [0])

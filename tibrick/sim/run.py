@@ -104,11 +104,26 @@ def strip_rows(model: Model, lattice: LatticeModel, source: int, direction: str,
         n_lo, n_hi = int(math.ceil((lo[1] - y0) / dy)), int(math.floor((hi[1] - y0) / dy))
         along = np.arange(n_lo, n_hi + 1)
         pos = along * dy
-    order = np.lexsort((x[:, 0], row))
-    rows_u, starts = np.unique(row[order], return_index=True)
+    order = _by_row_then_x(row, x[:, 0])
+    r = row[order]                              # sorted: its runs are the rows
+    starts = np.flatnonzero(np.r_[True, r[1:] != r[:-1]]) if len(r) else np.zeros(0, np.int64)
+    rows_u = r[starts]
     ends = np.append(starts[1:], len(order))
     rix = {int(r): (s, e) for r, s, e in zip(rows_u, starts, ends)}
     return StripRows(dx, x0, offs, along, pos, order, rix)
+
+
+def _by_row_then_x(row: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``np.lexsort((x, row))``: the bodies by row, then by x, ties in body order.  A
+    builder's wall lists its bodies course by course, each from left to right: then
+    that order is the identity, found by one pass (the lexsort of the ch. 4 wall's
+    146,570 bodies took 5 ms of each strip's set-up)."""
+    if len(row) < 2:
+        return np.arange(len(row))
+    same = row[1:] == row[:-1]
+    if np.all((row[1:] > row[:-1]) | (same & (x[1:] >= x[:-1]))):
+        return np.arange(len(row))
+    return np.lexsort((x, row))
 
 
 def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: str,
@@ -131,37 +146,65 @@ def strip_weights(model: Model, lattice: LatticeModel, source: int, direction: s
     else:
         q_x, q_r = x0 + offs[mm] * dx, along[kk]
     nq, no = len(kk), len(offs)
-    ok = np.zeros(nq, bool)
-    e_q, e_b, e_w = [], [], []                  # the entries: query, body, normalised weight
-    by_row = np.argsort(q_r, kind="stable")
-    rows_q, first = np.unique(q_r[by_row], return_index=True)
-    for r, qs in zip(rows_q, np.split(by_row, first[1:])):      # each body row's queries at once
-        if int(r) not in rix:
-            continue
-        s, e = rix[int(r)]
-        idx = order[s:e]
-        xr = x[idx, 0]
-        chunks = max(1, len(idx) * len(qs) // 2_000_000)           # (a few MB of weights at a time)
-        for part in ([qs] if chunks == 1 else np.array_split(qs, chunks)):
-            # hat weights over the whole row and their sums along it: np.sum of each row of
-            # weights, as the one-point-at-a-time form took them (the same bits)
-            wgt = np.clip(1.0 - np.abs(xr[None, :] - q_x[part, None]) / dx, 0.0, None)
-            tot = wgt.sum(axis=1)
-            good = tot > 0.25                   # else off the end of the row
-            ok[part[good]] = True
-            j, c = np.nonzero(wgt[good] > 0)    # by query, then along the row
-            e_q.append(part[good][j])
-            e_b.append(idx[c])
-            e_w.append(wgt[good][j, c] / tot[good][j])
+    ok, (e_q, e_b, e_w) = _hat_entries(x[:, 0], dx, order, rix, q_x, q_r)
     keep = np.flatnonzero(ok.reshape(len(along), no).all(axis=1))
-    cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))   # noqa: E731
-    e_q, e_b, e_w = cat(e_q, np.int64), cat(e_b, np.int64), cat(e_w, np.float64)
     out_row = np.full(len(along), -1, np.int64)
     out_row[keep] = np.arange(len(keep))
     sel = np.flatnonzero(out_row[e_q // no] >= 0)
     sel = sel[np.argsort(e_q[sel], kind="stable")]          # by position, offset, then along the row
     mat = Rows.from_coo(e_w[sel] / no, out_row[e_q[sel] // no], e_b[sel], (len(keep), model.n_bodies))
     return pos[keep].astype(float), mat
+
+
+def _hat_entries(xb: np.ndarray, dx: float, order: np.ndarray, rix: dict, q_x: np.ndarray,
+                 q_r: np.ndarray) -> tuple[np.ndarray, tuple]:
+    """The hat weights of :func:`strip_weights`' queries (point ``q_x`` on body row
+    ``q_r``): ``ok`` (nq,) whether a query's weights sum to more than 0.25 (else it is off
+    the end of its row), and its entries (query, body, weight / sum), by query, then along
+    the row.
+
+    Each weight ``max(0, 1 - |x_b - x_q| / dx)`` is nonzero only for the bodies of the row
+    within dx of the point: those are found by a binary search of the bodies sorted by
+    row and x (``order``), a window of 1.5 dx each side, where a query once weighed its
+    whole row (the ch. 4 wall's two strips: 38 ms of a warm run's set-up, in a Python
+    loop over its 433 rows).  The same bits: each weight is the same expression; a sum of
+    at most two nonzero weights among zeros is their one rounded sum, as NumPy's sum of
+    the whole row gives it; a query with more (bodies closer than dx: half bricks) takes
+    the sum of its whole row, as before."""
+    nq = len(q_x)
+    rows = np.array(sorted(rix), np.int64)
+    if nq == 0 or len(rows) == 0:
+        return np.zeros(nq, bool), (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    start = np.array([rix[int(r)][0] for r in rows], np.int64)
+    end = np.array([rix[int(r)][1] for r in rows], np.int64)
+    q_r = np.asarray(q_r, np.int64)
+    at = np.minimum(np.searchsorted(rows, q_r), len(rows) - 1)
+    has = rows[at] == q_r
+    xs = xb[order]
+    # one ascending key over the rows side by side: row rank * span + x
+    lo_x = float(xs.min()) if len(xs) else 0.0
+    span = (float(xs.max()) - lo_x if len(xs) else 0.0) + 4.0 * dx + 1.0
+    rank = np.repeat(np.arange(len(rows), dtype=np.float64), end - start)
+    key = rank * span + (xs - lo_x)
+    qkey = at * span + (np.asarray(q_x, np.float64) - lo_x)
+    a = np.clip(np.searchsorted(key, qkey - 1.5 * dx, "left"), start[at], end[at])
+    b = np.clip(np.searchsorted(key, qkey + 1.5 * dx, "right"), start[at], end[at])
+    b = np.where(has, b, a)
+    width = int((b - a).max()) if nq else 0
+    cand = a[:, None] + np.arange(max(width, 1))[None, :]
+    inside = cand < b[:, None]
+    cand = np.where(inside, cand, a[:, None])
+    wgt = np.where(inside, np.clip(1.0 - np.abs(xs[cand] - np.asarray(q_x)[:, None]) / dx, 0.0, None), 0.0)
+    nz = wgt > 0
+    count = nz.sum(axis=1)
+    tot = wgt.sum(axis=1)                       # (<= 2 nonzero weights: their sum, exactly)
+    for q in np.flatnonzero(count > 2):         # the whole row's sum, as before
+        s, e = start[at[q]], end[at[q]]
+        tot[q] = np.clip(1.0 - np.abs(xs[s:e] - q_x[q]) / dx, 0.0, None).sum()
+    ok = has & (tot > 0.25)
+    nz &= ok[:, None]
+    j, c = np.nonzero(nz)                       # by query, then along the row
+    return ok, (j.astype(np.int64), order[cand[j, c]].astype(np.int64), (wgt[j, c] / tot[j]).astype(np.float64))
 
 
 # ---------------------------------------------------------------------------- the run
