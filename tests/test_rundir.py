@@ -3,6 +3,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +11,8 @@ import pytest
 from tibrick import rundir
 from tibrick.errors import InputError
 from tibrick.vocab import ENERGY_COLUMNS
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _g10(a):
@@ -220,6 +223,20 @@ def test_prepare(tmp_path):
         rundir.prepare(d, overwrite=False)
     rundir.prepare(d, overwrite=True)
     assert sorted(p.name for p in d.iterdir()) == ["keep.png"]
+
+
+def test_a_run_dir_below_a_file_is_refused_in_one_line(tmp_path, capsys):
+    """--out below a file: exit 2 and one line naming the file (was an internal error: the
+    clean-up of the failed run met NotADirectoryError), and nothing to clean up there."""
+    from tibrick.cli import main
+
+    (tmp_path / "f").write_text("a file")
+    with pytest.raises(InputError, match="is a file, not a directory"):
+        rundir.check_out_dir(tmp_path / "f" / "run", overwrite=True)
+    assert rundir.remove_recorded(tmp_path / "f" / "run") == []
+    rc = main(["run", str(ROOT / "scenes" / "thesis_ch4_wall.toml"), "--out", str(tmp_path / "f" / "run"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and str(tmp_path / "f") in err[0] and "Traceback" not in err[0], err
 
 
 def _imports(code: str) -> list[str]:

@@ -331,10 +331,12 @@ def cmd_run(args) -> int:
         updates["output"] = output
     if updates:
         scene = scene.replace(**updates)
-    from . import rundir, runtime
+    # the drawing processes first (matplotlib loads there meanwhile), before this process
+    # imports numpy (rundir): their warm-up starts 0.07 to 0.1 s sooner (measured)
+    with _plot_worker(maps=bool(scene.output.snapshots)) as plots:
+        from . import rundir, runtime
 
-    out = rundir.check_out_dir(scene.output.dir, args.overwrite)
-    with _plot_worker(maps=bool(scene.output.snapshots)) as plots:    # matplotlib loads in two processes meanwhile
+        out = rundir.check_out_dir(scene.output.dir, args.overwrite)
         sim = _import("tibrick.sim.run", "the simulator", "run")
         extra = {"force": True} if args.force else {}
         with runtime.stdout_to_stderr():           # stdout: the JSON or the run directory, nothing else
@@ -346,12 +348,17 @@ def cmd_run(args) -> int:
 @contextlib.contextmanager
 def _plot_worker(maps: bool = True):
     """:mod:`tibrick.plot.worker`'s drawing processes for the run (None: draw in-process);
-    ``maps``: the run draws field maps (:func:`tibrick.plot.worker.start`)."""
+    ``maps``: the run draws field maps (:func:`tibrick.plot.worker.start`).  An error in
+    the block kills them: its one line comes out without waiting for their warm-up."""
     from .plot import worker
 
     w = worker.start(maps=maps)
     try:
         yield w
+    except BaseException:
+        if w is not None:               # an error: no drawing to wait for
+            w.kill()
+        raise
     finally:
         if w is not None:
             w.close()

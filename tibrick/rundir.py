@@ -328,6 +328,9 @@ def check_out_dir(run_dir, overwrite: bool) -> Path:
     out = Path(run_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f'output dir = "{out}": exists and is not a directory')
+    below = next((p for p in out.absolute().parents if p.exists()), None)
+    if below is not None and not below.is_dir():
+        raise InputError(f'output dir = "{out}": {below} is a file, not a directory; choose another with --out DIR')
     if holds_files(out) and not overwrite:
         raise InputError(f'output dir = "{out}": exists and is not empty; '
                          "pass --overwrite to replace it or --out DIR for another")
@@ -420,12 +423,12 @@ def remove_recorded(run_dir) -> list[str]:
     for p in targets:
         try:
             p.unlink()
-        except (FileNotFoundError, IsADirectoryError):
+        except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
             continue
         removed.append(p.relative_to(run_dir).as_posix())
     try:
         (run_dir / MANIFEST_FILE).unlink()
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):      # (none; or run_dir lies below a file)
         pass
     for d in sorted({p.parent for p in targets}, key=lambda q: len(q.parts), reverse=True):
         while d != run_dir and run_dir in d.parents:

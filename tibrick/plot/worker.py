@@ -213,6 +213,15 @@ class PlotWorker:
                 details.extend(dets)
         return paths
 
+    def kill(self) -> None:
+        """Stop the processes at once (an error ended the run: no drawing is wanted, and
+        a warm-up still going would hold :meth:`close` up to its end)."""
+        for proc in self.procs:
+            try:
+                proc.kill()
+            except OSError:
+                pass
+
     def close(self) -> None:
         procs, self.procs = self.procs, []
         for proc in procs:
