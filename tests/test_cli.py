@@ -487,3 +487,20 @@ def test_console_pauses_the_garbage_collector_until_the_commands_imports(tmp_pat
     assert gc.isenabled()
     assert main(["speeds", str(CH4), "--json"]) == 0
     assert gc.isenabled()
+
+
+@pytest.mark.parametrize("given", [None, "2"])
+def test_a_run_loads_openblas_with_one_thread_unless_told(tmp_path, given):
+    """``tibrick run``: OPENBLAS_NUM_THREADS=1 before numpy loads (no BLAS thread spinning
+    beside the stepping and the drawing processes), unless the environment sets it."""
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    env["PYTHONPATH"] = str(ROOT)
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    (tmp_path / "f").write_text("a file")
+    code = ("import os, sys; from tibrick import cli; "
+            "os._exit = lambda rc: print(rc, os.environ.get('OPENBLAS_NUM_THREADS'), 'numpy' in sys.modules); "
+            "sys.argv = ['tibrick', 'run', %r, '--out', %r, '--quiet']; cli.console()"
+            % (str(CH4), str(tmp_path / "f" / "run")))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert out.stdout.split()[-3:] == ["2", given or "1", "True"], out.stdout + out.stderr

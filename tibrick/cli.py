@@ -331,6 +331,7 @@ def cmd_run(args) -> int:
         updates["output"] = output
     if updates:
         scene = scene.replace(**updates)
+    _one_blas_thread()
     # the drawing processes first (matplotlib loads there meanwhile), before this process
     # imports numpy (rundir): their warm-up starts 0.07 to 0.1 s sooner (measured)
     with _plot_worker(maps=bool(scene.output.snapshots)) as plots:
@@ -343,6 +344,16 @@ def cmd_run(args) -> int:
             summary = sim.run_scene(scene, out_dir=str(out), arch=args.arch or "auto", precision=scene.precision,
                                     overwrite=args.overwrite, quiet=args.quiet, plots=plots, **extra)
     return _run_output(args, summary, out)
+
+
+def _one_blas_thread() -> None:
+    """A run's process does no BLAS work worth a thread (Taichi steps with its own threads):
+    ``OPENBLAS_NUM_THREADS=1`` unless the environment says otherwise, before numpy loads
+    OpenBLAS.  Its second thread spun for 0.1 s of CPU after numpy's import (perf, the
+    project's 2-vCPU machine), on the core the drawing processes' warm-up needs (they run
+    at nice 19).  No effect once numpy is imported (``main`` called in-process)."""
+    if "numpy" not in sys.modules:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 @contextlib.contextmanager
@@ -373,6 +384,7 @@ def _cmd_resume(args) -> int:
     if given:
         raise InputError(f"--resume {args.resume}: {', '.join(given)} cannot be given with --resume: the run goes on "
                          f"with the scene and options of {Path(args.resume) / 'scene.toml'} and its checkpoint")
+    _one_blas_thread()
     from . import runtime
 
     with _plot_worker() as plots:
