@@ -44,6 +44,43 @@ def test_worker_draws_the_same_files_as_this_process(tmp_path, monkeypatch):
     assert w.proc is None and not w.procs           # closed: the workers have exited
 
 
+@pytest.mark.parametrize("told", [None, False, True])
+def test_workers_told_later_about_maps_draw_the_same_files(tmp_path, monkeypatch, told):
+    """start(maps=None), as tibrick run starts them before it reads its scene: told by
+    PlotWorker.maps (or, never told, at their first job) they draw what this process
+    draws, time series and field maps."""
+    monkeypatch.setenv(worker.ENV, "1")
+    energy, t, probes, pts = _series()
+    here, there = tmp_path / "here", tmp_path / "there"
+    a = render_run_series(here, energy, t, probes, pulse_end=4e-4, probe_points=pts, name="x")
+    w = worker.start(maps=None)
+    assert w is not None
+    with w:
+        if told is not None:
+            w.maps(told)
+            w.maps(not told)                       # (one message: the first answer stands)
+        b = w.render_run_series(there, energy, t, probes, pulse_end=4e-4, probe_points=pts, name="x")
+    assert [Path(p).name for p in a] == [Path(p).name for p in b]
+    for name in (rundir.ENERGY_PLOT, rundir.PROBES_PLOT):
+        assert (here / name).read_bytes() == (there / name).read_bytes()
+
+
+@pytest.mark.parametrize("flag", [False, True])
+def test_the_maps_message_decides_the_warm_up(flag):
+    """serve(maps=None): the first message on stdin, ("maps", flag), read once matplotlib
+    is imported, decides whether scipy.spatial is imported; a closed pipe means yes."""
+    code = ("import io, pickle, struct, sys; from tibrick.plot import worker; "
+            "msg = pickle.dumps(('maps', %r)); "
+            "worker.serve(io.BytesIO(struct.pack('<Q', len(msg)) + msg), io.BytesIO(), maps=None); "
+            "print('scipy.spatial' in sys.modules, 'matplotlib' in sys.modules)" % flag)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.split() == [str(flag), "True"]
+    code = ("import io, sys; from tibrick.plot import worker; worker.serve(io.BytesIO(), io.BytesIO(), maps=None); "
+            "print('scipy.spatial' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.split() == ["True"]
+
+
 def test_a_failed_write_in_the_worker_is_the_same_oserror(tmp_path, monkeypatch):
     monkeypatch.setenv(worker.ENV, "1")
     energy, t, probes, pts = _series()

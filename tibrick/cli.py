@@ -318,23 +318,27 @@ def cmd_run(args) -> int:
     if args.checkpoint_every is not None and args.checkpoint_every < 0:
         raise InputError(f"--checkpoint-every {args.checkpoint_every}: must be an integer >= 0 "
                          "(steps between checkpoints; 0: none)")
-    scene = _load_scene(args, check=False)
-    updates = {}
-    if args.precision:
-        updates["scene"] = {"precision": args.precision}
-    output = {}
-    if args.out:
-        output["dir"] = args.out
-    if args.checkpoint_every is not None:
-        output["checkpoint_every"] = args.checkpoint_every
-    if output:
-        updates["output"] = output
-    if updates:
-        scene = scene.replace(**updates)
     _one_blas_thread()
     # the drawing processes first (matplotlib loads there meanwhile), before this process
-    # imports numpy (rundir): their warm-up starts 0.07 to 0.1 s sooner (measured)
-    with _plot_worker(maps=bool(scene.output.snapshots)) as plots:
+    # reads its scene and imports numpy (rundir): their warm-up, about when stepping starts
+    # on the ch. 4 wall, starts 0.1 to 0.15 s sooner (measured); whether they will draw
+    # field maps is said once the scene is read
+    with _plot_worker(maps=None) as plots:
+        scene = _load_scene(args, check=False)
+        updates = {}
+        if args.precision:
+            updates["scene"] = {"precision": args.precision}
+        output = {}
+        if args.out:
+            output["dir"] = args.out
+        if args.checkpoint_every is not None:
+            output["checkpoint_every"] = args.checkpoint_every
+        if output:
+            updates["output"] = output
+        if updates:
+            scene = scene.replace(**updates)
+        if plots is not None:
+            plots.maps(bool(scene.output.snapshots))
         from . import rundir, runtime
 
         out = rundir.check_out_dir(scene.output.dir, args.overwrite)
@@ -357,7 +361,7 @@ def _one_blas_thread() -> None:
 
 
 @contextlib.contextmanager
-def _plot_worker(maps: bool = True):
+def _plot_worker(maps: bool | None = True):
     """:mod:`tibrick.plot.worker`'s drawing processes for the run (None: draw in-process);
     ``maps``: the run draws field maps (:func:`tibrick.plot.worker.start`).  An error in
     the block kills them: its one line comes out without waiting for their warm-up."""
@@ -387,7 +391,7 @@ def _cmd_resume(args) -> int:
     _one_blas_thread()
     from . import runtime
 
-    with _plot_worker() as plots:
+    with _plot_worker(maps=True) as plots:
         sim = _import("tibrick.sim.run", "the simulator", "run")
         with runtime.stdout_to_stderr():
             summary = sim.resume(args.resume, arch=args.arch, quiet=args.quiet, handle_signals=True,

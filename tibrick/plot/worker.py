@@ -48,6 +48,8 @@ _LEN = struct.Struct("<Q")
 ENV = "TIBRICK_PLOT_WORKER"
 # the worker's argument when the run will draw field maps (start(maps=True))
 MAPS_FLAG = "--maps"
+# the worker's argument when the run says so later (start(maps=None), PlotWorker.maps)
+MAPS_LATER_FLAG = "--maps=later"
 # the worker's argument "--fork=R,W;R,W": after its warm-up it forks one worker per pair,
 # which reads its jobs from descriptor R and writes its answers to W
 FORK_FLAG = "--fork="
@@ -132,8 +134,9 @@ class PlotWorker:
     """The parent's handle on the drawing processes: :meth:`render_run_series` (the
     same arguments as :func:`tibrick.plot.series.render_run_series`), :meth:`close`."""
 
-    def __init__(self, procs: list[subprocess.Popen]):
+    def __init__(self, procs: list[subprocess.Popen], maps_pending: bool = False):
         self.procs = list(procs)
+        self._maps_pending = bool(maps_pending)      # started with maps=None, not told yet
 
     @property
     def proc(self):
@@ -146,6 +149,8 @@ class PlotWorker:
         worker reported (its job gives no answer).  A job whose process has gone, or that
         failed there otherwise, runs here (``here(*args, **kwargs)``), where it raises as
         it would."""
+        if self._maps_pending:                        # (never told: the warm-up waits for it)
+            self.maps(True)
         sent = []
         for (name, a, kw, _), proc in zip(jobs, procs):
             if proc is not None and proc.poll() is None:
@@ -213,6 +218,21 @@ class PlotWorker:
                 details.extend(dets)
         return paths
 
+    def maps(self, flag: bool) -> None:
+        """Tell processes started with ``start(maps=None)`` whether the run draws field
+        maps (its first message; a forked process has the answer of the one it is forked
+        from).  A process that has gone is left alone: its jobs are drawn here."""
+        if not self._maps_pending:
+            return
+        self._maps_pending = False
+        for proc in self.procs:
+            if isinstance(proc, Forked):
+                continue
+            try:
+                _send(proc.stdin, ("maps", bool(flag)))
+            except (OSError, ValueError, AttributeError):
+                pass
+
     def kill(self) -> None:
         """Stop the processes at once (an error ended the run: no drawing is wanted, and
         a warm-up still going would hold :meth:`close` up to its end)."""
@@ -276,11 +296,13 @@ def _render_snapshots(files: list, kw: dict) -> tuple[list[str], list[dict]]:
 PROCESSES = 2
 
 
-def start(n: int = PROCESSES, maps: bool = True) -> PlotWorker | None:
+def start(n: int = PROCESSES, maps: bool | None = True) -> PlotWorker | None:
     """Start ``n`` drawing processes (None when ``TIBRICK_PLOT_WORKER=0`` or none starts).
     ``maps``: the run will draw field maps, so the workers' warm-up imports what they
     need (scipy.spatial: 0.45 s of import, which a short run without snapshots would
-    otherwise wait for at its end, the workers running at nice 19 beside it)."""
+    otherwise wait for at its end, the workers running at nice 19 beside it); None: the
+    run says so later (:meth:`PlotWorker.maps`, before their matplotlib is imported), so
+    that they start before the run has read its scene."""
     if os.environ.get(ENV, "1").strip() == "0":
         return None
     n = int(os.environ.get("TIBRICK_PLOT_PROCS", n))
@@ -288,10 +310,11 @@ def start(n: int = PROCESSES, maps: bool = True) -> PlotWorker | None:
     env["PYTHONPATH"] = _ROOT + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"                  # drawing needs no BLAS threads (and a fork then copies none)
-    argv = [sys.executable, "-m", "tibrick.plot.worker", *([MAPS_FLAG] if maps else [])]
+    argv = [sys.executable, "-m", "tibrick.plot.worker",
+            *([MAPS_LATER_FLAG] if maps is None else [MAPS_FLAG] if maps else [])]
     if n > 1 and FORKS:
         try:
-            return _start_forking(n, argv, env)
+            return _start_forking(n, argv, env, maps is None)
         except OSError:
             pass
     procs = []
@@ -300,7 +323,7 @@ def start(n: int = PROCESSES, maps: bool = True) -> PlotWorker | None:
             procs.append(_popen(argv, env))
         except OSError:
             break
-    return PlotWorker(procs) if procs else None
+    return PlotWorker(procs, maps is None) if procs else None
 
 
 #: whether the second worker is forked from the first (else each is a fresh interpreter)
@@ -312,7 +335,7 @@ def _popen(argv: list, env: dict, pass_fds=()) -> subprocess.Popen:
                             env=env, close_fds=True, pass_fds=pass_fds)
 
 
-def _start_forking(n: int, argv: list, env: dict) -> PlotWorker:
+def _start_forking(n: int, argv: list, env: dict, maps_pending: bool = False) -> PlotWorker:
     """One fresh worker, which forks ``n - 1`` more after its warm-up, each on a pair of
     pipes made here (the worker's ends passed to it, then closed here)."""
     pairs, theirs = [], []
@@ -330,22 +353,25 @@ def _start_forking(n: int, argv: list, env: dict) -> PlotWorker:
         raise
     for fd in theirs:
         os.close(fd)
-    return PlotWorker([first] + [Forked(jw, ar) for jw, ar in pairs])
+    return PlotWorker([first] + [Forked(jw, ar) for jw, ar in pairs], maps_pending)
 
 
-def _warm_up(maps: bool = True) -> None:
+def _warm_up(maps=True) -> None:
     """Import what drawing needs and draw a small figure into memory (fonts, text layout);
-    ``maps``: scipy.spatial too (the field maps' rasters and neighbour tables)."""
+    ``maps``: scipy.spatial too (the field maps' rasters and neighbour tables); a callable:
+    asked once matplotlib is imported (:func:`serve`: the run's message)."""
     import io
 
     from .maps import _mpl      # the field maps' module (the time series use it too)
 
+    _, Figure, Canvas = _mpl()
+    if callable(maps):
+        maps = maps()
     if maps:
         from ..analysis import fields
 
         fields.kdtree()
 
-    _, Figure, Canvas = _mpl()
     fig = Figure(figsize=(3, 2), dpi=50)
     Canvas(fig)
     ax = fig.subplots(2, 1, sharex=True)[0]
@@ -384,6 +410,16 @@ def _fork(forks: list[tuple[int, int]]) -> tuple | None:
     return None
 
 
+def _maps_message(stdin) -> bool:
+    """The run's ``("maps", bool)`` (:meth:`PlotWorker.maps`); its pipe closed or anything
+    else: True (the warm-up then does all it may need)."""
+    try:
+        msg = _recv(stdin)
+    except (OSError, EOFError, pickle.PickleError):
+        return True
+    return bool(msg[1]) if isinstance(msg, tuple) and len(msg) == 2 and msg[0] == "maps" else True
+
+
 def _close(fd: int) -> None:
     try:
         os.close(fd)
@@ -391,9 +427,10 @@ def _close(fd: int) -> None:
         pass
 
 
-def serve(stdin=None, stdout=None, maps: bool = True, forks=(), pause_gc: bool = False) -> None:
-    """The worker's loop: jobs from stdin until it closes (``maps``: :func:`_warm_up`'s);
-    ``forks``: the (jobs, answers) descriptors of the workers to fork after the warm-up
+def serve(stdin=None, stdout=None, maps: bool | None = True, forks=(), pause_gc: bool = False) -> None:
+    """The worker's loop: jobs from stdin until it closes (``maps``: :func:`_warm_up`'s;
+    None: the first message on stdin says, ``("maps", bool)``, read once matplotlib is
+    imported, :meth:`PlotWorker.maps`); ``forks``: the (jobs, answers) descriptors of the workers to fork after the warm-up
     (:func:`_fork`), each of which then runs this loop on its own pipes.  ``pause_gc`` (the
     worker process): no garbage collection during the warm-up, whose imports and figures
     live as long as the worker, then those objects frozen (``gc.freeze``) and the collector
@@ -406,7 +443,7 @@ def serve(stdin=None, stdout=None, maps: bool = True, forks=(), pause_gc: bool =
     try:
         from . import series
 
-        _warm_up(maps)
+        _warm_up(maps if maps is not None else lambda: _maps_message(stdin))
         series.prepare_run_series()     # before the fork: every worker has them
     finally:
         if paused:
@@ -438,7 +475,7 @@ if __name__ == "__main__":
     except OSError:
         pass
     spec = next((a[len(FORK_FLAG):] for a in sys.argv[1:] if a.startswith(FORK_FLAG)), "")
-    serve(maps=MAPS_FLAG in sys.argv[1:],
+    serve(maps=None if MAPS_LATER_FLAG in sys.argv[1:] else MAPS_FLAG in sys.argv[1:],
           forks=[tuple(int(fd) for fd in pair.split(",")) for pair in spec.split(";") if pair], pause_gc=True)
     sys.stdout.flush()
     os._exit(0)             # no interpreter shutdown (0.2 s with matplotlib loaded): the parent waits on it
