@@ -165,3 +165,21 @@ def test_bodies_by_row_then_x_is_lexsorts_order():
     for perm in (rng.permutation(len(row)), np.arange(len(row))[::-1]):
         assert np.array_equal(_by_row_then_x(row[perm], x[perm]), np.lexsort((x[perm], row[perm])))
     assert np.array_equal(_by_row_then_x(np.zeros(1, np.int64), np.zeros(1)), [0])
+
+
+def test_hat_entries_past_the_last_row_and_on_a_missing_row():
+    """Queries past the end of the last row, before the first body, and on a row with no
+    bodies: not ok and no entries (no index past the bodies); the others' weights sum to 1."""
+    from tibrick.sim.run import _hat_entries
+
+    xb = np.array([0.0, 1.0, 2.0, 0.5, 1.5, 2.5])
+    rix = {0: (0, 3), 1: (3, 6)}
+    q_x = np.array([9.0, -5.0, 1.0, 1.25, 1.0])
+    q_r = np.array([1, 0, 7, 1, 0])
+    ok, (q, b, w) = _hat_entries(xb, 1.0, np.arange(6), rix, q_x, q_r)
+    assert ok.tolist() == [False, False, False, True, True]
+    assert set(q.tolist()) == {3, 4}
+    for k in (3, 4):
+        assert w[q == k].sum() == pytest.approx(1.0)
+    assert b[q == 4].tolist() == [1]                  # aligned: one body
+    assert b[q == 3].tolist() == [3, 4]               # (0.5 and 1.5 around 1.25) ... and 2.5 is 1.25 away

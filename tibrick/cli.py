@@ -320,9 +320,9 @@ def cmd_run(args) -> int:
                          "(steps between checkpoints; 0: none)")
     _one_blas_thread()
     # the drawing processes first (matplotlib loads there meanwhile), before this process
-    # reads its scene and imports numpy (rundir): their warm-up, about when stepping starts
-    # on the ch. 4 wall, starts 0.1 to 0.15 s sooner (measured); whether they will draw
-    # field maps is said once the scene is read
+    # reads its scene and imports numpy (rundir): their warm-up, which on the ch. 4 wall
+    # ends about when stepping starts, starts about 0.1 s sooner (measured); whether they
+    # will draw field maps is said once the scene is read
     with _plot_worker(maps=None) as plots:
         scene = _load_scene(args, check=False)
         updates = {}

@@ -23,9 +23,12 @@ touching the run's manifest, and the parent records them (one writer of the mani
 at a time).
 
 Jobs and answers are pickles with an 8-byte length in front, on a worker's stdin and
-stdout.  An answer is ``("ok", value)`` or ``("error", kind, args)``; an ``OSError``
-(a full disk) is raised again in the parent as the same ``OSError``, so a failed write
-gives the same exit 2 line as without the workers.  A worker that cannot start, dies or
+stdout.  ``tibrick run`` starts its workers before it reads its scene (``start(maps=None)``)
+and then tells the first one whether the run draws field maps, ``("maps", bool)``, its
+first message (:meth:`PlotWorker.maps`), which it reads once its matplotlib is imported.
+An answer is ``("ok", value)`` or ``("error", kind, args)``; an ``OSError`` (a full disk)
+is raised again in the parent as the same ``OSError``, so a failed write gives the same
+exit 2 line as without the workers.  A worker that cannot start, dies or
 answers nonsense is not an error of the run: the parent draws that figure in-process.
 """
 from __future__ import annotations
@@ -430,8 +433,9 @@ def _close(fd: int) -> None:
 def serve(stdin=None, stdout=None, maps: bool | None = True, forks=(), pause_gc: bool = False) -> None:
     """The worker's loop: jobs from stdin until it closes (``maps``: :func:`_warm_up`'s;
     None: the first message on stdin says, ``("maps", bool)``, read once matplotlib is
-    imported, :meth:`PlotWorker.maps`); ``forks``: the (jobs, answers) descriptors of the workers to fork after the warm-up
-    (:func:`_fork`), each of which then runs this loop on its own pipes.  ``pause_gc`` (the
+    imported, :meth:`PlotWorker.maps`); ``forks``: the (jobs, answers) descriptors of the
+    workers to fork after the warm-up (:func:`_fork`), each of which then runs this loop
+    on its own pipes.  ``pause_gc`` (the
     worker process): no garbage collection during the warm-up, whose imports and figures
     live as long as the worker, then those objects frozen (``gc.freeze``) and the collector
     on again: the collections took 53 to 72 ms of its 0.85 to 1.0 s warm-up (measured)."""

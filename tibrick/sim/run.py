@@ -193,7 +193,7 @@ def _hat_entries(xb: np.ndarray, dx: float, order: np.ndarray, rix: dict, q_x: n
     width = int((b - a).max()) if nq else 0
     cand = a[:, None] + np.arange(max(width, 1))[None, :]
     inside = cand < b[:, None]
-    cand = np.where(inside, cand, a[:, None])
+    cand = np.where(inside, cand, 0)            # (outside the window: any body, weighed 0)
     wgt = np.where(inside, np.clip(1.0 - np.abs(xs[cand] - np.asarray(q_x)[:, None]) / dx, 0.0, None), 0.0)
     nz = wgt > 0
     count = nz.sum(axis=1)
