@@ -78,5 +78,7 @@ def test_bench_end_to_end_rows():
         assert 0 < auto["fixed_s"] < auto["wall_s"]
         assert auto["other_s"] == pytest.approx(auto["fixed_s"] - sum(auto[k] for k in parts[:4]))
         runs = res["fixed_costs"][method]["warm_auto_runs_fixed_s"]     # the measured runs, after an unmeasured one
-        assert len(runs) == 2 and auto["fixed_s"] == pytest.approx(float(np.median(runs)))
+        assert len(runs) == 4 and auto["fixed_s"] == sorted(runs)[2]       # 2 repeats x 2: the upper median run
+        rates = res["fixed_costs"][method]["warm_auto_runs_body_steps_per_s"]           # each run's own phase
+        assert len(rates) == 4 and all(v > 0 for v in rates)
     assert res["f32_over_f64"] > 0 and res["bandwidth_probe_f32"]["bytes_per_body_step"] == 48

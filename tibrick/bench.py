@@ -35,8 +35,8 @@ bricks, 146,570 bodies) unless told otherwise:
   ``summary.json``; and ``warm_auto``, the warm short run as a user runs it (the
   scene's own "auto" layout and steps per launch; after one unmeasured run of it, which
   compiles its kernels into the caches), its fixed cost its wall time less its own
-  stepping (``step_wall_s``), the median of ``repeats`` runs (each in
-  ``warm_auto_runs_fixed_s``).
+  stepping (``step_wall_s``): the median run of two per repeat (the upper middle; each in
+  ``warm_auto_runs_fixed_s``, beside its stepping rate: the VM's phase at that moment).
 
 Figures are ratios taken in one run (the machine's absolute speed varies);
 the first call of each kernel (compilation) is not timed.
@@ -255,17 +255,20 @@ def _run_child(scene: Path, out: Path, sets: list, env: dict) -> tuple[float, di
 
 
 def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long: int = 2200,
-               dt: float = 1.0e-6, scene: Path | None = None, first: bool = True, repeats: int = 3) -> dict:
+               dt: float = 1.0e-6, scene: Path | None = None, first: bool = True, repeats: int = 3,
+               autos_per_repeat: int = 2) -> dict:
     """``tibrick run`` end to end (see the module docstring) for each method: a first
     run of ``short`` steps with empty caches, an unmeasured ``short`` run as a user runs it
     (the scene's "auto" layout: its kernels compiled), then ``repeats`` pairs of a ``short``
-    and a ``long`` run, warm, each followed by a ``short`` run as a user runs it, the
+    and a ``long`` run, warm, each followed by ``autos_per_repeat`` short runs as a user runs it (this
+    VM's speed changes within seconds: more of them make their median steadier), the
     methods in turn within each repeat (``first=False``: no first run, and the caches in
     force).
 
     Returns {method: {"body_steps_per_s", "n_bodies", "steps", "walls_s", "pairs",
     "fixed_costs": {"first": {...}, "warm": {...}, "warm_auto": {...},
-    "warm_auto_runs_fixed_s": [...]}}}: the rate is the median over the
+    "warm_auto_runs_fixed_s": [...], "warm_auto_runs_body_steps_per_s": [...]}}}: each run
+    as a user runs it with its own stepping rate (the VM's phase then); the rate is the median over the
     pairs of (long - short) steps x bodies / (wall_long - wall_short); a fixed cost is
     a run's wall time less its steps at that rate, split into build, dt_crit, compile
     (warm-up), write and other (process start, imports, sampling set-up, exit) from
@@ -300,7 +303,8 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
         for k in range(max(1, int(repeats))):
             for m in methods:
                 pairs[m].append((child(m, f"warm{k}", short), child(m, f"long{k}", long)))
-                autos[m].append(child(m, f"auto{k}", short, pinned=False))
+                for j in range(max(1, int(autos_per_repeat))):
+                    autos[m].append(child(m, f"auto{k}-{j}", short, pinned=False))
 
         def costs(wall, summ, stepping_s):
             parts = {f"{kk}_s": float(summ.get(f"{kk}_s") or 0.0) for kk in keys}
@@ -316,10 +320,15 @@ def end_to_end(nx: int, ny: int, methods=("rbsm", "pds"), short: int = 200, long
             warm = [costs(w0, s0, short * nb / rate) for (w0, s0), _ in mp]
             auto = [{**costs(w, summ, float(summ["step_wall_s"])), "layout": summ.get("layout"),
                      "steps_per_launch": summ.get("steps_per_launch")} for w, summ in autos[method]]
+            # the run of the median fixed cost (the upper middle of an even count: never the
+            # kinder one), whole: its parts add up to its fixed cost, as medians taken key by
+            # key would not
+            mid = sorted(auto, key=lambda c: c["fixed_s"])[len(auto) // 2]
             fixed_costs = {"warm": {kk: float(np.median([c[kk] for c in warm])) for kk in warm[0]},
-                           "warm_auto": {kk: (float(np.median([c[kk] for c in auto])) if kk.endswith("_s")
-                                              else auto[0][kk]) for kk in auto[0]},
-                           "warm_auto_runs_fixed_s": [c["fixed_s"] for c in auto]}
+                           "warm_auto": {kk: (float(v) if kk.endswith("_s") else v) for kk, v in mid.items()},
+                           "warm_auto_runs_fixed_s": [c["fixed_s"] for c in auto],
+                           "warm_auto_runs_body_steps_per_s": [float(summ["body_steps_per_s"])
+                                                               for _, summ in autos[method]]}
             if method in first_runs:
                 fixed_costs = {"first": costs(*first_runs[method], short * nb / rate), **fixed_costs}
             out[method] = {"n_bodies": nb, "body_steps_per_s": rate, "steps": [short, long],
