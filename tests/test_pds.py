@@ -336,6 +336,14 @@ def test_pds_kept_between_runs_is_the_built_one(tmp_path, monkeypatch):
     assert p1.d == p2.d and p1.n_bodies == p2.n_bodies
     assert (abs(k1.to_scipy() - k2.to_scipy())).max() == 0.0
     assert (abs(k2.to_scipy() - p1.matrix())).max() <= 1e-12 * abs(p1.matrix()).max()
+    # the operator is keyed by what build made the discretisation from; one made otherwise
+    # (no source_key) by its arrays: another entry, the same operator
+    assert p1.source_key is not None and p1.source_key == p2.source_key
+    import dataclasses
+
+    k3 = pds.assembled(dataclasses.replace(p1, source_key=None))
+    assert len(list((tmp_path / "pds-assembled").glob("*.npz"))) == 2
+    assert (abs(k3.to_scipy() - k1.to_scipy())).max() == 0.0
     stiffer = LatticeModel.bricks(length=0.065, height=0.035, thickness=0.04, k=2e12)
     pds.build(m, stiffer.tensors, stiffer.cell.thickness)
     pds.build(_wall("jagged"), LAT.tensors, LAT.cell.thickness)

@@ -40,7 +40,7 @@ scipy.sparse reference path and PDS's Bloch dispersion
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -144,6 +144,8 @@ class PDS:
     vol: (T,) t Psi (m^3); Dm: (7, 7) and d: the material (:func:`material`);
     vscale: (T,) the factor on v of each triangle (:func:`v_scale`: 1 but on
     triangles where CFSTE's negative v would make the energy negative).
+    source_key: the :mod:`tibrick.diskcache` key of what :func:`build` made it from
+    (None: made otherwise); :func:`assembled` keys its operator by it.
     """
 
     n_bodies: int
@@ -155,6 +157,7 @@ class PDS:
     Dm: np.ndarray
     d: float
     vscale: np.ndarray
+    source_key: str | None = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -297,13 +300,13 @@ def build(model: Model, tensors, thickness: float) -> PDS:
                           np.asarray(tensors.v, float), float(thickness), *_sources())
         hit = diskcache.get_arrays("pds", k)
         if hit is not None and set(_FIELDS) | {"d"} <= set(hit):
-            return PDS(n_bodies=model.n_bodies, d=float(hit["d"]), **{f: hit[f] for f in _FIELDS})
+            return PDS(n_bodies=model.n_bodies, d=float(hit["d"]), **{f: hit[f] for f in _FIELDS}, source_key=k)
     tri = tess.require_triangles(model)
     area = tri.area()
     dm, d = material(tensors)
     A, w = gradient_operators(tri.rel), overlap_weights(model, tri)
     out = PDS(n_bodies=model.n_bodies, corners=tri.corners.astype(np.int64), rel=tri.rel, A=A, w=w,
-              vol=thickness * area, Dm=dm, d=d, vscale=v_scale(A, w, np.asarray(tensors.v), d))
+              vol=thickness * area, Dm=dm, d=d, vscale=v_scale(A, w, np.asarray(tensors.v), d), source_key=k)
     if k is not None:
         diskcache.put_arrays("pds", k, {**{f: getattr(out, f) for f in _FIELDS}, "d": np.float64(d)})
     return out
@@ -312,14 +315,19 @@ def build(model: Model, tensors, thickness: float) -> PDS:
 def assembled(p: PDS):
     """K of ``p`` as a :class:`~tibrick.operators.blocksparse.BlockSparse` (the 3x3 blocks
     of :meth:`PDS.block_matrix`, compressed); kept in :mod:`tibrick.diskcache` as
-    :func:`build` is, keyed by the discretisation's arrays."""
+    :func:`build` is, keyed by what :func:`build` made ``p`` from (``p.source_key``: its
+    arrays are a function of it; hashing them took 25 to 30 ms of a warm PDS run of the
+    ch. 4 wall), else by the discretisation's arrays."""
     from .. import diskcache
     from .blocksparse import BlockSparse, from_matrix
 
     names = ("col", "cross_id", "cross", "diag_id", "diag")
     k = None
     if _cached(p.n_bodies):
-        k = diskcache.key("pds-assembled", p.n_bodies, float(p.d), *(getattr(p, f) for f in _FIELDS), *_sources())
+        if p.source_key is not None:
+            k = diskcache.key("pds-assembled-of", p.source_key, *_sources())
+        else:
+            k = diskcache.key("pds-assembled", p.n_bodies, float(p.d), *(getattr(p, f) for f in _FIELDS), *_sources())
         hit = diskcache.get_arrays("pds-assembled", k)
         if hit is not None and set(names) <= set(hit):
             return BlockSparse(**{f: hit[f] for f in names})
