@@ -46,7 +46,7 @@ def cache_dir() -> Path | None:
 
 #: the hash of the keys: SHA-256 (OpenSSL's, with the CPU's SHA instructions where it has them):
 #: 1.56 GB/s on the project's Zen 3 machine against 0.53 GB/s for hashlib's BLAKE2b, and a warm
-#: run of the ch. 4 wall hashes 30 MB (its contacts, pairs and dt_crit keys: 52 ms -> 17 ms,
+#: run of the ch. 4 wall hashes 30 MB (its contacts, pairs and dt_crit keys: 52 ms -> 20 ms,
 #: measured)
 HASH = "sha256"
 

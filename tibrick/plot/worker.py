@@ -435,10 +435,10 @@ def serve(stdin=None, stdout=None, maps: bool | None = True, forks=(), pause_gc:
     None: the first message on stdin says, ``("maps", bool)``, read once matplotlib is
     imported, :meth:`PlotWorker.maps`); ``forks``: the (jobs, answers) descriptors of the
     workers to fork after the warm-up (:func:`_fork`), each of which then runs this loop
-    on its own pipes.  ``pause_gc`` (the
-    worker process): no garbage collection during the warm-up, whose imports and figures
-    live as long as the worker, then those objects frozen (``gc.freeze``) and the collector
-    on again: the collections took 53 to 72 ms of its 0.85 to 1.0 s warm-up (measured)."""
+    on its own pipes.  ``pause_gc`` (the worker process): no garbage collection during
+    the warm-up, whose imports and figures live as long as the worker, then those objects
+    frozen (``gc.freeze``) and the collector on again: the collections took 53 to 72 ms of
+    its 0.85 to 1.0 s warm-up (measured)."""
     stdin = stdin or sys.stdin.buffer
     stdout = stdout or sys.stdout.buffer
     paused = pause_gc and gc.isenabled()

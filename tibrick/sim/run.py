@@ -171,6 +171,7 @@ def _hat_entries(xb: np.ndarray, dx: float, order: np.ndarray, rix: dict, q_x: n
     at most two nonzero weights among zeros is their one rounded sum, as NumPy's sum of
     the whole row gives it; a query with more (bodies closer than dx: half bricks) takes
     the sum of its whole row, as before."""
+    q_x = np.asarray(q_x, np.float64)
     nq = len(q_x)
     rows = np.array(sorted(rix), np.int64)
     if nq == 0 or len(rows) == 0:
@@ -180,21 +181,20 @@ def _hat_entries(xb: np.ndarray, dx: float, order: np.ndarray, rix: dict, q_x: n
     q_r = np.asarray(q_r, np.int64)
     at = np.minimum(np.searchsorted(rows, q_r), len(rows) - 1)
     has = rows[at] == q_r
-    xs = xb[order]
+    xs = xb[order]                              # (every row holds a body: not empty)
     # one ascending key over the rows side by side: row rank * span + x
-    lo_x = float(xs.min()) if len(xs) else 0.0
-    span = (float(xs.max()) - lo_x if len(xs) else 0.0) + 4.0 * dx + 1.0
+    lo_x = float(xs.min())
+    span = float(xs.max()) - lo_x + 4.0 * dx + 1.0
     rank = np.repeat(np.arange(len(rows), dtype=np.float64), end - start)
     key = rank * span + (xs - lo_x)
-    qkey = at * span + (np.asarray(q_x, np.float64) - lo_x)
+    qkey = at * span + (q_x - lo_x)
     a = np.clip(np.searchsorted(key, qkey - 1.5 * dx, "left"), start[at], end[at])
     b = np.clip(np.searchsorted(key, qkey + 1.5 * dx, "right"), start[at], end[at])
     b = np.where(has, b, a)
-    width = int((b - a).max()) if nq else 0
-    cand = a[:, None] + np.arange(max(width, 1))[None, :]
+    cand = a[:, None] + np.arange(max(int((b - a).max()), 1))[None, :]
     inside = cand < b[:, None]
     cand = np.where(inside, cand, 0)            # (outside the window: any body, weighed 0)
-    wgt = np.where(inside, np.clip(1.0 - np.abs(xs[cand] - np.asarray(q_x)[:, None]) / dx, 0.0, None), 0.0)
+    wgt = np.where(inside, np.clip(1.0 - np.abs(xs[cand] - q_x[:, None]) / dx, 0.0, None), 0.0)
     nz = wgt > 0
     count = nz.sum(axis=1)
     tot = wgt.sum(axis=1)                       # (<= 2 nonzero weights: their sum, exactly)
