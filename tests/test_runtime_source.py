@@ -257,6 +257,37 @@ def test_taichis_version_check_is_off_unless_the_environment_asks(given, want):
         assert urllib == "False"
 
 
+
+def test_dill_is_imported_at_its_first_use_only(tmp_path):
+    """Taichi imports dill for one use (a kernel's source in an interactive shell):
+    tibrick's stand-in keeps it out of a run's import, a kernel defined in a file
+    compiles and runs without it, and the first use of an attribute (Taichi's own
+    reference, or a later ``import dill``) brings the real module."""
+    import subprocess
+
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "import sys\n"
+        "from tibrick import runtime\n"
+        "runtime.init('cpu', 'f64')\n"
+        "ti = runtime.taichi()\n"
+        "import taichi.lang._wrap_inspect as w\n"
+        "x = ti.field(ti.f64, 4)\n"
+        "@ti.kernel\n"
+        "def k():\n"
+        "    for i in x:\n"
+        "        x[i] = i\n"
+        "k()\n"
+        "before = 'dill._dill' in sys.modules\n"
+        "f = w.dill.source.findsource\n"
+        "after = 'dill._dill' in sys.modules\n"
+        "import dill\n"
+        "import dill.source as ds\n"
+        "print(before, after, x.to_numpy().sum(), callable(f), dill.source is ds, ds.findsource is f,\n"
+        "      sys.modules['dill'].__file__.endswith('__init__.py'))\n")
+    out = subprocess.run([sys.executable, str(probe)], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True", "6.0", "True", "True", "True", "True"]
+
 KERNELS = '''
 import taichi as ti
 from tibrick import runtime

@@ -16,10 +16,12 @@ tell that they are stale.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
 import linecache
 import os
 import sys
+import types
 
 import numpy as np
 
@@ -75,6 +77,7 @@ def taichi():
         return mod
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
     _skip_version_check_import()
+    _dill_when_used()
     with stdout_to_stderr(), fast_frame_lines():
         import taichi as ti
         # imported by Taichi at the first kernel transformed (the matrix built-ins): its
@@ -101,6 +104,30 @@ def _skip_version_check_import() -> None:
     stub.start_version_check_thread = lambda: None
     stub.__all__ = []
     sys.modules["taichi._version_check"] = stub
+
+
+class _DillWhenUsed(types.ModuleType):
+    """``dill`` until one of its attributes is read: then the real one is imported, and
+    what was asked for comes from it (so does everything after, through this object,
+    which those who imported it before hold)."""
+
+    def __getattr__(self, name):
+        if sys.modules.get("dill") is self:
+            del sys.modules["dill"]
+        real = importlib.import_module("dill")
+        return getattr(real, name)
+
+
+def _dill_when_used() -> None:
+    """Taichi imports ``dill`` with itself (``taichi.lang._wrap_inspect``) for one use: a
+    kernel's source in an interactive shell, where :mod:`inspect` cannot find it
+    (``dill.source.findsource``).  Its import took 21 ms of every run's on the project's
+    2-vCPU machine (``-X importtime``); tibrick's kernels live in files, whose source
+    :mod:`inspect` reads.  Unless something imported it already, ``dill`` is then
+    :class:`_DillWhenUsed` while Taichi imports: it imports the real ``dill`` at the
+    first use of any of its attributes."""
+    if "dill" not in sys.modules:
+        sys.modules["dill"] = _DillWhenUsed("dill", "tibrick's stand-in: the real dill is imported at its first use")
 
 
 @contextlib.contextmanager
