@@ -182,6 +182,61 @@ def test_sampling_reads_any_system_state(wall):
         smp.sample(sim.state)
 
 
+
+def _short_rows(n_bodies, lengths, seed):
+    """A CSR matrix of one row per length, each of that many distinct bodies."""
+    rng = np.random.default_rng(seed)
+    rows, cols = [], []
+    for r, m in enumerate(lengths):
+        rows += [r] * m
+        cols += list(rng.choice(n_bodies, m, replace=False))
+    return sp.csr_matrix((rng.uniform(0.1, 1.0, len(cols)), (rows, cols)), shape=(len(lengths), n_bodies))
+
+
+def test_row_width_is_the_rows_most_entries_up_to_the_unroll():
+    from tibrick.sim.sampling import ROW_UNROLL, row_width
+
+    assert row_width(np.array([0, 1, 3, 3, 7])) == 4
+    assert row_width(np.cumsum([0] + [1] * 5 + [ROW_UNROLL])) == ROW_UNROLL
+    assert row_width(np.cumsum([0, 2, ROW_UNROLL + 1])) == 0              # a longer row: the loop
+    assert row_width(np.array([0])) == 0
+
+
+@pytest.mark.parametrize("layout", ["aos", "lanes"])
+@pytest.mark.parametrize("lengths", [(1, 2, 3, 4, 5, 6, 7, 8), (3, 1, 9, 2)])
+def test_short_rows_sum_as_the_host_product_in_every_launch(precision, lengths, layout):
+    """Rows of at most ROW_UNROLL entries are summed by straight-line code
+    (sampling.row_sum, width > 0), longer ones by a loop (width 0): W @ u either way; the
+    same bits in the strips' own gather and in the probes' launch (also=), and, for short
+    rows, in the energy step (attach_samples) too, on both layouts."""
+    from tibrick.sim.sampling import ROW_UNROLL
+
+    m = build_wall("running_bond", 40, 30, **BRICK)
+    sim = Integrator(System(m, rbsm_terms(m)), 1e-7, serial=False, layout=layout)
+    rng = np.random.default_rng(8)
+    sim.set_state(1e-6 * rng.standard_normal((m.n_bodies, 3)))
+    sw = _short_rows(m.n_bodies, lengths, 9)
+    pw = sp.csr_matrix((np.ones(1), ([0], [5])), shape=(1, m.n_bodies))
+    alone, beside, stepped = DeviceSampler(sw, 2), DeviceSampler(sw, 2), DeviceSampler(sw, 2)
+    probes, probes2 = DeviceSampler(pw, 2, accelerations=True), DeviceSampler(pw, 2, accelerations=True)
+    assert alone.width == (max(lengths) if max(lengths) <= ROW_UNROLL else 0)
+    sim.attach_samples(probes2, stepped)
+    want = []
+    for _ in range(2):
+        sim.advance(3)
+        want.append(sw @ sim.displacements())
+        alone.sample(sim.state)
+        probes.sample(sim.state, sim, also=beside)
+        sim.advance(1, energy=True, sample=probes2.reserve(stepped))
+        sim.advance(2)
+    np.testing.assert_allclose(alone.to_numpy(), np.array(want), rtol=TOL[precision], atol=1e-30)
+    np.testing.assert_array_equal(beside.to_numpy(), alone.to_numpy())
+    if alone.width:
+        np.testing.assert_array_equal(stepped.to_numpy(), alone.to_numpy())
+    else:                   # the loop: LLVM vectorises it otherwise in the energy step's kernel
+        np.testing.assert_allclose(stepped.to_numpy(), alone.to_numpy(), rtol=TOL[precision], atol=1e-30)
+
+
 def test_strips_sampled_beside_the_probes_in_their_launch(wall):
     """``DeviceSampler.sample(..., also=)``: the strips' rows gathered in the probes' launch
     are the host product W @ u, the probes' u and a_n are those sampled alone, a sample

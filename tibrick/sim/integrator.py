@@ -150,9 +150,10 @@ class Integrator(BodyStep, StateIO, LanesPath, EnergyAccounting):
         self.cmass = ti.field(self.ft, shape=(self.n_classes, 3))
         self.norm = ti.field(ti.f64, shape=())              # |u|^2 + |w|^2 (check_finite)
         self._init_energy(n)
-        # the rows the energy step gathers a sample of (attach_samples): none yet, a CSR of no rows
+        # the rows the energy step gathers a sample of (attach_samples): none yet, a CSR of no
+        # rows; then the strips' row width (sampling.row_sum; -1: no strips, compiled out)
         self._no_rows = (ti.field(ti.i32, shape=1), ti.field(ti.i32, shape=1), ti.field(self.ft, shape=1))
-        self._rows = self._no_rows + self._no_rows
+        self._rows = self._no_rows + self._no_rows + (-1,)
         self._no_out = np.zeros((1, 3), self.npf)
         # on the CPU the energy of step n is summed in the launch that steps n -> n + 1
         # (advance(..., energy=True)): the forces are computed once for both
@@ -207,8 +208,8 @@ class Integrator(BodyStep, StateIO, LanesPath, EnergyAccounting):
     @ti.kernel
     def _k_step1(self, t0: ti.f64, p0: ti.i32, want: ti.i32, eout: ti.types.ndarray(), nb: ti.i32,
                  indptr: ti.template(), col: ti.template(), wt: ti.template(), sptr: ti.template(),
-                 scol: ti.template(), swt: ti.template(), aout: ti.types.ndarray(), uout: ti.types.ndarray(),
-                 sout: ti.types.ndarray(), na_on: ti.i32, ns: ti.i32):
+                 scol: ti.template(), swt: ti.template(), sw: ti.template(), aout: ti.types.ndarray(),
+                 uout: ti.types.ndarray(), sout: ti.types.ndarray(), na_on: ti.i32, ns: ti.i32):
         """One step, over blocks of :attr:`eblock` bodies; when ``want`` != 0 it also
         writes the energies of its starting step into :attr:`eparts` (each block summed
         in body order by one thread, from the forces the step computes anyway:
@@ -223,9 +224,10 @@ class Integrator(BodyStep, StateIO, LanesPath, EnergyAccounting):
         First, the sample of the starting step (:meth:`attach_samples`' rows, the
         template arguments): the probes' a_n and u_n into ``aout``, ``uout`` when ``na_on``
         = 1, and ``ns`` rows of the strips' u_n into ``sout`` (:meth:`_gather_rows`, as
-        :meth:`sample_accelerations` gathers them in a launch of their own)."""
+        :meth:`sample_accelerations` gathers them in a launch of their own; ``sw``: their
+        width, -1 for none)."""
         self._prepass(self.state.U, p0)
-        self._gather_rows(t0, p0, indptr, col, wt, aout, uout, True, sptr, scol, swt, sout, na_on, ns)
+        self._gather_rows(t0, p0, indptr, col, wt, aout, uout, True, sptr, scol, swt, sw, sout, na_on, ns)
         for b in range(nb):
             if want != 0:
                 for k in ti.static(range(self.n_e)):
@@ -291,7 +293,8 @@ class Integrator(BodyStep, StateIO, LanesPath, EnergyAccounting):
             raise ValueError("attach_samples: the strips' sampler records u only")
         no = self._no_rows
         self._rows = ((probes.indptr, probes.col, probes.w) if probes is not None else no) + \
-                     ((strips.indptr, strips.col, strips.w) if strips is not None and strips.n_rows else no)
+                     ((strips.indptr, strips.col, strips.w, strips.width) if strips is not None and strips.n_rows
+                      else no + (-1,))
 
     def _step1(self, t0: float, p0: int, want: int, nb: int, sample=None) -> None:
         """A launch of :meth:`_k_step1` (a :class:`~tibrick.runtime.Launcher`, made at its
@@ -299,12 +302,12 @@ class Integrator(BodyStep, StateIO, LanesPath, EnergyAccounting):
         uout, sout) record rows of the attached samplers to fill (sout None: no strips
         this time), or None."""
         rows = self._rows
-        key = ("step1", *map(id, rows))
+        key = ("step1", rows[6], *map(id, rows[:6]))
         lp = self._launchers.get(key)
         no = self._no_out
         if lp is None:
             lp = self._launchers[key] = runtime.Launcher(self._k_step1, 0.0, 0, 0, self._eout, 0, *rows, no, no, no,
-                                                         0, 0, keep=rows)
+                                                         0, 0, keep=rows[:6])
         if sample is None:
             lp(t0, p0, want, self._eout, nb, no, no, no, 0, 0)
         else:

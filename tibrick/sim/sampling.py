@@ -24,6 +24,12 @@ import taichi as ti
 from .. import runtime
 from .upload import Upload, queued
 
+#: rows of at most this many entries are summed by straight-line code, one guarded term per
+#: entry (:func:`row_sum`): a strip's point weighs two bodies (its hat weights) in each of
+#: the strip's ``analysis.strip_width`` body rows, more where a row has half bricks (4 to 7
+#: entries in the ch. 4 wall's strips, strip_width 3); a probe's row is one body
+ROW_UNROLL = 8
+
 
 class Rows(NamedTuple):
     """A CSR matrix (n_rows, n_cols) as scipy.sparse keeps it after ``tocsr()``: the
@@ -90,6 +96,37 @@ class Rows(NamedTuple):
         return out
 
 
+def row_width(indptr) -> int:
+    """The ``width`` of :func:`row_sum` for CSR rows (``indptr`` (n_rows + 1,)): their most
+    entries when that is at most :data:`ROW_UNROLL`, else 0 (a loop)."""
+    indptr = np.asarray(indptr)
+    most = int(np.diff(indptr).max()) if len(indptr) > 1 else 0
+    return most if most <= ROW_UNROLL else 0
+
+
+@ti.func
+def row_sum(ptr: ti.template(), col: ti.template(), wt: ti.template(), width: ti.template(), U: ti.template(),
+            p, r, ft: ti.template()):
+    """sum_e wt[e] U[col[e], p] over CSR row r's entries (ptr[r] <= e < ptr[r + 1]), in
+    entry order, written ``x = x + y`` (a vector ``+=`` aborts under
+    :func:`tibrick.runtime.vector_codegen`).  ``width`` (static) > 0: at most that many
+    entries, each a guarded term of straight-line code; 0: a loop.  The same sums in
+    the same order either way: LLVM compiles the loop (a reduction, with fast_math) as a
+    4-wide vector loop unrolled 8 times with its remainder, about 700 lines of IR in the
+    energy step for rows of a few entries."""
+    acc = ti.Vector.zero(ft, 3)
+    if ti.static(width > 0):
+        e0 = ptr[r]
+        e1 = ptr[r + 1]
+        for k in ti.static(range(width)):
+            if e0 + k < e1:
+                acc = acc + wt[e0 + k] * U[col[e0 + k], p]
+    else:
+        for e in range(ptr[r], ptr[r + 1]):
+            acc = acc + wt[e] * U[col[e], p]
+    return acc
+
+
 @runtime.data_oriented
 class DeviceSampler:
     """Samples ``W @ u`` of a :class:`~tibrick.sim.state.State` at up to ``n_samples`` times.
@@ -118,6 +155,7 @@ class DeviceSampler:
         self.indptr = ti.field(ti.i32, shape=self.n_rows + 1)
         self.col = ti.field(ti.i32, shape=nnz)
         self.w = ti.field(ft, shape=nnz)
+        self.width = row_width(w.indptr)          # (row_sum's: the rows' most entries, or 0)
         self.with_accel = bool(accelerations)
         # a few rows of a few entries: on the CPU one thread gathers them (Taichi's parallel
         # dispatch, about 85 us a loop here, costs more than the gather)
@@ -148,9 +186,7 @@ class DeviceSampler:
         if ti.static(self.serial):
             ti.loop_config(serialize=True)
         for r in range(self.n_rows):
-            acc = ti.Vector.zero(self.w.dtype, 3)
-            for e in range(self.indptr[r], self.indptr[r + 1]):
-                acc += self.w[e] * U[self.col[e], p]
+            acc = row_sum(self.indptr, self.col, self.w, self.width, U, p, r, self.w.dtype)
             for d in ti.static(range(3)):
                 out[r, d] = acc[d]
 
@@ -194,7 +230,7 @@ class DeviceSampler:
                 if smp is not None:
                     smp.upload.flush()            # (queued tables: the first launch writes them)
             if self.n_rows or also is not None:
-                shared = None if also is None or not also.n_rows else (also.indptr, also.col, also.w)
+                shared = None if also is None or not also.n_rows else (also.indptr, also.col, also.w, also.width)
                 integrator.sample_accelerations(self.indptr, self.col, self.w, aout, u_out=uout, also=shared,
                                                 also_out=sout)
             return

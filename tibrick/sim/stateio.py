@@ -22,6 +22,7 @@ import taichi as ti
 from .. import runtime
 from ..errors import InputError
 from .classes import FIXED, PRESCRIBED
+from .sampling import row_sum
 
 
 class StateIO:
@@ -70,24 +71,26 @@ class StateIO:
     @ti.kernel
     def _k_accel_rows(self, t: ti.f64, p: ti.i32, indptr: ti.template(), col: ti.template(), wt: ti.template(),
                       out: ti.types.ndarray(), uout: ti.types.ndarray(), with_u: ti.template(),
-                      sptr: ti.template(), scol: ti.template(), swt: ti.template(), sout: ti.types.ndarray(),
-                      ns: ti.i32):
+                      sptr: ti.template(), scol: ti.template(), swt: ti.template(), sw: ti.template(),
+                      sout: ti.types.ndarray(), ns: ti.i32):
         """out[r] = sum_e wt[e] a_n(col[e]) over row r's entries (a CSR row per probe; out
         (R, 3)): pass 1, if any, then only the sampled bodies; ``with_u``: uout[r] the same
         sum of u_n; and, in the same loop, the first ``ns`` rows of a second CSR set of u
-        only (sptr, scol, swt: the strips; ns = 0: none this time): sout[r] = sum_e swt[e]
-        u_n(scol[e])."""
+        only (sptr, scol, swt: the strips, of :func:`~tibrick.sim.sampling.row_sum`'s width
+        ``sw``, -1: no such set in this kernel; ns = 0: none this time): sout[r] = sum_e
+        swt[e] u_n(scol[e])."""
         self._prepass(self.state.U, p)
-        self._gather_rows(t, p, indptr, col, wt, out, uout, with_u, sptr, scol, swt, sout, 1, ns)
+        self._gather_rows(t, p, indptr, col, wt, out, uout, with_u, sptr, scol, swt, sw, sout, 1, ns)
 
     @ti.func
     def _gather_rows(self, t, p, indptr: ti.template(), col: ti.template(), wt: ti.template(), out: ti.template(),
                      uout: ti.template(), with_u: ti.template(), sptr: ti.template(), scol: ti.template(),
-                     swt: ti.template(), sout: ti.template(), na_on, ns):
+                     swt: ti.template(), sw: ti.template(), sout: ti.template(), na_on, ns):
         """:meth:`_k_accel_rows`'s loop (after pass 1), in the kernel that inlines it: the
-        probes' rows when ``na_on`` = 1 (none for 0), then ``ns`` rows of the strips; one
-        thread on the CPU (a few hundred rows: Taichi's parallel dispatch costs more).
-        Inlined in the energy step too, which compiles under
+        probes' rows when ``na_on`` = 1 (none for 0), then ``ns`` rows of the strips
+        (:func:`~tibrick.sim.sampling.row_sum` of width ``sw``; ``sw`` = -1: none compiled
+        in); one thread on the CPU (a few hundred rows: Taichi's parallel dispatch costs
+        more).  Inlined in the energy step too, which compiles under
         :func:`tibrick.runtime.vector_codegen` on the lanes path: its sums are written
         ``x = x + y`` (a vector ``+=`` aborts there)."""
         na = ti.static(indptr.shape[0] - 1)
@@ -105,11 +108,9 @@ class StateIO:
                     out[r, d] = acc[d]
                     if ti.static(with_u):
                         uout[r, d] = uacc[d]
-            else:
+            elif ti.static(sw >= 0):
                 q = r - na * na_on
-                uacc = ti.Vector.zero(self.ft, 3)
-                for e in range(sptr[q], sptr[q + 1]):
-                    uacc = uacc + swt[e] * self.state.U[scol[e], p]
+                uacc = row_sum(sptr, scol, swt, sw, self.state.U, p, q, self.ft)
                 for d in ti.static(range(3)):
                     sout[q, d] = uacc[d]
 
@@ -280,15 +281,16 @@ class StateIO:
         ``out``) also ``u_out[r] = sum_e weights[e] u_n(col[e])`` in the same launch (a
         launch costs 40 to 85 us on the CPU).
 
-        ``also``: (indptr, col, weights) fields of a second CSR set, of u only (the
-        strips), gathered in the same launch into ``also_out`` (R2, 3) when that is given
-        (None: none of them this time, the same kernel)."""
+        ``also``: (indptr, col, weights, width) of a second CSR set, of u only (the
+        strips: its fields and :func:`~tibrick.sim.sampling.row_width`), gathered in the
+        same launch into ``also_out`` (R2, 3) when that is given (None: none of them this
+        time, the same kernel)."""
         self._check_live()
-        if also is None:
-            also, also_out = (indptr, col, weights), None
+        if also is None:                        # (no second set: its code compiled out, width -1)
+            also, also_out = (indptr, col, weights, -1), None
         ns = 0 if also_out is None else also[0].shape[0] - 1
-        fields = (indptr, col, weights, *also)                   # the template arguments (and u_out's flag)
-        key = ("rows", u_out is not None, *map(id, fields))
+        fields = (indptr, col, weights, *also[:3])               # the template arguments (and u_out's flag)
+        key = ("rows", u_out is not None, also[3], *map(id, fields))
         lp = self._launchers.get(key)
         if lp is None:                          # (it keeps the fields: their ids stay theirs)
             lp = self._launchers[key] = runtime.Launcher(self._k_accel_rows, 0.0, 0, indptr, col, weights, out, out,
