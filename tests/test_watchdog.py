@@ -74,3 +74,27 @@ def test_a_non_finite_body_is_counted_and_not_saved(wall, serial, monkeypatch):
     sim, wd = _checked(wall, serial, monkeypatch, u, v, save=1)
     assert wd._res[1] == 1.0
     assert not wd.Wg.to_numpy().any()                                          # bad: not kept
+
+
+@pytest.mark.parametrize("serial", [True, False])
+def test_a_blow_up_is_reported_alike_by_both_checks(wall, serial, monkeypatch):
+    """The serial check stops at the first body that is not finite (res[1] = 1); its
+    report is the blow-up kernel's, as in parallel: how many bodies are not finite, the
+    first of them, and K_w of the finite ones.  save = 2 keeps any state, whole."""
+    n = wall.n_bodies
+    rng = np.random.default_rng(5)
+    u, v = 1e-6 * rng.standard_normal((n, 3)), 1e-3 * rng.standard_normal((n, 3))
+    free = np.flatnonzero(~np.asarray(wall.fixed).reshape(n, -1).any(axis=1))
+    v[free[9], 2] = np.inf
+    v[free[3], 0] = np.nan
+    sim, wd = _checked(wall, serial, monkeypatch, u, v, save=2)
+    assert wd._res[1] == (1.0 if serial else 2.0)
+    w = sim.checkpoint()["w"]
+    np.testing.assert_array_equal(wd.Wg.to_numpy(), w.astype(wd.Wg.to_numpy().dtype))     # save = 2: kept
+    got = wd.check()
+    m = wall.mass_diag()
+    ok = np.isfinite(w).all(axis=1)
+    k_fin = 0.5 * float(np.sum((m[:, 0] * (w[:, 0] ** 2 + w[:, 1] ** 2) + m[:, 2] * w[:, 2] ** 2)[ok]))
+    assert got["reason"] == "non-finite displacement or velocity (2 bodies)"
+    assert got["body"] == free[3]
+    assert got["kinetic"] == pytest.approx(k_fin, rel=1e-12)

@@ -2,11 +2,13 @@
 
 Every :data:`EVERY` steps :meth:`Watchdog.check` runs one kernel over the bodies of an
 :class:`~tibrick.sim.integrator.Integrator`'s state (no neighbours, no forces: cheaper
-than one step) and reads back four numbers:
+than one step) and reads back two numbers:
 
-* whether any u_n or w_n is non-finite (and the first body that is);
-* the kinetic energy of the half-step velocities, ``K_w = sum 1/2 w.M.w`` (f64), and
-  the body holding the most of it.
+* whether any u_n or w_n is non-finite;
+* the kinetic energy of the half-step velocities, ``K_w = sum 1/2 w.M.w`` (f64).
+
+On a blow-up a second kernel (:meth:`Watchdog._k_where`) finds the first body that is
+not finite, how many are not, and the body holding the most of K_w.
 
 It fires when a value is non-finite, or when ``K_w`` exceeds
 
@@ -68,8 +70,9 @@ class Watchdog:
         self.serial = bool(getattr(sim, "serial_reduce", False)) and n < SERIAL_BELOW     # (the CPU)
         self.Ug = ti.Vector.field(3, ft, shape=n)
         self.Wg = ti.Vector.field(3, ft, shape=n)
-        self.out = ti.field(ti.f64, shape=4)       # _k_where: (unused), max body K, first non-finite, argmax body
-        self._res = np.zeros(2, np.float64)          # K_w and the non-finite count, from _k_check
+        # _k_where: K_w of the finite bodies, max body K, first non-finite, argmax body, non-finite count
+        self.out = ti.field(ti.f64, shape=5)
+        self._res = np.zeros(2, np.float64)          # K_w and whether (or how many) non-finite, from _k_check
         self.e_in: float | None = None
         self.good_step: int | None = None
         self.checks = 0
@@ -100,30 +103,50 @@ class Watchdog:
         return s == s and s < 1e300
 
     @ti.kernel
-    def _k_check(self, p: ti.i32, bound: ti.f64, save: ti.i32, res: ti.types.ndarray()):
-        """res[0] = K_w over the finite bodies, res[1] = how many are not finite: two plain
-        sums (thread-local, then one add per thread) straight into ``res``, a host array
-        the caller zeroes (:meth:`_launch`).  Then u_n and w_n are copied into the saved
-        state when ``save`` = 2, or when ``save`` = 1 and the state is good (every body
-        finite, K_w <= ``bound``): the check and the save of a run's guard are one kernel
-        of two loops and nothing else (each kernel costs 20 to 40 ms to load in every
-        process, and each top-level task in it 7 to 10 ms more: a zeroing and a copy
-        between the loops were two more, docs/performance.md).  Both loops run in one
-        thread on the CPU below :data:`SERIAL_BELOW` bodies (:attr:`serial`)."""
+    def _k_check(self, p: ti.i32, bound: ti.f64, save: ti.i32, res: ti.types.ndarray(), n: ti.i32):
+        """res[0] = K_w, res[1] > 0 where a body is not finite: two plain sums straight
+        into ``res``, a host array the caller zeroes (:meth:`_launch`).  Then u_n and w_n
+        are copied into the saved state when ``save`` = 2, or when ``save`` = 1 and the
+        state is good (every body finite, K_w <= ``bound``): the check and the save of a
+        run's guard are one kernel of two loops and nothing else (each kernel costs 20 to
+        40 ms to load in every process, and each top-level task in it 7 to 10 ms more: a
+        zeroing and a copy between the loops were two more, docs/performance.md).
+
+        Below :data:`SERIAL_BELOW` bodies on the CPU (:attr:`serial`) both loops run in
+        one thread and stop early: the first at the first body that is not finite
+        (res[1] = 1, res[0] the bodies before it), the second at once when the state is
+        not to be kept.  A loop with an exit and a trip count known only at run time
+        (``n``: the bodies) is one that LLVM neither unrolls nor vectorises: the kernel's
+        IR is then 170 lines, where the counting loops unrolled 8 to 10 times made it
+        1,361, and its first launch in every run takes 17 ms against 61 ms (ch. 4 wall,
+        10 interleaved runs, a slow phase).  In parallel, res[1] counts the bodies that
+        are not finite and res[0] sums the finite ones (thread-local, then one add per
+        thread).  :meth:`_k_where` gives a blow-up's own figures."""
         st = self.sim.state
         if ti.static(self.serial):
             ti.loop_config(serialize=True)
-        for i in range(ti.static(self.sim.N)):
-            k = self._kinetic(i, p)
-            ok = self._finite(i, p, k)
-            res[0] += ti.select(ok, k, 0.0)
-            res[1] += ti.select(ok, 0.0, 1.0)
-        if ti.static(self.serial):
+            for i in range(n):
+                k = self._kinetic(i, p)
+                if not self._finite(i, p, k):
+                    res[1] = 1.0
+                    break
+                res[0] += k
             ti.loop_config(serialize=True)
-        for i in range(ti.static(self.sim.N)):
-            if save == 2 or (save == 1 and res[1] == 0.0 and res[0] <= bound):
+            for i in range(n):
+                if not (save == 2 or (save == 1 and res[1] == 0.0 and res[0] <= bound)):
+                    break
                 self.Ug[i] = st.U[i, p]
                 self.Wg[i] = st.w(i, p)
+        else:
+            for i in range(n):
+                k = self._kinetic(i, p)
+                ok = self._finite(i, p, k)
+                res[0] += ti.select(ok, k, 0.0)
+                res[1] += ti.select(ok, 0.0, 1.0)
+            for i in range(n):
+                if save == 2 or (save == 1 and res[1] == 0.0 and res[0] <= bound):
+                    self.Ug[i] = st.U[i, p]
+                    self.Wg[i] = st.w(i, p)
 
     def _launch(self, bound: float, save: int) -> None:
         """:meth:`_k_check` of the current state, its sums into :attr:`_res`.  The body
@@ -132,21 +155,26 @@ class Watchdog:
         other fields (``tibrick.sim.run``), and this is the first of its kernels to run."""
         self.sim.upload.flush()
         self._res[:] = 0.0
-        self._k_check(self.sim.state.parity, bound, save, self._res)
+        self._k_check(self.sim.state.parity, bound, save, self._res, self.sim.N)
 
     @ti.kernel
     def _k_where(self, p: ti.i32):
-        """On a blow-up only: out[1] = the largest finite body K, out[3] = the first body
-        holding it, out[2] = the first non-finite body (N: none)."""
+        """On a blow-up only: out[0] = K_w of the finite bodies, out[1] = the largest
+        finite body K, out[3] = the first body holding it, out[2] = the first non-finite
+        body (N: none), out[4] = how many are not finite."""
         n = ti.static(self.sim.N)
+        self.out[0] = 0.0
         self.out[1] = 0.0
         self.out[2] = n
         self.out[3] = n
+        self.out[4] = 0.0
         for i in range(n):
             k = self._kinetic(i, p)
             if self._finite(i, p, k):
+                self.out[0] += k
                 ti.atomic_max(self.out[1], k)
             else:
+                self.out[4] += 1.0
                 ti.atomic_min(self.out[2], ti.cast(i, ti.f64))
         for i in range(n):
             k = self._kinetic(i, p)
@@ -171,17 +199,17 @@ class Watchdog:
         b = self.bound()
         st = self.sim.state
         self._launch(math.inf if b is None else b, 1 if save else 0)
-        k, n_bad = float(self._res[0]), float(self._res[1])
-        if n_bad == 0 and (b is None or k <= b):
+        k, bad_seen = float(self._res[0]), float(self._res[1])
+        if bad_seen == 0 and (b is None or k <= b):
             if save:
                 self.good_step = st.step
             return None
         self._k_where(self.sim.state.parity)
-        _, _, bad, top = (float(v) for v in self.out.to_numpy())
+        k_fin, _, bad, top, n_bad = (float(v) for v in self.out.to_numpy())
         n = self.sim.N
-        if n_bad > 0:
+        if bad_seen > 0:
             return {"reason": f"non-finite displacement or velocity ({int(n_bad)} bodies)",
-                    "body": int(bad) if bad < n else 0, "kinetic": k, "bound": b}
+                    "body": int(bad) if bad < n else 0, "kinetic": k_fin, "bound": b}
         return {"reason": (f"kinetic energy {k:.4g} J above the watchdog's bound {b:.4g} J "
                            f"({FACTOR:g} x the {self.e_in:.4g} J put in / max(1 - (dt/dt_crit)^2, "
                            f"{MIN_MARGIN:g}))"),
