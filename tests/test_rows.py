@@ -5,6 +5,8 @@ project's machine, docs/performance.md): its strip and probe weights are
 :class:`Rows`, which must hold exactly the arrays of scipy's CSR matrix built from
 the same entries (the device gather sums a row's entries in that order).
 """
+import os
+from pathlib import Path
 import subprocess
 import sys
 
@@ -183,3 +185,22 @@ def test_hat_entries_past_the_last_row_and_on_a_missing_row():
         assert w[q == k].sum() == pytest.approx(1.0)
     assert b[q == 4].tolist() == [1]                  # aligned: one body
     assert b[q == 3].tolist() == [3, 4]               # (0.5 and 1.5 around 1.25) ... and 2.5 is 1.25 away
+
+
+def test_a_warm_pds_set_up_imports_no_scipy(tmp_path):
+    """PDS's set-up with its discretisation and assembled K in the disk cache (a warm run)
+    imports no scipy: scipy.sparse, 0.15 to 0.23 s of import here, only where K is
+    assembled (a miss) or for the reference path."""
+    code = ("import sys; from tibrick import diskcache; diskcache.BODIES_MIN = 1; "
+            "from tibrick.scene import load; from tibrick.sim.system import from_scene; "
+            "sc = load(sys.argv[1], ['wall.nx=12', 'wall.ny=10', 'scene.method=\"pds\"', 'output.snapshots=[]']); "
+            "s = from_scene(sc); s.system.dt_crit(); "
+            "print('scipy.sparse' in sys.modules, any(m.startswith('scipy') for m in sys.modules))")
+    env = {**os.environ, "TIBRICK_CACHE_DIR": str(tmp_path)}
+    scene = str(Path(__file__).resolve().parent.parent / "scenes" / "thesis_ch4_wall.toml")
+    first = subprocess.run([sys.executable, "-c", code, scene], capture_output=True, text=True, check=True,
+                           env=env).stdout
+    warm = subprocess.run([sys.executable, "-c", code, scene], capture_output=True, text=True, check=True,
+                          env=env).stdout
+    assert first.split()[-2:] == ["True", "True"]   # a miss assembles K with scipy.sparse
+    assert warm.split()[-2:] == ["False", "False"], warm

@@ -41,12 +41,15 @@ scipy.sparse reference path and PDS's Bloch dispersion
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..geometry import tessellation as tess
 from ..geometry.model import Model, unique_rows
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 NZ = 7          # z = (G11, G12, G21, G22, th_bar, g1, g2)
 
@@ -202,6 +205,8 @@ class PDS:
         data = np.add.reduceat(k.reshape(-1, 3, 3)[order], start, axis=0) if len(start) else np.zeros((0, 3, 3))
         rows, cols = key[start] // n, key[start] % n
         indptr = np.searchsorted(rows, np.arange(n + 1))
+        import scipy.sparse as sp          # here: a warm run (K from the disk cache) never imports it
+
         return sp.bsr_matrix((data, cols, indptr), shape=(3 * n, 3 * n))
 
     def matrix(self) -> sp.csr_matrix:

@@ -231,7 +231,7 @@ def pds_terms(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0,
         raise InputError(f"PDS kernel {kernel!r}; allowed: {', '.join(PDS_KERNELS)}")
     if omega0_ratio and omega0_ratio > 0:
         return _chat_terms(model, lattice, float(omega0_ratio), kernel)
-    from ..operators import pds            # (scipy.sparse: imported by PDS runs only)
+    from ..operators import pds
 
     disc = pds.build(model, lattice.tensors, lattice.cell.thickness)
     if kernel == "triangles":
