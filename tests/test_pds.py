@@ -350,6 +350,31 @@ def test_pds_kept_between_runs_is_the_built_one(tmp_path, monkeypatch):
     assert len(calls) == 3
 
 
+
+def test_a_warm_assembled_term_reads_its_discretisation_only_when_asked(tmp_path, monkeypatch):
+    """With K in the disk cache, PDS's assembled term takes it without loading the
+    discretisation (pds.assembled_of); the term's .pds is built (a cache hit) at its first
+    read, the same arrays as the first system's, which was built eagerly."""
+    from tibrick.sim.terms import PDSAssembled
+
+    monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(diskcache, "BODIES_MIN", 10)
+    m = _wall("straight")
+    first = pds_system(m, LAT).term("pds")
+    loads = []
+    get = diskcache.get_arrays
+    monkeypatch.setattr(diskcache, "get_arrays", lambda kind, k: loads.append(kind) or get(kind, k))
+    warm = pds_system(m, LAT).term("pds")
+    assert isinstance(warm, PDSAssembled) and loads == ["pds-assembled"]
+    assert warm._pds is None
+    for f in ("col", "cross_id", "cross", "diag_id", "diag"):
+        assert np.array_equal(getattr(warm.op, f), getattr(first.op, f)), f
+    disc = warm.pds
+    assert loads == ["pds-assembled", "pds"] and warm.pds is disc
+    for f in pds._FIELDS:
+        assert np.array_equal(getattr(disc, f), getattr(first.pds, f)), f
+    assert pds.assembled_of(None) is None
+
 @pytest.mark.parametrize("kernel", ["assembled", "triangles"])
 def test_dt_crit_kept_between_runs_is_the_computed_one(tmp_path, monkeypatch, kernel):
     """System.dt_crit's disk cache for PDS (keyed by the block tables when every term is
@@ -368,3 +393,19 @@ def test_dt_crit_kept_between_runs_is_the_computed_one(tmp_path, monkeypatch, ke
     stiffer = LatticeModel.bricks(length=0.065, height=0.035, thickness=0.04, k=2e12)
     d3 = pds_system(m, stiffer, kernel=kernel).dt_crit()
     assert len(solves) == 2 and d3 < d1
+
+
+def test_a_pds_systems_dt_crit_builds_no_springs():
+    """System.dt_crit asks whether its one stiffness term is the model's springs
+    (rbsm.is_springs) without building them: a PDS system's dt_crit leaves the RBSM
+    springs unbuilt, and an RBSM system's term is recognised as them."""
+    from tibrick.operators import rbsm
+    from tibrick.sim.system import System, rbsm_terms
+
+    m = _wall("straight", 6, 5, fixed=["bottom"])
+    pds_system(m, LAT).dt_crit()
+    assert not any(k[0] == "contact_operator" for k in m._cache if isinstance(k, tuple))
+    assert not rbsm.is_springs(m, None)
+    terms = rbsm_terms(m)
+    assert rbsm.is_springs(m, terms[0].op) and not rbsm.is_springs(m, rbsm.dashpots(m, 1.0, 2.0))
+    assert System(m, terms).dt_crit() > 0

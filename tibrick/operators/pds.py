@@ -290,19 +290,30 @@ def _sources() -> tuple:
     return tuple(diskcache.source_digest(m) for m in (sys.modules[__name__], tess, _model, blocksparse))
 
 
-def build(model: Model, tensors, thickness: float) -> PDS:
-    """The PDS of a model with the lattice's continuum tensors (per cell volume) and
-    the cell thickness t (m): triangles, A, w and t Psi.  Kept in :mod:`tibrick.diskcache`
-    (:func:`tibrick.diskcache.sized` bodies), keyed by the packing (centres, shapes, fixed
-    bodies, contacts), the tensors, t and the source of the code that builds it."""
+def cache_key(model: Model, tensors, thickness: float) -> str | None:
+    """The :mod:`tibrick.diskcache` key of :func:`build`'s discretisation of a model
+    (None: a packing of a size the cache does not keep, :func:`tibrick.diskcache.sized`):
+    the packing (centres, shapes, fixed bodies, contacts), the tensors, t and the source of
+    the code that builds it."""
+    if not _cached(model.n_bodies):
+        return None
     from .. import diskcache
 
-    k = None
-    if _cached(model.n_bodies):
-        k = diskcache.key("pds", model.pattern, model.x, repr(model.shapes), model.shape_id, model.fixed,
-                          model.contact_a, model.contact_b, model.contact_type, repr(model.type_contacts),
-                          np.asarray(tensors.c, float), np.asarray(tensors.q, float), float(tensors.d),
-                          np.asarray(tensors.v, float), float(thickness), *_sources())
+    return diskcache.key("pds", model.pattern, model.x, repr(model.shapes), model.shape_id, model.fixed,
+                         model.contact_a, model.contact_b, model.contact_type, repr(model.type_contacts),
+                         np.asarray(tensors.c, float), np.asarray(tensors.q, float), float(tensors.d),
+                         np.asarray(tensors.v, float), float(thickness), *_sources())
+
+
+def build(model: Model, tensors, thickness: float, *, key: str | None = None) -> PDS:
+    """The PDS of a model with the lattice's continuum tensors (per cell volume) and
+    the cell thickness t (m): triangles, A, w and t Psi.  Kept in :mod:`tibrick.diskcache`
+    (:func:`tibrick.diskcache.sized` bodies) under :func:`cache_key` (``key``: that key,
+    when the caller has it already)."""
+    from .. import diskcache
+
+    k = key if key is not None else cache_key(model, tensors, thickness)
+    if k is not None:
         hit = diskcache.get_arrays("pds", k)
         if hit is not None and set(_FIELDS) | {"d"} <= set(hit):
             return PDS(n_bodies=model.n_bodies, d=float(hit["d"]), **{f: hit[f] for f in _FIELDS}, source_key=k)
@@ -324,22 +335,46 @@ def assembled(p: PDS):
     arrays are a function of it; hashing them took 25 to 30 ms of a warm PDS run of the
     ch. 4 wall), else by the discretisation's arrays."""
     from .. import diskcache
-    from .blocksparse import BlockSparse, from_matrix
+    from .blocksparse import from_matrix
 
-    names = ("col", "cross_id", "cross", "diag_id", "diag")
     k = None
     if _cached(p.n_bodies):
         if p.source_key is not None:
             k = diskcache.key("pds-assembled-of", p.source_key, *_sources())
         else:
             k = diskcache.key("pds-assembled", p.n_bodies, float(p.d), *(getattr(p, f) for f in _FIELDS), *_sources())
-        hit = diskcache.get_arrays("pds-assembled", k)
-        if hit is not None and set(names) <= set(hit):
-            return BlockSparse(**{f: hit[f] for f in names})
+        hit = _assembled_hit(k)
+        if hit is not None:
+            return hit
     op = from_matrix(p.block_matrix())
     if k is not None:
-        diskcache.put_arrays("pds-assembled", k, {f: getattr(op, f) for f in names})
+        diskcache.put_arrays("pds-assembled", k, {f: getattr(op, f) for f in _ASSEMBLED})
     return op
+
+
+#: the arrays of an assembled operator in the disk cache (:class:`~tibrick.operators.blocksparse.BlockSparse`'s)
+_ASSEMBLED = ("col", "cross_id", "cross", "diag_id", "diag")
+
+
+def _assembled_hit(k: str):
+    from .. import diskcache
+    from .blocksparse import BlockSparse
+
+    hit = diskcache.get_arrays("pds-assembled", k)
+    if hit is None or not set(_ASSEMBLED) <= set(hit):
+        return None
+    return BlockSparse(**{f: hit[f] for f in _ASSEMBLED})
+
+
+def assembled_of(key: str | None):
+    """The operator :func:`assembled` keeps for the discretisation of :func:`cache_key`
+    ``key``, if the disk cache has it (else None): a warm run's K without loading the
+    discretisation itself (the ch. 4 wall's is 47 MB, 65 to 175 ms to read here)."""
+    if key is None:
+        return None
+    from .. import diskcache
+
+    return _assembled_hit(diskcache.key("pds-assembled-of", key, *_sources()))
 
 
 def bloch_matrix(cell, tensors, xi) -> np.ndarray:

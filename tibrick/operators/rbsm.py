@@ -38,9 +38,14 @@ def pair_operators(model: Model, kn: float, kt: float) -> np.ndarray:
     return float(kn) * ops_n + float(kt) * ops_t
 
 
+def _operator_key(kn: float, kt: float) -> tuple:
+    """The model's in-memory cache entry of :func:`contact_operator`'s (kn, kt)."""
+    return ("contact_operator", float(kn), float(kt))
+
+
 def contact_operator(model: Model, kn: float, kt: float) -> BlockSparse:
     """The sum over contacts of the pair operators for (kn, kt) (cached)."""
-    key = ("contact_operator", float(kn), float(kt))
+    key = _operator_key(kn, kt)
     if key not in model._cache:
         model._cache[key] = from_pairs(model.n_bodies, model.contact_a, model.contact_b,
                                        model.contact_type, pair_operators(model, kn, kt))
@@ -50,6 +55,12 @@ def contact_operator(model: Model, kn: float, kt: float) -> BlockSparse:
 def springs(model: Model) -> BlockSparse:
     """K: the contact springs (k, h) of the model."""
     return contact_operator(model, model.k, model.h)
+
+
+def is_springs(model: Model, op) -> bool:
+    """Whether ``op`` is :func:`springs` of the model, without building them (a PDS
+    system asks: the springs of the ch. 4 wall, from the disk cache, took 40 ms)."""
+    return op is not None and model._cache.get(_operator_key(model.k, model.h)) is op
 
 
 def dashpots(model: Model, d: float, dbar: float) -> BlockSparse:

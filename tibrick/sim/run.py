@@ -806,7 +806,7 @@ def _run(scene: Scene, out: Path, settings: dict, t_wall0: float, *, write: bool
     if write:
         # a PDS run draws its strain maps per triangle, from its own strains (tibrick.plot.maps)
         t_write0 = time.perf_counter()
-        tri = setup.system.term("pds").pds if scene.method == "pds" else None
+        tri = setup.system.term("pds").pds if scene.method == "pds" and res.snapshots else None
         _write(res, scene, out, frames, anim_field, pulses, render, decimals, tri, plots=ctx.plots)
         summary["write_s"] = time.perf_counter() - t_write0
     summary["wall_s"] = time.perf_counter() - t_wall0

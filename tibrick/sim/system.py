@@ -111,7 +111,7 @@ class System:
         matrix-free (:func:`tibrick.sim.spectrum.dt_crit`: no CSR copy, f64)."""
         stiff = [t for t in self.terms if t.kind == "stiffness"]
         damp = [t for t in self.terms if t.kind == "damping"]
-        if not damp and len(stiff) == 1 and getattr(stiff[0], "op", None) is rbsm.springs(self.model):
+        if not damp and len(stiff) == 1 and rbsm.is_springs(self.model, getattr(stiff[0], "op", None)):
             from . import spectrum
 
             if self.model.n_bodies > spectrum.MATRIX_FREE_ABOVE:   # no CSR to hash or to solve with
@@ -233,11 +233,15 @@ def pds_terms(model: Model, lattice: LatticeModel, rotational_zeta: float = 0.0,
         return _chat_terms(model, lattice, float(omega0_ratio), kernel)
     from ..operators import pds
 
-    disc = pds.build(model, lattice.tensors, lattice.cell.thickness)
+    tensors, t = lattice.tensors, lattice.cell.thickness
+    key = pds.cache_key(model, tensors, t)
     if kernel == "triangles":
-        terms = [PDSTerm(disc, "pds")]
-    else:
-        terms = [PDSAssembled(disc, "pds")]
+        terms = [PDSTerm(pds.build(model, tensors, t, key=key), "pds")]
+    else:                   # K from the disk cache: the discretisation only when it is read
+        op = pds.assembled_of(key)
+        disc = pds.build(model, tensors, t, key=key) if op is None else \
+            (lambda: pds.build(model, tensors, t, key=key))
+        terms = [PDSAssembled(disc, "pds", op=op)]
     if rotational_zeta > 0:
         ws = lattice.omega_spin if omega_spin_value is None else float(omega_spin_value)
         terms.append(spin_damping(rotational_zeta, ws))

@@ -307,14 +307,26 @@ class PDSAssembled(BlockSparseTerm):
     """PDS-FEM's stiffness summed into 3x3 blocks once (:func:`~tibrick.operators.blocksparse.from_matrix`
     of :meth:`~tibrick.operators.pds.PDS.matrix`) and gathered as the RBSM springs
     are: f = -K u.  The triangles share the RBSM's neighbour pattern (their edges
-    are contacts), so the step costs what RBSM's does.  ``pds`` is kept for the
-    per-triangle outputs (strains)."""
+    are contacts), so the step costs what RBSM's does.  :attr:`pds` is kept for the
+    per-triangle outputs (strains).
 
-    def __init__(self, pds, name: str = "pds"):
+    ``pds``: the :class:`~tibrick.operators.pds.PDS`, or a function that makes it, called
+    at the first read of :attr:`pds` (a run that draws no strain map never reads it);
+    ``op``: its assembled K, when known (:func:`~tibrick.operators.pds.assembled_of`),
+    else :func:`~tibrick.operators.pds.assembled` of ``pds``."""
+
+    def __init__(self, pds, name: str = "pds", *, op=None):
         from ..operators.pds import assembled
 
-        super().__init__(assembled(pds), "stiffness", name)
-        self.pds = pds
+        self._pds, self._make_pds = (None, pds) if callable(pds) else (pds, None)
+        super().__init__(op if op is not None else assembled(self.pds), "stiffness", name)
+
+    @property
+    def pds(self):
+        """The discretisation (made at the first read when a function was given)."""
+        if self._pds is None:
+            self._pds = self._make_pds()
+        return self._pds
 
 
 @runtime.data_oriented
