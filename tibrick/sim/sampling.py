@@ -110,10 +110,11 @@ def row_sum(ptr: ti.template(), col: ti.template(), wt: ti.template(), width: ti
     """sum_e wt[e] U[col[e], p] over CSR row r's entries (ptr[r] <= e < ptr[r + 1]), in
     entry order, written ``x = x + y`` (a vector ``+=`` aborts under
     :func:`tibrick.runtime.vector_codegen`).  ``width`` (static) > 0: at most that many
-    entries, each a guarded term of straight-line code; 0: a loop.  The same sums in
-    the same order either way: LLVM compiles the loop (a reduction, with fast_math) as a
-    4-wide vector loop unrolled 8 times with its remainder, about 700 lines of IR in the
-    energy step for rows of a few entries."""
+    entries, each a guarded term of straight-line code, added in entry order in every
+    kernel; 0: a loop, which LLVM compiles (a reduction, with fast_math) as a 4-wide
+    vector loop unrolled 8 times with its remainder: about 700 lines of IR in the energy
+    step for rows of a few entries, and partial sums whose last bit differs from kernel
+    to kernel (docs/performance.md, "Fixed costs", twelfth session)."""
     acc = ti.Vector.zero(ft, 3)
     if ti.static(width > 0):
         e0 = ptr[r]
