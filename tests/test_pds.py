@@ -367,7 +367,9 @@ def test_a_warm_assembled_term_reads_its_discretisation_only_when_asked(tmp_path
     warm = pds_system(m, LAT).term("pds")
     assert isinstance(warm, PDSAssembled) and loads == ["pds-assembled"]
     assert warm._pds is None
-    for f in ("col", "cross_id", "cross", "diag_id", "diag"):
+    from tibrick.operators.blocksparse import ARRAYS
+
+    for f in ARRAYS:
         assert np.array_equal(getattr(warm.op, f), getattr(first.op, f)), f
     disc = warm.pds
     assert loads == ["pds-assembled", "pds"] and warm.pds is disc

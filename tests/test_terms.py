@@ -360,7 +360,7 @@ def test_block_sparse_operator_kept_between_runs_is_the_built_one(wall, tmp_path
     ops = pair_operators(wall, wall.k, wall.h)
     first, second = from_pairs(n, a, b, t, ops), from_pairs(n, a, b, t, ops)
     assert len(calls) == 1 and len(list((tmp_path / "blocksparse").glob("*.npz"))) == 1
-    for f in blocksparse._FIELDS:
+    for f in blocksparse.ARRAYS:
         x, y = getattr(first, f), getattr(second, f)
         assert np.array_equal(x, y) and x.dtype == y.dtype, f
     from_pairs(n, a, b, t, 2.0 * ops)

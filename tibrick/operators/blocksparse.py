@@ -119,18 +119,19 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
     if diskcache.sized(n):
         k = diskcache.key("pairs", int(n), a, b, ptype, ops, diskcache.source_digest(__name__))
         hit = diskcache.get_arrays("blocksparse", k)
-        if hit is not None and set(_FIELDS) <= set(hit):
+        if hit is not None and set(ARRAYS) <= set(hit):
             return BlockSparse(hit["col"].astype(np.int64), hit["cross_id"], hit["cross"], hit["diag_id"],
                                hit["diag"])
     out = _from_pairs(n, a, b, ptype, ops)
     if k is not None:
         small = np.int32 if n < 2**31 else np.int64
-        diskcache.put_arrays("blocksparse", k, {f: getattr(out, f) for f in _FIELDS} | {"col": out.col.astype(small)})
+        diskcache.put_arrays("blocksparse", k, {f: getattr(out, f) for f in ARRAYS} | {"col": out.col.astype(small)})
     return out
 
 
-#: the arrays of a BlockSparse (what from_pairs keeps in the disk cache)
-_FIELDS = ("col", "cross_id", "cross", "diag_id", "diag")
+#: the arrays of a BlockSparse (what from_pairs and tibrick.operators.pds.assembled keep in the
+#: disk cache)
+ARRAYS = ("col", "cross_id", "cross", "diag_id", "diag")
 
 
 def _from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.ndarray) -> BlockSparse:

@@ -335,7 +335,7 @@ def assembled(p: PDS):
     arrays are a function of it; hashing them took 25 to 30 ms of a warm PDS run of the
     ch. 4 wall), else by the discretisation's arrays."""
     from .. import diskcache
-    from .blocksparse import from_matrix
+    from .blocksparse import ARRAYS, from_matrix
 
     k = None
     if _cached(p.n_bodies):
@@ -348,22 +348,18 @@ def assembled(p: PDS):
             return hit
     op = from_matrix(p.block_matrix())
     if k is not None:
-        diskcache.put_arrays("pds-assembled", k, {f: getattr(op, f) for f in _ASSEMBLED})
+        diskcache.put_arrays("pds-assembled", k, {f: getattr(op, f) for f in ARRAYS})
     return op
-
-
-#: the arrays of an assembled operator in the disk cache (:class:`~tibrick.operators.blocksparse.BlockSparse`'s)
-_ASSEMBLED = ("col", "cross_id", "cross", "diag_id", "diag")
 
 
 def _assembled_hit(k: str):
     from .. import diskcache
-    from .blocksparse import BlockSparse
+    from .blocksparse import ARRAYS, BlockSparse
 
     hit = diskcache.get_arrays("pds-assembled", k)
-    if hit is None or not set(_ASSEMBLED) <= set(hit):
+    if hit is None or not set(ARRAYS) <= set(hit):
         return None
-    return BlockSparse(**{f: hit[f] for f in _ASSEMBLED})
+    return BlockSparse(**{f: hit[f] for f in ARRAYS})
 
 
 def assembled_of(key: str | None):
