@@ -429,3 +429,20 @@ def test_one_system_serves_several_integrators(wall):
     a, b = fast.displacements(), tables.displacements()
     assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max()
     assert fast.has_fast and not tables.has_fast
+
+
+def test_sample_accelerations_takes_the_second_set_with_or_without_its_width(wall):
+    """Integrator.sample_accelerations(also=): (indptr, col, weights, width), as the
+    samplers pass it, or the three fields alone (rows of any length): W @ u either way."""
+    runtime.init("cpu", "f64")
+    sim = Integrator(System(wall, rbsm_terms(wall)), 1e-7)
+    rng = np.random.default_rng(11)
+    sim.set_state(1e-6 * rng.standard_normal((wall.n_bodies, 3)))
+    pw = sp.csr_matrix((np.ones(1), ([0], [4])), shape=(1, wall.n_bodies))
+    sw = _short_rows(wall.n_bodies, (2, 5, 3), 12)
+    probes, strips = DeviceSampler(pw, 1, accelerations=True), DeviceSampler(sw, 1)
+    want = sw @ sim.displacements()
+    for also in ((strips.indptr, strips.col, strips.w, strips.width), (strips.indptr, strips.col, strips.w)):
+        a, s = np.zeros((1, 3)), np.zeros((3, 3))
+        sim.sample_accelerations(probes.indptr, probes.col, probes.w, a, also=also, also_out=s)
+        np.testing.assert_allclose(s, want, rtol=1e-12, atol=1e-30)

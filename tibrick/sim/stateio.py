@@ -282,12 +282,15 @@ class StateIO:
         launch costs 40 to 85 us on the CPU).
 
         ``also``: (indptr, col, weights, width) of a second CSR set, of u only (the
-        strips: its fields and :func:`~tibrick.sim.sampling.row_width`), gathered in the
+        strips: its fields and :func:`~tibrick.sim.sampling.row_width`; without the width,
+        rows of any length), gathered in the
         same launch into ``also_out`` (R2, 3) when that is given (None: none of them this
         time, the same kernel)."""
         self._check_live()
         if also is None:                        # (no second set: its code compiled out, width -1)
             also, also_out = (indptr, col, weights, -1), None
+        elif len(also) == 3:                    # (fields alone: rows of any length, the loop)
+            also = (*also, 0)
         ns = 0 if also_out is None else also[0].shape[0] - 1
         fields = (indptr, col, weights, *also[:3])               # the template arguments (and u_out's flag)
         key = ("rows", u_out is not None, also[3], *map(id, fields))
