@@ -118,20 +118,39 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
     k = None
     if diskcache.sized(n):
         k = diskcache.key("pairs", int(n), a, b, ptype, ops, diskcache.source_digest(__name__))
-        hit = diskcache.get_arrays("blocksparse", k)
-        if hit is not None and set(ARRAYS) <= set(hit):
-            return BlockSparse(hit["col"].astype(np.int64), hit["cross_id"], hit["cross"], hit["diag_id"],
-                               hit["diag"])
+        hit = cached("blocksparse", k)
+        if hit is not None:
+            return hit
     out = _from_pairs(n, a, b, ptype, ops)
     if k is not None:
-        small = np.int32 if n < 2**31 else np.int64
-        diskcache.put_arrays("blocksparse", k, {f: getattr(out, f) for f in ARRAYS} | {"col": out.col.astype(small)})
+        keep("blocksparse", k, out)
     return out
 
 
 #: the arrays of a BlockSparse (what from_pairs and tibrick.operators.pds.assembled keep in the
 #: disk cache)
 ARRAYS = ("col", "cross_id", "cross", "diag_id", "diag")
+
+
+def cached(kind: str, k: str) -> BlockSparse | None:
+    """The operator :func:`keep` stored in :mod:`tibrick.diskcache` under (``kind``, ``k``),
+    or None."""
+    from .. import diskcache
+
+    hit = diskcache.get_arrays(kind, k)
+    if hit is None or not set(ARRAYS) <= set(hit):
+        return None
+    return BlockSparse(hit["col"].astype(np.int64, copy=False), hit["cross_id"], hit["cross"], hit["diag_id"],
+                       hit["diag"])
+
+
+def keep(kind: str, k: str, op: BlockSparse) -> None:
+    """Store ``op``'s arrays in :mod:`tibrick.diskcache` under (``kind``, ``k``) (its
+    columns as int32 where they fit)."""
+    from .. import diskcache
+
+    small = np.int32 if op.col.shape[0] < 2**31 else np.int64
+    diskcache.put_arrays(kind, k, {f: getattr(op, f) for f in ARRAYS} | {"col": op.col.astype(small)})
 
 
 def _from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.ndarray) -> BlockSparse:

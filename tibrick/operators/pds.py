@@ -335,31 +335,29 @@ def assembled(p: PDS):
     arrays are a function of it; hashing them took 25 to 30 ms of a warm PDS run of the
     ch. 4 wall), else by the discretisation's arrays."""
     from .. import diskcache
-    from .blocksparse import ARRAYS, from_matrix
+    from . import blocksparse
 
     k = None
     if _cached(p.n_bodies):
         if p.source_key is not None:
-            k = diskcache.key("pds-assembled-of", p.source_key, *_sources())
+            k = _assembled_key(p.source_key)
         else:
             k = diskcache.key("pds-assembled", p.n_bodies, float(p.d), *(getattr(p, f) for f in _FIELDS), *_sources())
-        hit = _assembled_hit(k)
+        hit = blocksparse.cached("pds-assembled", k)
         if hit is not None:
             return hit
-    op = from_matrix(p.block_matrix())
+    op = blocksparse.from_matrix(p.block_matrix())
     if k is not None:
-        diskcache.put_arrays("pds-assembled", k, {f: getattr(op, f) for f in ARRAYS})
+        blocksparse.keep("pds-assembled", k, op)
     return op
 
 
-def _assembled_hit(k: str):
+def _assembled_key(source_key: str) -> str:
+    """:func:`assembled`'s disk-cache key for the discretisation :func:`build` made under
+    ``source_key`` (:func:`cache_key`)."""
     from .. import diskcache
-    from .blocksparse import ARRAYS, BlockSparse
 
-    hit = diskcache.get_arrays("pds-assembled", k)
-    if hit is None or not set(ARRAYS) <= set(hit):
-        return None
-    return BlockSparse(**{f: hit[f] for f in ARRAYS})
+    return diskcache.key("pds-assembled-of", source_key, *_sources())
 
 
 def assembled_of(key: str | None):
@@ -368,9 +366,9 @@ def assembled_of(key: str | None):
     discretisation itself (the ch. 4 wall's is 47 MB, 65 to 175 ms to read here)."""
     if key is None:
         return None
-    from .. import diskcache
+    from . import blocksparse
 
-    return _assembled_hit(diskcache.key("pds-assembled-of", key, *_sources()))
+    return blocksparse.cached("pds-assembled", _assembled_key(key))
 
 
 def bloch_matrix(cell, tensors, xi) -> np.ndarray:
