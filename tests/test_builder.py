@@ -183,7 +183,7 @@ def test_contacts_kept_between_runs_are_the_searched_ones(tmp_path, monkeypatch)
     monkeypatch.setattr(bld, "_search_contacts", lambda *a: calls.append(1) or search(*a))
     m1 = bld.build_wall("running_bond", 12, 9, edges="straight", **kw)
     m2 = bld.build_wall("running_bond", 12, 9, edges="straight", **kw)
-    assert len(calls) == 1 and len(list((tmp_path / "contacts").glob("*.npz"))) == 1
+    assert len(calls) == 1 and len(list((tmp_path / "contacts").glob("*" + diskcache.ARRAYS_SUFFIX))) == 1
     for f in ("contact_a", "contact_b", "contact_type"):
         assert np.array_equal(getattr(m1, f), getattr(m2, f)) and getattr(m1, f).dtype == getattr(m2, f).dtype
     for c1, c2 in zip(m1.type_contacts, m2.type_contacts, strict=True):

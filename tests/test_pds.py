@@ -329,7 +329,8 @@ def test_pds_kept_between_runs_is_the_built_one(tmp_path, monkeypatch):
     p2 = pds.build(m, LAT.tensors, LAT.cell.thickness)
     k2 = pds.assembled(p2)
     assert len(calls) == 1
-    assert len(list((tmp_path / "pds").glob("*.npz"))) == 1 == len(list((tmp_path / "pds-assembled").glob("*.npz")))
+    entries = "*" + diskcache.ARRAYS_SUFFIX
+    assert len(list((tmp_path / "pds").glob(entries))) == 1 == len(list((tmp_path / "pds-assembled").glob(entries)))
     for f in pds._FIELDS:
         a, b = getattr(p1, f), getattr(p2, f)
         assert np.array_equal(a, b) and a.dtype == b.dtype, f
@@ -342,7 +343,7 @@ def test_pds_kept_between_runs_is_the_built_one(tmp_path, monkeypatch):
     import dataclasses
 
     k3 = pds.assembled(dataclasses.replace(p1, source_key=None))
-    assert len(list((tmp_path / "pds-assembled").glob("*.npz"))) == 2
+    assert len(list((tmp_path / "pds-assembled").glob("*" + diskcache.ARRAYS_SUFFIX))) == 2
     assert (abs(k3.to_scipy() - k1.to_scipy())).max() == 0.0
     stiffer = LatticeModel.bricks(length=0.065, height=0.035, thickness=0.04, k=2e12)
     pds.build(m, stiffer.tensors, stiffer.cell.thickness)

@@ -137,6 +137,28 @@ def test_the_second_worker_is_forked_from_the_first(tmp_path, monkeypatch):
             time.sleep(0.05)
 
 
+def test_closed_without_waiting_the_workers_go_by_themselves(tmp_path, monkeypatch):
+    """``close(wait=False)`` (``tibrick run`` at its end) returns at once; the processes
+    have their drawings done and leave on their own when they see their pipes close."""
+    monkeypatch.setenv(worker.ENV, "1")
+    energy, t, probes, pts = _series()
+    w = worker.start()
+    procs = list(w.procs)
+    paths = w.render_run_series(tmp_path, energy, t, probes, probe_points=pts)
+    assert all(Path(p).is_file() for p in paths)
+    forked = [p.pid for p in procs if isinstance(p, worker.Forked)]
+    w.close(wait=False)
+    assert w.procs == []
+    for p in procs:
+        if not isinstance(p, worker.Forked):
+            assert p.wait(timeout=10) == 0          # our children
+    for pid in forked:                              # the first one's children (reaped there)
+        with pytest.raises(ProcessLookupError):
+            for _ in range(100):
+                os.kill(pid, 0)
+                time.sleep(0.05)
+
+
 def test_off_by_the_environment(monkeypatch):
     monkeypatch.setenv(worker.ENV, "0")
     assert worker.start() is None

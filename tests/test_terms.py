@@ -359,13 +359,47 @@ def test_block_sparse_operator_kept_between_runs_is_the_built_one(wall, tmp_path
     n, a, b, t = wall.n_bodies, wall.contact_a, wall.contact_b, wall.contact_type
     ops = pair_operators(wall, wall.k, wall.h)
     first, second = from_pairs(n, a, b, t, ops), from_pairs(n, a, b, t, ops)
-    assert len(calls) == 1 and len(list((tmp_path / "blocksparse").glob("*.npz"))) == 1
+    assert len(calls) == 1 and len(list((tmp_path / "blocksparse").glob("*" + diskcache.ARRAYS_SUFFIX))) == 1
     for f in blocksparse.ARRAYS:
         x, y = getattr(first, f), getattr(second, f)
         assert np.array_equal(x, y) and x.dtype == y.dtype, f
     from_pairs(n, a, b, t, 2.0 * ops)
     from_pairs(n, b, a, t, ops)
     assert len(calls) == 3
+    # the digest a caller holds (rbsm.contacts_digest) names the same entry as the arrays
+    digest = blocksparse.pairs_digest(n, a, b, t)
+    assert digest == blocksparse.pairs_digest(n, a.astype(np.int64), b.astype(np.int32), t.astype(np.int64))
+    from_pairs(n, a, b, t, ops, digest=digest)
+    assert len(calls) == 3
+    assert digest != blocksparse.pairs_digest(n, b, a, t) != blocksparse.pairs_digest(n + 1, a, b, t)
+    from tibrick.operators import rbsm
+    assert rbsm.contacts_digest(wall) == digest
+
+
+def test_springs_dt_crit_kept_between_runs_follows_masses_and_fixed_bodies(tmp_path, monkeypatch):
+    """The springs' dt_crit in the disk cache is keyed by the contacts' digest, their
+    operators, the masses and the fixed bodies: the same wall hits, a wall differing in
+    any of them computes its own (and gets what a cold computation gives)."""
+    from tibrick.sim.system import rbsm_system
+
+    monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
+    calls = []
+    real = assemble.dt_crit
+    monkeypatch.setattr(assemble, "dt_crit", lambda *a, **k: calls.append(1) or real(*a, **k))
+
+    def dtc(**kw):
+        return rbsm_system(build_wall("running_bond", 9, 8, **{"fixed": dict(bottom=True), **BRICK, **kw})).dt_crit()
+
+    first = dtc()
+    assert dtc() == first and len(calls) == 1
+    for kw in (dict(fixed=dict(top=True)), dict(density=2.0 * BRICK.get("density", 1850.0)),
+               dict(k=3.0 * BRICK.get("k", 5.12e11))):
+        n = len(calls)
+        got = dtc(**kw)
+        assert len(calls) == n + 1, kw
+        monkeypatch.setenv("TIBRICK_CACHE_DIR", "off")
+        assert got == dtc(**kw), kw
+        monkeypatch.setenv("TIBRICK_CACHE_DIR", str(tmp_path))
 
 
 def test_factorised_force_is_the_linear_form():

@@ -82,6 +82,37 @@ def test_a_prepared_figure_draws_the_same_bytes(tmp_path, case, monkeypatch):
     assert prepared == fresh
 
 
+@pytest.mark.parametrize("case", range(len(_drawings())), ids=[n for n, _ in _drawings()])
+def test_ticks_made_once_draw_the_same_bytes(tmp_path, case, monkeypatch):
+    """``series._ticks_once`` (each axis's ticks made once per layout and per draw) changes
+    no pixel: the bytes of each case with it and with matplotlib's own repeated calls; and
+    it leaves the axes as they were."""
+    import contextlib
+
+    _, draw = _drawings()[case]
+    calls = []
+    real = series._ticks_once
+
+    def counted(fig):
+        calls.append(fig)
+        return real(fig)
+
+    monkeypatch.setattr(series, "_ticks_once", counted)
+    once = (tmp_path / "once.png").read_bytes() if draw(tmp_path / "once.png") else None
+    assert len(calls) == 2                                      # the layout, then the draw
+    fig = calls[0]
+    assert all("_update_ticks" not in a.__dict__ for ax in fig.axes for a in (ax.xaxis, ax.yaxis))
+    monkeypatch.setattr(series, "_ticks_once", lambda fig: contextlib.nullcontext())
+    every = (tmp_path / "every.png").read_bytes() if draw(tmp_path / "every.png") else None
+    assert once == every
+
+
+def test_first_call_keeps_the_first_result():
+    made = []
+    once = series._first_call(lambda: made.append(len(made)) or len(made))
+    assert (once(), once(), once()) == (1, 1, 1) and made == [0]
+
+
 def test_every_run_writes_them(tmp_path):
     d = {"wall": {"nx": 6, "ny": 6},
          "excitation": [{"kind": "pulse", "at": "center", "dof": "u2", "amplitude": 1e-4, "omega": 1e5}],

@@ -134,6 +134,9 @@ def _import(modname: str, what: str, cmd: str):
 
 # whether console() paused the garbage collector for the command's imports
 _gc_paused = False
+# whether the process leaves right after the command (console(): no interpreter teardown);
+# the drawing processes are then not waited for (PlotWorker.close)
+_leaving = False
 
 
 def _pause_gc() -> None:
@@ -376,7 +379,7 @@ def _plot_worker(maps: bool | None = True):
         raise
     finally:
         if w is not None:
-            w.close()
+            w.close(wait=not _leaving)
 
 
 def _cmd_resume(args) -> int:
@@ -712,7 +715,9 @@ def console() -> None:
     (:func:`_pause_gc`).  Taichi is shut down first (its offline cache written,
     :func:`tibrick.runtime.finalize`), and the interpreter's teardown, 0.1 s after a run
     (measured), is skipped."""
+    global _leaving
     _pause_gc()
+    _leaving = True
     rc = main()
     try:
         sys.stdout.flush()

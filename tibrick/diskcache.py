@@ -4,7 +4,7 @@ Used for dt_crit (a Lanczos run of 1 to 20 s on large walls): the second run of 
 same scene finds it by a hash of what determines it (the contacts and their operators,
 or the assembled stiffness and damping matrices, the masses and the free DOFs), so a
 warm run pays the hash only; and for a packing's contacts, its block-sparse operators
-and its PDS discretisation (:func:`get_arrays`, :func:`put_arrays`: .npz entries;
+and its PDS discretisation (:func:`get_arrays`, :func:`put_arrays`: .npy records in one file;
 :func:`tibrick.geometry.builder.find_contacts`,
 :func:`tibrick.operators.blocksparse.from_pairs`, :func:`tibrick.operators.pds.build`).
 
@@ -15,6 +15,7 @@ read-only home) is skipped: the cache never changes a result, only its cost.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -126,38 +127,60 @@ def _store(folder: Path, name: str, write) -> bool:
         write(tmp)
         os.replace(tmp, folder / name)
         return True
-    except OSError:
+    except (OSError, ValueError):          # (ValueError: arrays numpy will not store unpickled)
+        with contextlib.suppress(OSError, UnboundLocalError):
+            tmp.unlink(missing_ok=True)
         return False
 
 
-ARRAYS_MAX_BYTES = 1 << 30        # the .npz entries of a kind together; the oldest go first beyond it
+ARRAYS_MAX_BYTES = 1 << 30        # the array entries of a kind together; the oldest go first beyond it
+#: an array entry's file: a JSON line ``{"version": VERSION, "names": [...]}``, then each
+#: array as a .npy record (numpy.lib.format), in that order.  An .npz was read 3 to 5 times
+#: slower: zipfile checks each member's CRC-32 (the ch. 4 wall's contacts and springs, 13 MB:
+#: 27 ms -> 4 to 6 ms, measured)
+ARRAYS_SUFFIX = ".arrays"
 
 
 def get_arrays(kind: str, k: str) -> dict | None:
     """The arrays :func:`put_arrays` stored under ``k`` (None: a miss)."""
+    from numpy.lib import format as npy
+
     d = cache_dir()
     if d is None:
         return None
     try:
-        with np.load(d / kind / f"{k}.npz", allow_pickle=False) as z:
-            if int(z["_version"]) != VERSION:
+        with open(d / kind / f"{k}{ARRAYS_SUFFIX}", "rb") as f:
+            head = json.loads(f.readline())
+            if not isinstance(head, dict) or head.get("version") != VERSION:
                 return None
-            return {name: z[name] for name in z.files if name != "_version"}
-    except (OSError, ValueError, KeyError):
+            return {str(name): npy.read_array(f, allow_pickle=False) for name in head["names"]}
+    except (OSError, ValueError, KeyError, TypeError):
         return None
 
 
 def put_arrays(kind: str, k: str, arrays: dict) -> None:
-    """Store numpy arrays under ``k`` (an .npz; the kind's folder is kept under
-    :data:`ARRAYS_MAX_BYTES` by removing its oldest entries)."""
+    """Store numpy arrays under ``k`` (:data:`ARRAYS_SUFFIX`; the kind's folder is kept under
+    :data:`ARRAYS_MAX_BYTES` by removing its oldest entries, and the .npz entries of earlier
+    versions, never read, go at the first write)."""
+    from numpy.lib import format as npy
+
     d = cache_dir()
     if d is None:
         return
     folder = d / kind
-    if not _store(folder, f"{k}.npz", lambda tmp: np.savez(tmp, _version=np.int64(VERSION), **arrays)):
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            f.write((json.dumps({"version": VERSION, "names": list(arrays)}) + "\n").encode())
+            for a in arrays.values():
+                npy.write_array(f, np.asarray(a), allow_pickle=False)
+
+    if not _store(folder, f"{k}{ARRAYS_SUFFIX}", write):
         return
     try:
-        entries = sorted(folder.glob("*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for p in folder.glob("*.npz"):
+            p.unlink()
+        entries = sorted(folder.glob(f"*{ARRAYS_SUFFIX}"), key=lambda p: p.stat().st_mtime, reverse=True)
         total = 0
         for p in entries:
             total += p.stat().st_size

@@ -91,7 +91,8 @@ class BlockSparse:
         return self._cache["csr"]
 
 
-def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.ndarray) -> BlockSparse:
+def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.ndarray,
+               digest: str | None = None) -> BlockSparse:
     """The sum of pair operators as a :class:`BlockSparse`.
 
     Args:
@@ -109,6 +110,8 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
     :mod:`tibrick.diskcache`, keyed by the arguments and this module's source: the
     ch. 4 wall's springs (146,570 bodies, 438,169 pairs) take about 25 ms with the key
     instead of 36 to 96 ms, the same arrays (``tests/test_terms.py``).
+    ``digest``: :func:`pairs_digest` of (n, a, b, ptype), when the caller holds it (the
+    key then hashes no pair array again).
     """
     from .. import diskcache
 
@@ -117,7 +120,7 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
     ops = np.asarray(ops, float).reshape(-1, 6, 6)
     k = None
     if diskcache.sized(n):
-        k = diskcache.key("pairs", int(n), a, b, ptype, ops, diskcache.source_digest(__name__))
+        k = diskcache.key("pairs", digest or pairs_digest(n, a, b, ptype), ops, diskcache.source_digest(__name__))
         hit = cached("blocksparse", k)
         if hit is not None:
             return hit
@@ -125,6 +128,16 @@ def from_pairs(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray, ops: np.
     if k is not None:
         keep("blocksparse", k, out)
     return out
+
+
+def pairs_digest(n: int, a: np.ndarray, b: np.ndarray, ptype: np.ndarray) -> str:
+    """A :func:`tibrick.diskcache.key` of n pairs' endpoints and types, the part of the keys
+    of :func:`from_pairs` and of the springs' dt_crit that the pairs make (hashed as int32
+    where they fit: half the bytes of int64; the ch. 4 wall's 438,169 pairs: 5 MB)."""
+    from .. import diskcache
+
+    small = np.int32 if n < 2**31 else np.int64
+    return diskcache.key("pairs-of", int(n), *(np.asarray(x).astype(small, copy=False) for x in (a, b, ptype)))
 
 
 #: the arrays of a BlockSparse (what from_pairs and tibrick.operators.pds.assembled keep in the

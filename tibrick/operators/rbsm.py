@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry.model import Model
-from .blocksparse import BlockSparse, from_pairs
+from .blocksparse import BlockSparse, from_pairs, pairs_digest
 from .contact import pair_matrix
 
 
@@ -43,12 +43,24 @@ def _operator_key(kn: float, kt: float) -> tuple:
     return ("contact_operator", float(kn), float(kt))
 
 
+def contacts_digest(model: Model) -> str:
+    """:func:`~tibrick.operators.blocksparse.pairs_digest` of the model's contacts (cached):
+    hashed once, for the disk cache's keys of its operators and of their dt_crit."""
+    if "contacts_digest" not in model._cache:
+        model._cache["contacts_digest"] = pairs_digest(model.n_bodies, model.contact_a, model.contact_b,
+                                                       model.contact_type)
+    return model._cache["contacts_digest"]
+
+
 def contact_operator(model: Model, kn: float, kt: float) -> BlockSparse:
     """The sum over contacts of the pair operators for (kn, kt) (cached)."""
     key = _operator_key(kn, kt)
     if key not in model._cache:
+        from .. import diskcache
+
+        digest = contacts_digest(model) if diskcache.sized(model.n_bodies) else None
         model._cache[key] = from_pairs(model.n_bodies, model.contact_a, model.contact_b,
-                                       model.contact_type, pair_operators(model, kn, kt))
+                                       model.contact_type, pair_operators(model, kn, kt), digest=digest)
     return model._cache[key]
 
 

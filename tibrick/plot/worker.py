@@ -245,7 +245,11 @@ class PlotWorker:
             except OSError:
                 pass
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
+        """End the processes: each sees the end of its jobs and exits.  ``wait``: until
+        they have (else this process leaves before them: ``tibrick run`` at its end, where
+        the wait was 8 to 16 ms of the run's last ones, measured, and nothing is left for
+        them to do but exit)."""
         procs, self.procs = self.procs, []
         for proc in procs:
             try:
@@ -253,11 +257,12 @@ class PlotWorker:
             except OSError:                 # it died: its pipe is broken
                 pass
         for proc in procs:
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            if wait:
+                try:
+                    proc.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
             if proc.stdout is not None:         # (a Forked is its own stdout)
                 try:
                     proc.stdout.close()

@@ -119,8 +119,7 @@ class System:
             # K is assemble.py's sum of the pair operators over the contacts: those arrays key it
             # (10 MB on the ch. 4 wall, against 110 MB of CSR, and no assembly on a hit)
             m = self.model
-            pairs = ("pairs", m.n_bodies, m.contact_a, m.contact_b, m.contact_type,
-                     rbsm.pair_operators(m, m.k, m.h))
+            pairs = ("pairs", rbsm.contacts_digest(m), rbsm.pair_operators(m, m.k, m.h))
             return _cached_dt_crit(m, tol, pairs, lambda: _assemble().dt_crit(m, tol), ("omega_max", tol))
         # terms on block-sparse operators are keyed by their tables (the assembled PDS of the
         # ch. 4 wall: 11 MB, no assembly; the CSR took 0.3 s to build and hash), others by K
@@ -161,8 +160,10 @@ def _cached_dt_crit(model: Model, tol: float, mats: tuple, compute, model_key=No
     if model_key is not None and model_key in model._cache:
         return float(compute())
     # the key holds the code that computes it (assemble.py's source): a changed algorithm misses
-    k = diskcache.key("dt_crit", tol, diskcache.source_digest("tibrick.operators.assemble"), model.mass_vector(),
-                      model.free_dofs(), *mats)
+    # the masses and the free DOFs by what makes them (mass_vector, free_dofs: 7 MB on the ch. 4
+    # wall, against 2.5 MB)
+    k = diskcache.key("dt_crit", tol, diskcache.source_digest("tibrick.operators.assemble"), model.mass,
+                      model.inertia, model.fixed, *mats)
     hit = diskcache.get("dt_crit", k)
     if hit is not None and "dt_crit" in hit:
         dtc = math.inf if hit["dt_crit"] is None else float(hit["dt_crit"])
