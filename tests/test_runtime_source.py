@@ -489,3 +489,32 @@ def bad(x: ti.types.ndarray()):
     mod, _ = _module(tmp_path, "tb_direct_bad", text)
     with pytest.raises(ti.TaichiCompilationError):
         mod.bad(np.zeros(1))
+
+
+def test_a_field_records_where_it_was_made_in_taichis_format_without_carets():
+    """``_short_tracebacks``: Taichi's ``get_traceback`` (the stack an error about a field
+    shows) names the frames that ``traceback`` names, line for line, minus the carets."""
+    import re
+    import traceback
+
+    ti = runtime.taichi()
+    import taichi.lang.impl as impl
+    import taichi.lang.util as util
+
+    fast = util.get_traceback
+    assert getattr(fast, "_tibrick_short", False) and impl.get_traceback is fast
+
+    def real(stacklevel=1):           # Taichi's own, one frame deeper (this function)
+        return "".join(traceback.format_list(traceback.extract_stack()[:-1 - stacklevel]))
+
+    def both(level):
+        return fast(level), real(level)
+
+    for level in (0, 1, 2):
+        got, want = both(level)
+        want = "".join(ln for ln in want.splitlines(keepends=True) if not re.fullmatch(r"\s*[~^]+\s*", ln))
+        assert got == want
+        assert ("line" in got and "in both" in got) == (level == 0)
+    runtime.init("cpu", "f64")
+    x = ti.field(ti.f64, shape=3)                       # (made here: its record names this test)
+    assert "in test_a_field_records_where_it_was_made" in x.vars[0].declaration_tb

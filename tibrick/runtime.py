@@ -189,9 +189,53 @@ def _short_source_info() -> None:
 
     get_pos_info._tibrick_short = True
     ctx.get_pos_info = get_pos_info
+    _short_tracebacks()
     _cached_source()
     _fast_builder()
     _direct_matrix_ops()
+
+
+#: the Taichi modules that call ``taichi.lang.util.get_traceback`` by its own name
+_TRACEBACK_USERS = ("taichi.lang.util", "taichi.lang.impl", "taichi.lang.snode", "taichi.lang.matrix",
+                    "taichi.lang._ndarray")
+
+
+def _short_tracebacks() -> None:
+    """Make the stack Taichi records at each field's, SNode's and ndarray's creation cheap.
+
+    ``taichi.lang.util.get_traceback`` (the text an error about that field shows: where it
+    was made) formats the whole stack with ``traceback``, which on Python 3.11 works out
+    each frame's column range and its carets (``^^^``), parsing the line: about 0.1 ms a
+    call, 100 calls and 10 to 16 ms in a warm run of the ch. 4 wall (measured).  This one
+    names the same frames, each file, line, function and source line, in the same format,
+    and leaves out the carets.  Idempotent; a Taichi without these names keeps its own."""
+    mods = [sys.modules.get(n) for n in _TRACEBACK_USERS]
+    if not all(m is not None and hasattr(m, "get_traceback") for m in mods) or \
+            getattr(mods[0].get_traceback, "_tibrick_short", False):
+        return
+
+    def get_traceback(stacklevel=1):
+        """``traceback.format_list(traceback.extract_stack()[:-1 - stacklevel])`` without
+        the carets."""
+        try:
+            f = sys._getframe(1 + stacklevel)
+        except ValueError:                  # (not that deep: nothing to name)
+            return ""
+        frames = []
+        while f is not None:
+            frames.append((f.f_code.co_filename, f.f_lineno, f.f_code.co_name, f.f_globals))
+            f = f.f_back
+        out = []
+        for filename, lineno, name, glob in reversed(frames):
+            out.append(f'  File "{filename}", line {lineno}, in {name}\n')
+            line = linecache.getline(filename, lineno, glob).strip()
+            if line:
+                out.append(f"    {line}\n")
+        return "".join(out)
+
+    get_traceback._tibrick_short = True
+    for m in mods:
+        m.get_traceback = get_traceback
 
 
 def _direct_matrix_ops() -> None:
