@@ -163,3 +163,25 @@ def test_warm_up_steps_nothing_and_a_fresh_state_at_rest_is_not_loaded(layout):
     ref.advance(7)
     np.testing.assert_array_equal(sim.displacements(), ref.displacements())
     np.testing.assert_array_equal(sim.velocities(), ref.velocities())
+
+
+def test_the_flush_kernel_is_source_for_its_plan():
+    """Each flush's kernel is written out for its plan (``upload._kernel``): one ``if`` and
+    one assignment per table with its sizes, strides and offsets in place; its lines are
+    where Taichi and ``inspect`` read a kernel's source."""
+    import inspect
+    import linecache
+
+    from tibrick.sim import upload
+
+    runtime.init("cpu", "f64")
+    a, b = ti.field(ti.i32, shape=5), ti.Vector.field(3, ti.f64, shape=(2, 4))
+    plan = (((a, 0, 5, 0, (1,), (5,)),), (), ((b, 0, 24, 2, (12, 3, 1), (2, 4, 3)),))
+    k = upload._kernel(plan, 24)
+    src = "".join(linecache.getlines(k._primal.func.__code__.co_filename))
+    assert src == inspect.getsource(k._primal.func)
+    assert "if j < 5:\n            f0_0[j] = b0[0 + j]" in src
+    assert "f2_0[j // 12, (j // 3) % 4][j % 3] = b2[0 + j]" in src
+    va, vb = np.arange(5, dtype=np.int32), np.arange(24.0)
+    k(va, np.zeros(1, np.float32), vb)
+    assert np.array_equal(a.to_numpy(), va) and np.array_equal(b.to_numpy().reshape(-1), vb)

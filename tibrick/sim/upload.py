@@ -21,6 +21,7 @@ or f64.  The values are cast with numpy to the field's type, then copied exactly
 """
 
 import contextlib
+import linecache
 import math
 
 import numpy as np
@@ -106,28 +107,42 @@ def queued(upload: Upload | None):
         up.flush()
 
 
+def _index(a: int, st: int, d: int) -> str:
+    """The source of a table's index along axis ``a`` (stride ``st``, size ``d``) from the
+    flat index j (0 <= j < the table's size): the first axis needs no modulo, a unit
+    stride no division."""
+    if st == 1:
+        return "j" if a == 0 else f"j % {d}"
+    return f"j // {st}" if a == 0 else f"(j // {st}) % {d}"
+
+
 def _kernel(plan: tuple, n: int):
     """The kernel of one flush: ``plan`` static, per buffer (i32, f32, f64) its tables
     (field, offset, size, nf, strides, dims), nf = 0 for a scalar field, else its
-    number of field indices (then the element's); a new kernel object per plan (Taichi
-    keeps a template argument's compiled kernel by the object's id, which a later plan
-    could reuse).  Few statements per table and no helper ti.func: Taichi transforms the
-    AST of each unrolled table in every process (about 64 us a node here).  Decorated
-    under :func:`tibrick.runtime.fast_frame_lines`: ``@ti.kernel`` reads the line of the
-    frame that defines it, by a search of ``sys.modules`` (30 ms in a run, measured)."""
+    number of field indices (then the element's).  Written as source for this plan, each
+    table one ``if j < size:`` and one assignment with its constants in place, and
+    defined with ``exec`` (its lines kept in :mod:`linecache`, where Taichi reads a
+    kernel's source): Taichi transforms the AST of each kernel in every process, about
+    64 us a node here, and a plan unrolled by ``ti.static`` took twice the nodes.  A new
+    kernel object per plan (Taichi keeps a compiled kernel by its function)."""
+    lines = ["def _k_put(b0: ti.types.ndarray(), b1: ti.types.ndarray(), b2: ti.types.ndarray()):",
+             f"    for j in range({int(n)}):"]
+    env = {"ti": ti}
+    for kind, tables in enumerate(plan):
+        for t, (f, off, size, nf, strides, dims) in enumerate(tables):
+            name = f"f{kind}_{t}"
+            env[name] = f
+            ix = [_index(a, st, d) for a, (st, d) in enumerate(zip(strides, dims))]
+            lhs = f"{name}[{', '.join(ix)}]" if nf == 0 else f"{name}[{', '.join(ix[:nf])}][{', '.join(ix[nf:])}]"
+            lines += [f"        if j < {int(size)}:", f"            {lhs} = b{kind}[{int(off)} + j]"]
+    src = "\n".join(lines) + "\n"
+    global _made
+    _made += 1
+    filename = f"<tibrick.sim.upload._k_put {_made}>"
+    linecache.cache[filename] = (len(src), None, src.splitlines(True), filename)
+    exec(compile(src, filename, "exec"), env)
     with runtime.fast_frame_lines():
+        return ti.kernel(env["_k_put"])
 
-        @ti.kernel
-        def _k_put(b0: ti.types.ndarray(), b1: ti.types.ndarray(), b2: ti.types.ndarray()):
-            for j in range(n):
-                for kind in ti.static(range(3)):
-                    buf = ti.static((b0, b1, b2)[kind])
-                    for f, off, size, nf, strides, dims in ti.static(plan[kind]):
-                        if j < size:
-                            ix = [(j // st) % d for st, d in ti.static(zip(strides, dims))]
-                            if ti.static(nf == 0):
-                                f[ix] = buf[off + j]
-                            else:
-                                f[ix[:nf]][ix[nf:]] = buf[off + j]
 
-    return _k_put
+_made = 0              # kernels made (each its own source name)
