@@ -49,12 +49,15 @@ class BodyStep:
     """The per-body step functions of the integrator (module docstring)."""
 
     @ti.func
-    def _term_force(self, term: ti.template(), i, c, src: ti.template(), p, fast: ti.template()):
+    def _term_force(self, term: ti.template(), i, c, fl, src: ti.template(), p, fast: ti.template()):
         """One term's force on body i: with ``fast``, the compiled-in blocks of the
-        dominant class (the caller has checked that c is FAST)."""
+        dominant class when body i's class is FAST (flags ``fl``), else the tables."""
         f = ti.Vector.zero(self.ft, 3)
         if ti.static(fast and hasattr(term, "force_fast")):
-            f = term.force_fast(i, c, src, p)
+            if fl == FAST:
+                f = term.force_fast(i, c, src, p)
+            else:
+                f = term.force(i, c, src, p)
         else:
             f = term.force(i, c, src, p)
         return f
@@ -124,9 +127,10 @@ class BodyStep:
     @ti.func
     def _step_body(self, i, p, t_new, energy: ti.template(), want=0, fast: ti.template() = True, eb=0,
                    direct: ti.template() = True):
-        """One leapfrog step of body i: reads buffer p, writes buffer 1 - p.  One branch
-        picks the compiled-in blocks (FAST classes) or the tables (the others; all of
-        them without ``fast``: the bodies of "lanes" groups not all FAST).  With
+        """One leapfrog step of body i: reads buffer p, writes buffer 1 - p
+        (:meth:`_kick_drift`, where a branch on the class picks the compiled-in blocks of
+        the FAST classes or the tables; the tables alone without ``fast``: the bodies of
+        "lanes" groups not all FAST).  With
         ``energy`` (compiled in) and ``want`` != 0 (at run time) it also takes body i's
         share of the energies of step n (:meth:`_energy_body`), from the same forces:
         it adds the share to block ``eb``'s partial sums (``direct``), or returns it (else
@@ -135,33 +139,35 @@ class BodyStep:
         fl = self.cflag[c]
         e = ti.Vector.zero(ti.f64, self.n_e)
         if fl & FIXED == 0:
-            if ti.static(self.has_fast and fast):
-                if fl == FAST:
-                    e = self._kick_drift(i, c, fl, p, t_new, True, energy, want, eb, direct)
-                else:
-                    e = self._kick_drift(i, c, fl, p, t_new, False, energy, want, eb, direct)
-            else:
-                e = self._kick_drift(i, c, fl, p, t_new, False, energy, want, eb, direct)
+            e = self._kick_drift(i, c, fl, p, t_new, ti.static(self.has_fast and fast), energy, want, eb, direct)
         return e
 
     @ti.func
     def _kick_drift(self, i, c, fl, p, t_new, fast: ti.template(), energy: ti.template(), want, eb=0,
                     direct: ti.template() = True):
-        """Kick and drift of a free body of class c (``fast``: a FAST class); with
-        ``energy`` and ``want`` != 0 its share of step n's energies, added to block ``eb``'s
+        """Kick and drift of a free body of class c (flags ``fl``).  With ``fast`` compiled
+        in, the force and the inverse mass are each a branch on ``fl == FAST`` (the
+        compiled-in blocks and masses, or the tables) and the rest is one code for both:
+        it had been two instances of this function, one per branch, and Taichi transforms
+        each in every process (the two step kernels' transform 186 -> 146 ms, the same
+        rate; the FAST classes are never prescribed, so their pulses' checks find
+        nothing).  With ``energy`` and ``want`` != 0 its share of step n's energies, added to block ``eb``'s
         partial sums (``direct``) or returned (else zeros; ``want`` = 3: without the
         momenta, :meth:`advance`'s ``momenta``); with
         ``want`` = 2 the dissipated-energy and base-work records are left as they are, and
         so is w when the state keeps one w buffer (the step's u, and w with two buffers,
         go to the buffer the state does not read: :meth:`energy`)."""
         q = 1 - p
-        fs = [self._term_force(t, i, c, self.state.U, p, fast) for t in ti.static(self.stiff)]
-        fd = [self._term_force(t, i, c, self.state.W, p, fast) for t in ti.static(self.damp)]
+        fs = [self._term_force(t, i, c, fl, self.state.U, p, fast) for t in ti.static(self.stiff)]
+        fd = [self._term_force(t, i, c, fl, self.state.W, p, fast) for t in ti.static(self.damp)]
         f = self._sum(fs + fd)
         a = ti.Vector.zero(self.ft, 3)
         if ti.static(fast):
-            for k in ti.static(range(3)):
-                a[k] = f[k] * ti.static(self.fast_invm[k])
+            if fl == FAST:
+                for k in ti.static(range(3)):
+                    a[k] = f[k] * ti.static(self.fast_invm[k])
+            else:
+                a = f * ti.Vector([self.cinvm[c, k] for k in ti.static(range(3))])
         else:
             a = f * ti.Vector([self.cinvm[c, k] for k in ti.static(range(3))])
         dt = ti.static(self.dt)
@@ -169,7 +175,7 @@ class BodyStep:
         e = ti.Vector.zero(ti.f64, self.n_e)
         if ti.static(energy):                   # a of the terms alone, as _k_energy's (_velocity adds -a_g)
             if want != 0:
-                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi, fast, want != 3)
+                e = self._energy_body(i, c, p, t_new - dt, a, self._sum(fs), fd, wi, False, want != 3)
                 if ti.static(direct):
                     self._add_eparts(eb, e)
         if ti.static(self.has_ground):
@@ -182,9 +188,7 @@ class BodyStep:
         # the work of the dissipative forces over the step, at the velocity the body really has:
         # on a prescribed DOF that is the pulse's (f(t_new) - f(t)) / dt, not the kick's wn (a DOF
         # held at zero after its pulse does no work; counting dt a there made the balance O(dt))
-        wq = wn
-        if ti.static(not fast):                 # a FAST class's flags are FAST alone: never prescribed
-            wq = self._prescribe(i, fl, wn, t_new, 2)
+        wq = self._prescribe(i, fl, wn, t_new, 2)     # (a FAST class's flags are FAST alone: never prescribed)
         commit = 1                              # want = 2: the energies only (Integrator.energy)
         if ti.static(energy):
             if want == 2:
@@ -203,9 +207,7 @@ class BodyStep:
                 m0 = ti.cast(self.cmass[c, 0], ti.f64)
                 self.WG[i] += -dt * m0 * (ti.cast(g[0], ti.f64) * ti.cast(0.5 * (wi[0] + wn[0]), ti.f64)
                                           + ti.cast(g[1], ti.f64) * ti.cast(0.5 * (wi[1] + wn[1]), ti.f64))
-        un = self.state.U[i, p] + dt * wn
-        if ti.static(not fast):
-            un = self._prescribe(i, fl, un, t_new, 0)
+        un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
         if ti.static(self.state.two_w):
             self.state.set_w(i, q, wq)
         elif commit != 0:                       # one w buffer: it is the state's own
