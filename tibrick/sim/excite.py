@@ -176,19 +176,45 @@ class PulseTable:
         """vec with body i's prescribed DOFs set to the leapfrog's second difference
         (w(t + dt) - w(t)) / dt, w(t) = (f(t) - f(t - dt)) / dt rounded to the state's float
         type (:meth:`apply` of kind 2 at t + dt and t): one loop over the pulses where
-        three :meth:`apply` calls (and a mask) made three."""
+        three :meth:`apply` calls (and a mask) made three, and w at the two times in a
+        loop at run time (Taichi transforms a loop's body once, an unrolled one per
+        copy: each :meth:`_eval` is about 1.3 ms of every run's transform)."""
         out = vec
         if ti.static(self.n > 0):
             dt = ti.static(self.dt)
             for k in ti.static(range(self.n)):
                 if self.body[k] == i:
-                    t1 = t + dt                       # (t + dt) - dt, as the step's own kind 2 has it
-                    hi = ti.cast((self._eval(k, t1, False) - self._eval(k, t1 - dt, False)) / dt, self.ft)
-                    lo = ti.cast((self._eval(k, t, False) - self._eval(k, t - dt, False)) / dt, self.ft)
+                    hi = ti.cast(0.0, self.ft)
+                    lo = ti.cast(0.0, self.ft)
+                    for m in range(2):                # w(t + dt), then w(t)
+                        tm = ti.select(m == 0, t + dt, t)    # ((t + dt) - dt, as the step's own kind 2 has it)
+                        wm = ti.cast((self._eval(k, tm, False) - self._eval(k, tm - dt, False)) / dt, self.ft)
+                        if m == 0:
+                            hi = wm
+                        else:
+                            lo = wm
                     for d in ti.static(range(3)):
                         if self.dof[k] == d:
                             out[d] = (hi - lo) / dt
         return out
+
+    @ti.func
+    def step(self, i, w, u, t):
+        """(w, u) with body i's prescribed DOFs set as the step to time t sets them: w to
+        the backward difference (f(t) - f(t - dt)) / dt and u to f(t) (:meth:`apply` of
+        kinds 2 and 0, one loop over the pulses and f(t) evaluated once: the same values)."""
+        wo, uo = w, u
+        if ti.static(self.n > 0):
+            dt = ti.static(self.dt)
+            for k in ti.static(range(self.n)):
+                if self.body[k] == i:
+                    f1 = self._eval(k, t, False)
+                    wv = (f1 - self._eval(k, t - dt, False)) / dt
+                    for d in ti.static(range(3)):
+                        if self.dof[k] == d:
+                            wo[d] = ti.cast(wv, self.ft)
+                            uo[d] = ti.cast(f1, self.ft)
+        return wo, uo
 
     @ti.func
     def apply(self, i, vec, t, kind: ti.template()):

@@ -99,6 +99,17 @@ class BodyStep:
         return out
 
     @ti.func
+    def _prescribe_step(self, i, fl, w, u, t):
+        """(w, u) of the step to time t with the prescribed DOFs of body i (flags ``fl``) set
+        (:meth:`~tibrick.sim.excite.PulseTable.step`: w the backward difference of f, u
+        f(t)); unchanged elsewhere."""
+        wo, uo = w, u
+        if ti.static(self.pulses.n > 0):
+            if fl & PRESCRIBED:
+                wo, uo = self.pulses.step(i, w, u, t)
+        return wo, uo
+
+    @ti.func
     def _ground_acc(self, t):
         """(a_g1, a_g2, 0) at the step of time t; zero without ground motion."""
         g = ti.Vector.zero(self.ft, 3)
@@ -187,8 +198,9 @@ class BodyStep:
                 wn[k] = (wi[k] * (1.0 - b) + dt * a[k]) / (1.0 + b)
         # the work of the dissipative forces over the step, at the velocity the body really has:
         # on a prescribed DOF that is the pulse's (f(t_new) - f(t)) / dt, not the kick's wn (a DOF
-        # held at zero after its pulse does no work; counting dt a there made the balance O(dt))
-        wq = self._prescribe(i, fl, wn, t_new, 2)     # (a FAST class's flags are FAST alone: never prescribed)
+        # held at zero after its pulse does no work; counting dt a there made the balance O(dt));
+        # u_{n+1} there is f(t_new) (a FAST class's flags are FAST alone: never prescribed)
+        wq, un = self._prescribe_step(i, fl, wn, self.state.U[i, p] + dt * wn, t_new)
         commit = 1                              # want = 2: the energies only (Integrator.energy)
         if ti.static(energy):
             if want == 2:
@@ -207,7 +219,6 @@ class BodyStep:
                 m0 = ti.cast(self.cmass[c, 0], ti.f64)
                 self.WG[i] += -dt * m0 * (ti.cast(g[0], ti.f64) * ti.cast(0.5 * (wi[0] + wn[0]), ti.f64)
                                           + ti.cast(g[1], ti.f64) * ti.cast(0.5 * (wi[1] + wn[1]), ti.f64))
-        un = self._prescribe(i, fl, self.state.U[i, p] + dt * wn, t_new, 0)
         if ti.static(self.state.two_w):
             self.state.set_w(i, q, wq)
         elif commit != 0:                       # one w buffer: it is the state's own
