@@ -443,3 +443,14 @@ def test_stale_taichi_cache_lock_is_cleared(tmp_path):
     gone = runtime.clear_stale_cache_locks(str(tmp_path))
     assert gone == [str(stale)]
     assert not stale.exists() and fresh.exists()
+    # a folder without subfolders (its link count tells, where the file system keeps it),
+    # and one whose stale lock is one below
+    flat, deep = tmp_path / "flat", tmp_path / "deep" / "sub" / "metadata.lock"
+    flat.mkdir()
+    (flat / "T0.tic").write_text("")
+    deep.parent.mkdir(parents=True)
+    for lock in (flat / "ticache.lock", deep):
+        lock.write_text("")
+        os.utime(lock, (old, old))
+    assert runtime.clear_stale_cache_locks(str(flat)) == [str(flat / "ticache.lock")]
+    assert runtime.clear_stale_cache_locks(str(tmp_path / "deep")) == [str(deep)]

@@ -532,10 +532,15 @@ def clear_stale_cache_locks(path: str | None = None, older_than: float = STALE_L
     now, gone = time.time(), []
     # Taichi's locks (ticache.lock, metadata.lock) lie in the folder or one below it: one
     # scan of the folder for its subfolders, not a recursive glob of its thousands of
-    # kernel files (9 ms)
+    # kernel files (9 ms); none when the folder's link count says it has no subfolder
+    # (a folder's links are 2 + its subfolders on Linux's file systems; Taichi 1.7 on the
+    # CPU keeps its kernels in the folder itself: the scan of 7,000 of them took 10 ms)
     try:
-        with os.scandir(root) as it:
-            dirs = [root] + sorted(e.path for e in it if e.is_dir(follow_symlinks=False))
+        if os.stat(root).st_nlink == 2:
+            dirs = [root]
+        else:
+            with os.scandir(root) as it:
+                dirs = [root] + sorted(e.path for e in it if e.is_dir(follow_symlinks=False))
     except OSError:
         return gone
     locks = [os.path.join(d, n) for d in dirs for n in _LOCK_NAMES if os.path.isfile(os.path.join(d, n))]
