@@ -136,8 +136,8 @@ def _store(folder: Path, name: str, write) -> bool:
 ARRAYS_MAX_BYTES = 1 << 30        # the array entries of a kind together; the oldest go first beyond it
 #: an array entry's file: a JSON line ``{"version": VERSION, "names": [...]}``, then each
 #: array as a .npy record (numpy.lib.format), in that order.  An .npz was read 3 to 5 times
-#: slower: zipfile checks each member's CRC-32 (the ch. 4 wall's contacts and springs, 13 MB:
-#: 27 ms -> 4 to 6 ms, measured)
+#: slower: zipfile checks each member's CRC-32 (the ch. 4 wall's contacts and springs, 13 MB,
+#: in a warm run: 27 ms -> 8 to 12 ms, measured)
 ARRAYS_SUFFIX = ".arrays"
 
 

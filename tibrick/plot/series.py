@@ -106,7 +106,7 @@ def _ticks_once(fig):
     axis itself and of the axes sharing it); nothing in between changes what it makes as long
     as the axes keep their size, so the block is one tight layout or one draw, never both
     (the layout resizes the axes).  The same pixels (``tests/test_timeseries.py``); energy.png
-    and probes.png together 12 % faster (16 alternating drawings, measured).  A matplotlib
+    and probes.png together 12 % faster (8 pairs of alternating drawings, measured).  A matplotlib
     without ``Axis._update_ticks`` draws as it would."""
     axes = [a for ax in fig.axes for a in (ax.xaxis, ax.yaxis)]
     if not all(callable(getattr(a, "_update_ticks", None)) for a in axes):
