@@ -107,10 +107,22 @@ def test_ticks_made_once_draw_the_same_bytes(tmp_path, case, monkeypatch):
     assert once == every
 
 
-def test_first_call_keeps_the_first_result():
+def test_ticks_once_keeps_each_axis_first_ticks_within_the_block_only(monkeypatch):
+    """Inside ``_ticks_once`` an axis's ``_update_ticks`` runs once and returns its first
+    ticks to every later call; after the block matplotlib's own method is back."""
+    import matplotlib.axis
+
     made = []
-    once = series._first_call(lambda: made.append(len(made)) or len(made))
-    assert (once(), once(), once()) == (1, 1, 1) and made == [0]
+    real = matplotlib.axis.Axis._update_ticks
+    monkeypatch.setattr(matplotlib.axis.Axis, "_update_ticks", lambda self: made.append(self) or real(self))
+    _, fig, axes = series._new_figure(2, 4.0, 1.0, 50)
+    ax = axes[0]
+    with series._ticks_once(fig):
+        first = ax.xaxis._update_ticks()
+        assert ax.xaxis._update_ticks() is first and made.count(ax.xaxis) == 1
+    assert "_update_ticks" not in ax.xaxis.__dict__
+    ax.xaxis._update_ticks()
+    assert made.count(ax.xaxis) == 2
 
 
 def test_every_run_writes_them(tmp_path):

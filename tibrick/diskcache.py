@@ -121,14 +121,14 @@ def put(kind: str, k: str, value: dict) -> None:
 def _store(folder: Path, name: str, write) -> bool:
     """``write(tmp_path)``, then renamed to folder / name (False when it failed: the
     cache is skipped, never an error)."""
+    tmp = folder / f".{name}.{os.getpid()}.tmp{Path(name).suffix}"
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / f".{name}.{os.getpid()}.tmp{Path(name).suffix}"
         write(tmp)
         os.replace(tmp, folder / name)
         return True
     except (OSError, ValueError):          # (ValueError: arrays numpy will not store unpickled)
-        with contextlib.suppress(OSError, UnboundLocalError):
+        with contextlib.suppress(OSError):
             tmp.unlink(missing_ok=True)
         return False
 

@@ -14,6 +14,7 @@ Both files go through :mod:`tibrick.rundir` (atomic, into the run's manifest).
 from __future__ import annotations
 
 import contextlib
+import functools
 from pathlib import Path
 from typing import Mapping
 
@@ -113,23 +114,12 @@ def _ticks_once(fig):
         yield
         return
     for a in axes:
-        a._update_ticks = _first_call(a._update_ticks)
+        a._update_ticks = functools.cache(a._update_ticks)      # (no arguments: its first result)
     try:
         yield
     finally:
         for a in axes:
             a.__dict__.pop("_update_ticks", None)
-
-
-def _first_call(f):
-    """``f`` (no arguments) called once: its first result, returned ever after."""
-    made = []
-
-    def once():
-        if not made:
-            made.append(f())
-        return made[0]
-    return once
 
 
 def _save(fig, path, record: bool = True) -> str:

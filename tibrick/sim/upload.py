@@ -21,6 +21,7 @@ or f64.  The values are cast with numpy to the field's type, then copied exactly
 """
 
 import contextlib
+import itertools
 import linecache
 import math
 
@@ -138,13 +139,11 @@ def _kernel(plan: tuple, n: int):
             lhs = f"{name}[{', '.join(ix)}]" if nf == 0 else f"{name}[{', '.join(ix[:nf])}][{', '.join(ix[nf:])}]"
             lines += [f"        if j < {int(size)}:", f"            {lhs} = b{kind}[{int(off)} + j]"]
     src = "\n".join(lines) + "\n"
-    global _made
-    _made += 1
-    filename = f"<tibrick.sim.upload._k_put {_made}>"
+    filename = f"<tibrick.sim.upload._k_put {next(_made)}>"
     linecache.cache[filename] = (len(src), None, src.splitlines(True), filename)
-    exec(compile(src, filename, "exec"), env)
+    exec(compile(src, filename, "exec"), env)          # noqa: S102 - our own source, built above
     with runtime.fast_frame_lines():
         return ti.kernel(env["_k_put"])
 
 
-_made = 0              # kernels made (each its own source name)
+_made = itertools.count(1)          # numbers the kernels made (each its own source name)
